@@ -1,0 +1,283 @@
+"""Every tunable parameter of dodgelab, with its default and provenance.
+
+Each field is declared with :func:`param`: ``paper`` means the value is stated in
+the paper (cite where), ``assumed`` means it is not published and the one-line
+reason says why this value. ``dodgelab config --show`` (and ``describe()``) prints
+them all. Configs load from TOML (:func:`load_config`); unknown keys and wrong
+types are rejected with one clear line.
+
+Sections are owned by the stage that reads them: ``log``, ``perception``,
+``threat``, ``planning``, ``sim``, ``scoring``, ``synth``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dodgelab.errors import ConfigError
+
+PAPER = "paper"
+ASSUMED = "assumed"
+
+
+def param(default: Any, provenance: str, why: str) -> Any:
+    """Declare a config field with its default, provenance (``paper``/``assumed``) and reason."""
+    if provenance not in (PAPER, ASSUMED):
+        raise ValueError(f"provenance must be 'paper' or 'assumed', not {provenance!r}")
+    meta = {"provenance": provenance, "why": why}
+    if isinstance(default, (list, dict, tuple)):
+        return field(default_factory=lambda d=default: type(d)(d), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass
+class LogConfig:
+    """Reading recordings (``dodgelab/log``)."""
+
+    pair_tolerance_ms: float = param(
+        5.0, ASSUMED, "colour and aligned depth share the hardware stamp; 5 ms absorbs rounding")
+    pose_max_gap_ms: float = param(
+        100.0, ASSUMED, "a mocap gap longer than 10 samples at 100 Hz is a dropout, not motion")
+    keypoint_tolerance_ms: float = param(
+        5.0, ASSUMED, "recorded keypoints carry the stamp of the image they were computed on")
+    typestore: str = param(
+        "ros2_humble", ASSUMED, "fallback for types a bag does not embed; Humble = Jazzy here")
+    topics: dict = param(
+        {}, ASSUMED, "role -> topic overrides; empty means auto-detect")
+
+
+@dataclass
+class PerceptionConfig:
+    """PAPT (§III-A)."""
+
+    keypoint_min_score: float = param(
+        0.3, ASSUMED, "RTMPose SimCC scores are not probabilities; 0.3 is rtmlib's usual cut")
+    depth_window_px: int = param(
+        7, ASSUMED, "a 7x7 window covers a wrist (~5 cm) at 4 m with fx=380 (about 5 px)")
+    depth_mad_k: float = param(
+        3.0, ASSUMED, "median +- 3 MAD removes background/foreground mixing at the limb edge")
+    depth_min_valid_fraction: float = param(
+        0.25, ASSUMED, "fewer than a quarter valid pixels after rejection is unreliable (§III-A-1)")
+    depth_temporal_max_jump_m: float = param(
+        0.5, ASSUMED, "a wrist moves < 15 m/s, so < 0.5 m between 30 Hz frames (§III-A-1)")
+    depth_min_m: float = param(0.3, ASSUMED, "below D455 min-Z (~0.5 m) depth is not returned")
+    depth_max_m: float = param(10.0, ASSUMED, "beyond ~10 m the D455 returns no depth")
+    spline_window_n: int = param(
+        10, ASSUMED, "N recent valid frames (§III-A-2): 0.33 s at 30 Hz covers the throw phase")
+    spline_smoothing: float = param(
+        1.0, ASSUMED, "'empirically selected' (§III-A-2); scaled by N*sigma^2, see papt.py")
+    spline_sigma_m: float = param(
+        0.02, ASSUMED, "expected 3D keypoint noise used to scale the smoothing factor")
+    theta_a: float = param(
+        30.0, ASSUMED, "release acceleration threshold (m/s^2); wind-up/throw arm accelerates >3 g")
+    candidate_grid_ms: float = param(
+        5.0, ASSUMED, "fine grid for t_L inside the spline window (issue: not only frame stamps)")
+    candidate_recent_s: float = param(
+        0.1, ASSUMED, "t_L is searched only in the most recent part of the window (new evidence)")
+    velocity_gain: float = param(
+        1.0, ASSUMED, "ball faster than wrist (snap); 1.0 = the paper's eq. 2 as written")
+    floor_z_m: float = param(0.0, ASSUMED, "world floor height (mocap Z up, floor at 0)")
+    prediction_horizon_s: float = param(
+        2.0, ASSUMED, "a throw from 6 m at >3 m/s arrives within 2 s")
+    gravity: float = param(9.81, PAPER, "g in eq. 2")
+
+
+@dataclass
+class ThreatConfig:
+    """Ivory uncertainty and risk test (§III-B-1)."""
+
+    alpha: float = param(0.5, ASSUMED, "R(t) quadratic term (aerodynamics); not published")
+    beta: float = param(0.3, ASSUMED, "R(t) linear term (initial velocity error); not published")
+    gamma: float = param(0.1, ASSUMED, "R(t) constant term (initial position error); not published")
+    safety_radius_m: float = param(
+        0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
+    risk_check_dt_s: float = param(
+        0.02, ASSUMED, "sampling step of the planned trajectory in the risk test")
+
+
+@dataclass
+class PlanningConfig:
+    """UAD trajectory optimisation (§III-B-2, eq. 7)."""
+
+    w_s: float = param(10.0, PAPER, "omega_s, eq. 7")
+    w_o: float = param(10.0, PAPER, "omega_o, eq. 7")
+    w_f: float = param(10.0, PAPER, "omega_f, eq. 7")
+    w_t: float = param(0.5, PAPER, "omega_t, eq. 7")
+    w_d: float = param(20.0, PAPER, "omega_d, eq. 7")
+    w_v: float = param(5.8, PAPER, "omega_v, eq. 7")
+    horizon_s: float = param(4.0, PAPER, "T = 4.0 in eq. 7")
+    pieces: int = param(5, ASSUMED, "M: enough freedom for a lateral dodge and return")
+    samples_per_piece: int = param(16, ASSUMED, "K: GCOPTER's IntegralIntervs default")
+    v_max: float = param(3.0, ASSUMED, "speed limit of a 1.35 kg racer-class quadrotor")
+    a_max: float = param(8.0, ASSUMED, "about 0.8 g lateral, within a 1.35 kg quad's thrust margin")
+    obstacle_clearance_m: float = param(0.3, ASSUMED, "static obstacle clearance for J_o")
+    epsilon: float = param(1e-3, ASSUMED, "eps in eq. 10 for numerical stability")
+    smoothing_mu: float = param(1e-2, ASSUMED, "GCOPTER SmoothingEps for the smoothed L1")
+    lbfgs_memory: int = param(16, ASSUMED, "enough curvature pairs for ~20 variables")
+    lbfgs_max_iterations: int = param(200, ASSUMED, "bounded solve time at camera rate")
+    lbfgs_delta: float = param(1e-5, ASSUMED, "GCOPTER RelCostTol")
+    lbfgs_past: int = param(3, ASSUMED, "GCOPTER past")
+
+
+@dataclass
+class SimConfig:
+    """Closed-loop replay (``dodgelab/sim``)."""
+
+    uav_v_max: float = param(3.0, ASSUMED, "same as the planner's limit")
+    uav_a_max: float = param(10.0, ASSUMED, "slightly above the planner's limit: tracking headroom")
+    uav_lag_s: float = param(0.08, ASSUMED, "first-order attitude/thrust response of a small quad")
+    sim_dt_s: float = param(0.005, ASSUMED, "200 Hz integration, above mocap rate")
+    latency_keypoints_ms: float = param(
+        20.0, ASSUMED, "RTMPose share of the paper's 26.4 ms perception (§IV-B-2)")
+    latency_papt_ms: float = param(6.4, ASSUMED, "the rest of the 26.4 ms perception latency")
+    latency_plan_ms: float = param(10.0, ASSUMED, "one replan at p50 (bench uad_replan_warm)")
+
+
+@dataclass
+class ScoringConfig:
+    """Scoring a dodge (§IV-C)."""
+
+    collision_distance_m: float = param(0.4, PAPER, "a collision is d_min < 0.4 m (§IV-C)")
+
+
+@dataclass
+class SynthConfig:
+    """Synthetic recordings (``dodgelab/synth``); see ``shared/design/synthetic-world.md``."""
+
+    camera_rate_hz: float = param(30.0, ASSUMED, "D455 colour/depth default rate")
+    mocap_rate_hz: float = param(120.0, ASSUMED, "within the 100-240 Hz of typical mocap")
+    width: int = param(640, ASSUMED, "D455 640x480 mode")
+    height: int = param(480, ASSUMED, "D455 640x480 mode")
+    fx: float = param(379.5, ASSUMED, "typical D455 640x480 colour intrinsics (rs-enumerate dump)")
+    fy: float = param(379.2, ASSUMED, "typical D455 640x480 colour intrinsics")
+    cx: float = param(319.9, ASSUMED, "typical D455 640x480 colour intrinsics")
+    cy: float = param(242.0, ASSUMED, "typical D455 640x480 colour intrinsics")
+    depth_baseline_m: float = param(0.095, ASSUMED, "D455 stereo baseline, 95 mm (datasheet)")
+    depth_subpixel: float = param(0.08, ASSUMED, "Intel tuning white paper subpixel s")
+
+
+@dataclass
+class Config:
+    """The whole configuration; one section per stage."""
+
+    log: LogConfig = field(default_factory=LogConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    threat: ThreatConfig = field(default_factory=ThreatConfig)
+    planning: PlanningConfig = field(default_factory=PlanningConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    scoring: ScoringConfig = field(default_factory=ScoringConfig)
+    synth: SynthConfig = field(default_factory=SynthConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (JSON/TOML-able)."""
+        return dataclasses.asdict(self)
+
+    def hash(self) -> str:
+        """sha256 (first 16 hex) of the canonical JSON of every value: the ``config_hash``."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":")).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _coerce(section: str, name: str, typ: Any, value: Any) -> Any:
+    where = f"{section}.{name}"
+    if typ in ("float", float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"config {where}: expected a number, got {value!r}")
+        return float(value)
+    if typ in ("int", int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"config {where}: expected an integer, got {value!r}")
+        return value
+    if typ in ("str", str):
+        if not isinstance(value, str):
+            raise ConfigError(f"config {where}: expected a string, got {value!r}")
+        return value
+    if typ in ("bool", bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"config {where}: expected true/false, got {value!r}")
+        return value
+    if typ in ("dict", dict):
+        if not isinstance(value, dict):
+            raise ConfigError(f"config {where}: expected a table, got {value!r}")
+        return dict(value)
+    if typ in ("list", list):
+        if not isinstance(value, list):
+            raise ConfigError(f"config {where}: expected a list, got {value!r}")
+        return list(value)
+    return value
+
+
+def apply_overrides(cfg: Config, data: dict[str, Any], source: str = "config") -> Config:
+    """Return a copy of ``cfg`` with ``{section: {key: value}}`` applied, validated."""
+    cfg = dataclasses.replace(cfg, **{
+        f.name: dataclasses.replace(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)})
+    sections = {f.name for f in dataclasses.fields(cfg)}
+    for sec, values in data.items():
+        if sec not in sections:
+            raise ConfigError(
+                f"{source}: unknown section [{sec}]; known: {', '.join(sorted(sections))}")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{source}: [{sec}] must be a table of key = value")
+        obj = getattr(cfg, sec)
+        hints = typing.get_type_hints(type(obj))
+        fields = {f.name for f in dataclasses.fields(obj)}
+        for key, value in values.items():
+            if key not in fields:
+                raise ConfigError(
+                    f"{source}: unknown key {sec}.{key}; known: {', '.join(sorted(fields))}")
+            setattr(obj, key, _coerce(sec, key, hints[key], value))
+    return cfg
+
+
+def parse_assignment(text: str) -> tuple[str, str, Any]:
+    """Parse ``section.key=value`` (value as TOML) into ``(section, key, value)``."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise ConfigError(f"--set {text!r}: expected SECTION.KEY=VALUE, e.g. threat.alpha=0.5")
+    lhs, rhs = text.split("=", 1)
+    sec, key = lhs.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {rhs.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = rhs.strip()
+    return sec, key, value
+
+
+def load_config(path: str | Path | None = None, sets: list[str] | None = None) -> Config:
+    """Load defaults, then a TOML file (if given), then ``SECTION.KEY=VALUE`` overrides."""
+    cfg = Config()
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"config file {p} not found; pass an existing TOML file")
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"config file {p} is not valid TOML: {exc}") from None
+        cfg = apply_overrides(cfg, data, source=str(p))
+    for s in sets or []:
+        sec, key, value = parse_assignment(s)
+        cfg = apply_overrides(cfg, {sec: {key: value}}, source="--set")
+    return cfg
+
+
+def describe(cfg: Config | None = None) -> list[dict[str, Any]]:
+    """Every parameter as ``{name, value, provenance, why}`` rows."""
+    cfg = cfg or Config()
+    rows = []
+    for sec in dataclasses.fields(cfg):
+        obj = getattr(cfg, sec.name)
+        for f in dataclasses.fields(obj):
+            rows.append({
+                "name": f"{sec.name}.{f.name}",
+                "value": getattr(obj, f.name),
+                "provenance": f.metadata.get("provenance", "?"),
+                "why": f.metadata.get("why", ""),
+            })
+    return rows

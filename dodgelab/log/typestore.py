@@ -1,0 +1,72 @@
+"""ROS message type stores: the stock Humble/Jazzy store plus dodgelab_msgs from ``schemas/msg``."""
+
+from __future__ import annotations
+
+import functools
+import re
+from pathlib import Path
+
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from dodgelab.errors import ConfigError
+
+SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
+MSG_DIR = SCHEMA_DIR / "msg"
+DODGELAB_PKG = "dodgelab_msgs"
+
+_STORES = {
+    "ros2_humble": Stores.ROS2_HUMBLE,
+    "ros2_jazzy": Stores.ROS2_JAZZY,
+    "ros1_noetic": Stores.ROS1_NOETIC,
+}
+
+
+def dodgelab_msg_texts() -> dict[str, str]:
+    """``{"dodgelab_msgs/msg/Name": definition}`` read from ``schemas/msg/*.msg``."""
+    out = {}
+    for f in sorted(MSG_DIR.glob("*.msg")):
+        text = f.read_text(encoding="utf-8")
+        # Inside a package, bare type names refer to the same package.
+        text = re.sub(r"^(\s*)([A-Z]\w*)(\[\])?(\s+\w+)", rf"\1{DODGELAB_PKG}/\2\3\4",
+                      text, flags=re.M)
+        out[f"{DODGELAB_PKG}/msg/{f.stem}"] = text
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def base_typestore(name: str = "ros2_humble") -> Typestore:
+    """The stock store ``name`` with dodgelab_msgs registered (cached; do not mutate)."""
+    if name not in _STORES:
+        raise ConfigError(f"log.typestore {name!r} unknown; use one of {', '.join(_STORES)}")
+    ts = get_typestore(_STORES[name])
+    types: dict = {}
+    for msgtype, text in dodgelab_msg_texts().items():
+        types.update(get_types_from_msg(text, msgtype))
+    ts.register(types)
+    return ts
+
+
+def msgdef(ts: Typestore, msgtype: str) -> str:
+    """The full ``ros2msg`` definition text (with dependencies) of ``msgtype``."""
+    return ts.generate_msgdef(msgtype, ros_version=2)[0]
+
+
+_SEP = re.compile(r"^={10,}\s*\nMSG: (\S+)\s*\n", re.M)
+
+
+def parse_embedded(schema_name: str, text: str) -> dict:
+    """Parse an MCAP ``ros2msg`` schema (a definition followed by ``MSG:`` sections)."""
+    parts = _SEP.split(text)
+    types: dict = {}
+    types.update(get_types_from_msg(parts[0], _norm(schema_name)))
+    for i in range(1, len(parts), 2):
+        types.update(get_types_from_msg(parts[i + 1], _norm(parts[i])))
+    return types
+
+
+def _norm(name: str) -> str:
+    if name.count("/") == 1:
+        pkg, n = name.split("/")
+        return f"{pkg}/msg/{n}"
+    return name
