@@ -47,6 +47,8 @@ class LogConfig:
         100.0, ASSUMED, "a mocap gap longer than 10 samples at 100 Hz is a dropout, not motion")
     keypoint_tolerance_ms: float = param(
         5.0, ASSUMED, "recorded keypoints carry the stamp of the image they were computed on")
+    mocap_offset_ms: float = param(
+        0.0, ASSUMED, "added to mocap stamps; no correction unless measured (info prints a hint)")
     typestore: str = param(
         "ros2_humble", ASSUMED, "fallback for types a bag does not embed; Humble = Jazzy here")
     topics: dict = param(
@@ -59,18 +61,38 @@ class PerceptionConfig:
 
     keypoint_min_score: float = param(
         0.3, ASSUMED, "RTMPose SimCC scores are not probabilities; 0.3 is rtmlib's usual cut")
+    keypoint_min_joints: int = param(
+        3, ASSUMED, "a person is reported (and boxed next frame) with >= 3 confident joints")
+    keypoint_box_expansion: float = param(
+        1.25, ASSUMED, "rtmlib PoseTracker grows the previous keypoints' box by 1.25 to crop")
+    det_score_thr: float = param(
+        0.3, ASSUMED, "rtmlib keeps YOLOX person boxes with score > 0.3")
+    det_nms_iou: float = param(
+        0.45, ASSUMED, "rtmlib's YOLOX NMS IoU for detector exports without NMS")
+    track_iou_min: float = param(
+        0.3, ASSUMED, "at 30 Hz a person's box overlaps its previous one by far more than 0.3")
+    person_dedup_iou: float = param(
+        0.6, ASSUMED, "two crops converging on one person give keypoint boxes with IoU > 0.6")
     depth_window_px: int = param(
         7, ASSUMED, "a 7x7 window covers a wrist (~5 cm) at 4 m with fx=380 (about 5 px)")
     depth_mad_k: float = param(
         3.0, ASSUMED, "median +- 3 MAD removes background/foreground mixing at the limb edge")
     depth_min_valid_fraction: float = param(
         0.25, ASSUMED, "fewer than a quarter valid pixels after rejection is unreliable (§III-A-1)")
+    depth_mad_floor_m: float = param(
+        0.01, ASSUMED, "MAD floor: 1 mm quantised flat patches give MAD=0 and would reject all")
+    depth_temporal_max_rejects: int = param(
+        2, ASSUMED, "after 2 consecutive jumps the new depth is the new level (no lock-out)")
     depth_temporal_max_jump_m: float = param(
         0.5, ASSUMED, "a wrist moves < 15 m/s, so < 0.5 m between 30 Hz frames (§III-A-1)")
     depth_min_m: float = param(0.3, ASSUMED, "below D455 min-Z (~0.5 m) depth is not returned")
     depth_max_m: float = param(10.0, ASSUMED, "beyond ~10 m the D455 returns no depth")
     spline_window_n: int = param(
         10, ASSUMED, "N recent valid frames (§III-A-2): 0.33 s at 30 Hz covers the throw phase")
+    spline_min_n: int = param(
+        6, ASSUMED, "fewest valid frames to fit: 4 make a cubic interpolant, 6 leave 2 dof of noise")
+    track_max_gap_s: float = param(
+        0.3, ASSUMED, "a joint unseen this long restarts its history (person left / re-entered)")
     spline_smoothing: float = param(
         1.0, ASSUMED, "'empirically selected' (§III-A-2); scaled by N*sigma^2, see papt.py")
     spline_sigma_m: float = param(
@@ -100,6 +122,7 @@ class ThreatConfig:
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
     risk_check_dt_s: float = param(
         0.02, ASSUMED, "sampling step of the planned trajectory in the risk test")
+    gravity: float = param(9.81, PAPER, "g in eq. 2, the ballistic model of every candidate")
 
 
 @dataclass

@@ -1,0 +1,185 @@
+"""Decode ROS messages (rosbags dataclasses) to numpy.
+
+Every function takes a deserialised message and returns arrays in dodgelab's units:
+colour as (H, W, 3) uint8 **RGB**, depth as (H, W) float32 **metres** (0 = invalid),
+poses as position (3,) + quaternion xyzw (4,). Unknown encodings and data
+inconsistent with the header raise :class:`~dodgelab.errors.EncodingError`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from dodgelab.errors import EncodingError
+from dodgelab.types import CameraModel, Keypoints2D, Person2D
+
+#: encoding -> (numpy dtype char, channels)
+_IMAGE_ENCODINGS: dict[str, tuple[str, int]] = {
+    "rgb8": ("u1", 3), "bgr8": ("u1", 3), "rgba8": ("u1", 4), "bgra8": ("u1", 4),
+    "mono8": ("u1", 1), "8UC1": ("u1", 1), "8UC3": ("u1", 3),
+    "mono16": ("u2", 1), "16UC1": ("u2", 1), "32FC1": ("f4", 1),
+}
+
+
+def stamp_ns(header: Any) -> int:
+    """``header.stamp`` as integer nanoseconds."""
+    s = header.stamp
+    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
+
+
+def image_array(msg: Any, topic: str = "") -> np.ndarray:
+    """sensor_msgs/Image -> array (H, W[, C]) honouring ``step`` and ``is_bigendian``."""
+    enc = msg.encoding
+    if enc not in _IMAGE_ENCODINGS:
+        raise EncodingError(
+            f"{topic or 'image'}: unknown image encoding {enc!r}; supported: "
+            f"{', '.join(_IMAGE_ENCODINGS)}")
+    kind, ch = _IMAGE_ENCODINGS[enc]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    itemsize = int(kind[1])
+    row_bytes = w * ch * itemsize
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if h <= 0 or w <= 0 or step < row_bytes or data.size < step * (h - 1) + row_bytes:
+        raise EncodingError(
+            f"{topic or 'image'}: {w}x{h} {enc} with step {step} needs "
+            f"{step * h} bytes but the message has {data.size}; the image is inconsistent")
+    dtype = np.dtype(("<" if kind[0] != "u" or itemsize > 1 else "|") + kind)
+    if itemsize > 1 and msg.is_bigendian:
+        dtype = dtype.newbyteorder(">")
+    if data.size < step * h:  # last row unpadded
+        data = np.concatenate([data, np.zeros(step * h - data.size, np.uint8)])
+    rows = data[: step * h].reshape(h, step)[:, :row_bytes]
+    arr = np.ascontiguousarray(rows).view(dtype).reshape(h, w, ch) if ch > 1 else \
+        np.ascontiguousarray(rows).view(dtype).reshape(h, w)
+    if dtype.byteorder == ">":
+        arr = arr.astype(dtype.newbyteorder("="))
+    return arr
+
+
+def color_image(msg: Any, topic: str = "") -> np.ndarray:
+    """Image or CompressedImage -> (H, W, 3) uint8 RGB."""
+    if hasattr(msg, "format"):
+        return _compressed_color(msg, topic)
+    arr = image_array(msg, topic)
+    enc = msg.encoding
+    if enc in ("rgb8", "8UC3"):
+        return arr
+    if enc == "bgr8":
+        return arr[..., ::-1].copy()
+    if enc == "rgba8":
+        return arr[..., :3].copy()
+    if enc == "bgra8":
+        return arr[..., 2::-1].copy()
+    if enc in ("mono8", "8UC1"):
+        return np.repeat(arr[..., None], 3, axis=2)
+    raise EncodingError(f"{topic or 'colour'}: encoding {enc!r} is not a colour image encoding")
+
+
+def _compressed_color(msg: Any, topic: str) -> np.ndarray:
+    fmt = (msg.format or "").lower()
+    buf = np.asarray(msg.data, dtype=np.uint8)
+    if "compresseddepth" in fmt:
+        raise EncodingError(f"{topic}: a compressedDepth image on a colour role")
+    if not any(k in fmt for k in ("jpeg", "jpg", "png")) and fmt not in ("",):
+        raise EncodingError(f"{topic}: unknown CompressedImage format {msg.format!r}; "
+                            "supported: jpeg, png")
+    img = cv2.imdecode(buf, cv2.IMREAD_COLOR)  # BGR
+    if img is None:
+        raise EncodingError(f"{topic}: CompressedImage ({msg.format}) data does not decode")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def depth_image(msg: Any, topic: str = "") -> np.ndarray:
+    """Image (16UC1 mm / 32FC1 m) or compressedDepth -> (H, W) float32 metres, 0 = invalid."""
+    if hasattr(msg, "format"):
+        fmt = (msg.format or "").lower()
+        buf = np.asarray(msg.data, dtype=np.uint8)
+        if "compresseddepth" in fmt:
+            if len(buf) <= 12:
+                raise EncodingError(f"{topic}: compressedDepth message shorter than its header")
+            raw = cv2.imdecode(buf[12:], cv2.IMREAD_UNCHANGED)  # after the 12-byte header
+        elif "png" in fmt:
+            raw = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+        else:
+            raise EncodingError(f"{topic}: depth CompressedImage format {msg.format!r} unknown; "
+                                "supported: '16UC1; compressedDepth png', png")
+        if raw is None or raw.ndim != 2:
+            raise EncodingError(f"{topic}: compressed depth data does not decode to one channel")
+        if raw.dtype == np.uint16:
+            return raw.astype(np.float32) * np.float32(1e-3)
+        if raw.dtype == np.float32:
+            return np.nan_to_num(raw, nan=0.0, posinf=0.0, neginf=0.0)
+        raise EncodingError(f"{topic}: compressed depth has dtype {raw.dtype}")
+    arr = image_array(msg, topic)
+    if msg.encoding in ("16UC1", "mono16"):
+        return arr.astype(np.float32) * np.float32(1e-3)  # RealSense: millimetres
+    if msg.encoding == "32FC1":
+        out = np.nan_to_num(arr.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        out[out < 0] = 0.0
+        return out
+    raise EncodingError(f"{topic or 'depth'}: encoding {msg.encoding!r} is not a depth "
+                        "encoding (16UC1 millimetres or 32FC1 metres)")
+
+
+def camera_info(msg: Any) -> CameraModel:
+    """sensor_msgs/CameraInfo -> :class:`CameraModel` (ROS 1 ``K``/``D`` accepted too)."""
+    k = getattr(msg, "k", None)
+    if k is None:
+        k = msg.K
+    d = getattr(msg, "d", None)
+    if d is None:
+        d = getattr(msg, "D", np.zeros(5))
+    return CameraModel(width=int(msg.width), height=int(msg.height),
+                       K=np.asarray(k, float).reshape(3, 3).copy(),
+                       D=np.asarray(d, float).copy(),
+                       distortion_model=str(msg.distortion_model or "plumb_bob"),
+                       frame_id=str(msg.header.frame_id))
+
+
+def _pq(pose: Any) -> tuple[np.ndarray, np.ndarray]:
+    p, o = pose.position, pose.orientation
+    return (np.array([p.x, p.y, p.z], float), np.array([o.x, o.y, o.z, o.w], float))
+
+
+def pose(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
+    """PoseStamped / Odometry / TransformStamped / PointStamped -> (stamp_ns, p, q_xyzw)."""
+    t = stamp_ns(msg.header)
+    if hasattr(msg, "transform"):
+        tr = msg.transform
+        return t, np.array([tr.translation.x, tr.translation.y, tr.translation.z]), \
+            np.array([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w])
+    if hasattr(msg, "point"):
+        pt = msg.point
+        return t, np.array([pt.x, pt.y, pt.z], float), np.array([0.0, 0.0, 0.0, 1.0])
+    pose_ = msg.pose
+    if hasattr(pose_, "pose"):  # Odometry / PoseWithCovariance
+        pose_ = pose_.pose
+    p, q = _pq(pose_)
+    return t, p, q
+
+
+def rigid_bodies(msg: Any) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """mocap4r2_msgs/RigidBodies -> [(name, p, q)] (field names differ across versions)."""
+    out = []
+    for rb in msg.rigidbodies:
+        name = getattr(rb, "rigid_body_name", None) or getattr(rb, "name", "")
+        p, q = _pq(rb.pose)
+        out.append((str(name), p, q))
+    return out
+
+
+def keypoints2d(msg: Any) -> Keypoints2D:
+    """dodgelab_msgs/Keypoints2D -> :class:`Keypoints2D`."""
+    persons = []
+    for p in msg.persons:
+        u = np.asarray(p.u, float)
+        v = np.asarray(p.v, float)
+        s = np.asarray(p.score, float)
+        if not (u.shape == v.shape == s.shape):
+            raise EncodingError("keypoints message with u/v/score of different lengths")
+        persons.append(Person2D(track_id=int(p.track_id), uv=np.stack([u, v], axis=1), score=s))
+    return Keypoints2D(stamp_ns=stamp_ns(msg.header), persons=persons,
+                       latency_ms=float(msg.inference_ms))

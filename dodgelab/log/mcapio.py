@@ -1,0 +1,255 @@
+"""Robust sequential MCAP scanning: every complete message, even from damaged files.
+
+:func:`scan_mcap` reads an MCAP file record by record (``mcap``'s StreamReader with
+chunks emitted raw), decompresses and CRC-checks each chunk itself, and so can
+
+- recover every complete message of a truncated file (no summary or footer) and
+  say how many and at which byte offset it stopped;
+- skip a corrupt chunk (bad CRC, undecodable compression), report it and go on
+  (``strict=True`` raises instead).
+
+Messages are yielded in log-time order as long as chunk start times do not go
+backwards (true for every rosbag2/ros2 bag recorder); within a chunk they are sorted.
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import mmap
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema, Statistics
+from mcap.stream_reader import breakup_chunk
+
+from dodgelab.errors import DamagedRecordingError, NotARecordingError
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass
+class Damage:
+    """One problem found while scanning: ``kind`` is ``truncated`` or ``corrupt_chunk``."""
+
+    kind: str
+    offset: int
+    detail: str
+
+
+@dataclass
+class ScanState:
+    """What a scan learnt besides the messages (filled while iterating)."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    statistics: Statistics | None = None
+    damage: list[Damage] = field(default_factory=list)
+    messages: int = 0
+    complete: bool = False  # footer reached
+    stopped_at: int | None = None  # byte offset where reading stopped early
+    file_size: int = 0
+
+    @property
+    def damaged(self) -> bool:
+        return bool(self.damage)
+
+    def summary_line(self) -> str:
+        """One line describing damage, or '' when the file is intact."""
+        parts = []
+        trunc = [d for d in self.damage if d.kind == "truncated"]
+        bad = [d for d in self.damage if d.kind == "corrupt_chunk"]
+        if trunc:
+            parts.append(f"truncated at byte {trunc[0].offset} of {self.file_size} "
+                         f"({trunc[0].detail})")
+        if bad:
+            offs = ", ".join(str(d.offset) for d in bad[:5])
+            parts.append(f"{len(bad)} corrupt chunk(s) skipped at byte(s) {offs}")
+        if not parts:
+            return ""
+        return "; ".join(parts) + f"; recovered {self.messages} complete message(s)"
+
+
+def is_mcap(path: Path) -> bool:
+    """True when ``path`` starts with the MCAP magic."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(8) == MAGIC
+    except OSError:
+        return False
+
+
+def _decompress(chunk: Chunk) -> bytes:
+    if chunk.compression == "zstd":
+        return zstandard.ZstdDecompressor().decompress(
+            chunk.data, max_output_size=chunk.uncompressed_size)
+    if chunk.compression == "lz4":
+        import lz4.frame  # optional dependency of mcap
+
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression == "":
+        return chunk.data
+    raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+
+
+_RECORDS = {
+    0x01: "header", 0x02: Footer, 0x03: Schema, 0x04: Channel, 0x05: Message, 0x06: Chunk,
+    0x07: "message_index", 0x08: "chunk_index", 0x09: "attachment",
+    0x0A: "attachment_index", 0x0B: Statistics, 0x0C: Metadata, 0x0D: "metadata_index",
+    0x0E: "summary_offset", 0x0F: "data_end",
+}
+_COMPRESSIONS = (b"zstd", b"lz4", b"")
+
+
+def _plausible_chunk(mm: mmap.mmap, pos: int, size: int) -> bool:
+    """Does a Chunk record plausibly start at ``pos``? (for resynchronising)"""
+    if pos + 9 + 32 > size or mm[pos] != 0x06:
+        return False
+    (length,) = struct.unpack_from("<Q", mm, pos + 1)
+    if pos + 9 + length > size or length < 32:
+        return False
+    (clen,) = struct.unpack_from("<I", mm, pos + 9 + 28)
+    if clen > 8:
+        return False
+    comp = bytes(mm[pos + 9 + 32: pos + 9 + 32 + clen])
+    if comp not in _COMPRESSIONS:
+        return False
+    (dlen,) = struct.unpack_from("<Q", mm, pos + 9 + 32 + clen)
+    return 32 + clen + 8 + dlen == length
+
+
+def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None,
+              strict: bool = False) -> Iterator[tuple[Channel, Message]]:
+    """Yield ``(channel, message)`` for every complete message (of ``topics`` if given).
+
+    ``state`` is filled as the scan goes (schemas, channels, metadata, damage). The
+    record framing is walked here (opcode, length) so that every problem has an exact
+    byte offset: a record running past the end is a truncation; an unknown opcode or a
+    chunk that fails to decompress or to match its CRC is corruption, after which the
+    scan resynchronises on the next plausible chunk.
+    """
+    path = Path(path)
+    size = state.file_size = path.stat().st_size
+    heap: list[tuple[int, int, int, Message]] = []
+    seq = 0
+    wanted_cids: set[int] = set()
+
+    def want(cid: int) -> bool:
+        if topics is None or cid in wanted_cids:
+            return True
+        ch = state.channels.get(cid)
+        if ch is not None and ch.topic in topics:
+            wanted_cids.add(cid)
+            return True
+        return False
+
+    def damage(kind: str, pos: int, detail: str) -> None:
+        state.damage.append(Damage(kind, pos, detail))
+        if strict:
+            what = "truncated" if kind == "truncated" else "corrupt data"
+            raise DamagedRecordingError(
+                f"{path}: {what} at byte {pos} ({detail}); rerun without --strict to "
+                "recover the complete messages")
+
+    if size < 8:
+        raise NotARecordingError(f"{path} is not an MCAP file (too short)")
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        if mm[:8] != MAGIC:
+            raise NotARecordingError(f"{path} is not an MCAP file (bad magic)")
+        pos = 8
+        while pos < size:
+            if pos + 9 > size:
+                state.stopped_at = pos
+                damage("truncated", pos, "file ends inside a record header: no summary "
+                       "or footer")
+                break
+            op = mm[pos]
+            (length,) = struct.unpack_from("<Q", mm, pos + 1)
+            kind = _RECORDS.get(op)
+            end = pos + 9 + length
+            if kind is not None and end > size:
+                state.stopped_at = pos
+                damage("truncated", pos, "file ends inside a record: no summary or footer")
+                break
+            if kind is None:
+                nxt = pos + 1
+                while nxt < size and not _plausible_chunk(mm, nxt, size):
+                    nxt = mm.find(b"\x06", nxt + 1)
+                    if nxt < 0:
+                        nxt = size
+                        break
+                damage("corrupt_chunk", pos, f"garbled record (opcode 0x{op:02x}); skipped "
+                       f"{nxt - pos} bytes")
+                pos = nxt
+                continue
+            if kind is Chunk and not _plausible_chunk(mm, pos, size):
+                damage("corrupt_chunk", pos, "chunk header inconsistent with its length; "
+                       "chunk skipped")
+                pos = end
+                continue
+            body = ReadDataStream(io.BytesIO(mm[pos + 9:end]))
+            try:
+                if kind is Message:
+                    rec = Message.read(body, length)
+                elif isinstance(kind, str):
+                    rec = None
+                else:
+                    rec = kind.read(body)
+            except Exception as exc:  # noqa: BLE001 - an unparsable record is corruption
+                damage("corrupt_chunk", pos, f"unreadable record: {exc}"[:80])
+                pos = end
+                continue
+            pos = end
+            if isinstance(rec, Schema):
+                state.schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                state.channels[rec.id] = rec
+            elif isinstance(rec, Message):
+                if want(rec.channel_id):
+                    heapq.heappush(heap, (rec.log_time, seq, rec.channel_id, rec))
+                    seq += 1
+            elif isinstance(rec, Chunk):
+                try:
+                    data = _decompress(rec)
+                    if rec.uncompressed_crc and zlib.crc32(data) != rec.uncompressed_crc:
+                        raise ValueError("CRC mismatch")
+                    inner = breakup_chunk(Chunk(compression="", data=data,
+                                                message_start_time=rec.message_start_time,
+                                                message_end_time=rec.message_end_time,
+                                                uncompressed_crc=0,
+                                                uncompressed_size=len(data)))
+                except Exception as exc:  # noqa: BLE001 - any decode failure = corrupt chunk
+                    damage("corrupt_chunk", end - 9 - length, f"chunk skipped: {exc}"[:80])
+                    continue
+                # Everything older than this chunk's start can go out.
+                while heap and heap[0][0] < rec.message_start_time:
+                    _, _, cid, m = heapq.heappop(heap)
+                    state.messages += 1
+                    yield state.channels[cid], m
+                for r in inner:
+                    if isinstance(r, Schema):
+                        state.schemas[r.id] = r
+                    elif isinstance(r, Channel):
+                        state.channels[r.id] = r
+                    elif isinstance(r, Message) and want(r.channel_id):
+                        heapq.heappush(heap, (r.log_time, seq, r.channel_id, r))
+                        seq += 1
+            elif isinstance(rec, Metadata):
+                state.metadata[rec.name] = dict(rec.metadata)
+            elif isinstance(rec, Statistics):
+                state.statistics = rec
+            elif isinstance(rec, Footer):
+                state.complete = True
+                break
+    while heap:
+        _, _, cid, m = heapq.heappop(heap)
+        if cid not in state.channels:
+            continue
+        state.messages += 1
+        yield state.channels[cid], m

@@ -1,0 +1,100 @@
+"""Pose tracks: interpolation (linear + slerp) at any stamp, and 4x4 transforms."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from dodgelab.types import PoseTrack
+
+
+def matrix(p: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous transform from position and quaternion (xyzw)."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(q_xyzw).as_matrix()
+    T[:3, 3] = p
+    return T
+
+
+def make_track(name: str, t_ns: list[int] | np.ndarray, p: list | np.ndarray,
+               q: list | np.ndarray) -> PoseTrack:
+    """A :class:`PoseTrack` sorted by stamp with duplicate stamps removed."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    P = np.asarray(p, float).reshape(-1, 3)
+    Q = np.asarray(q, float).reshape(-1, 4)
+    order = np.argsort(t, kind="stable")
+    t, P, Q = t[order], P[order], Q[order]
+    if len(t):
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        t, P, Q = t[keep], P[keep], Q[keep]
+        n = np.linalg.norm(Q, axis=1, keepdims=True)
+        Q = np.where(n > 0, Q / np.where(n > 0, n, 1), np.array([0, 0, 0, 1.0]))
+    return PoseTrack(name=name, t_ns=t, p=P, q=Q)
+
+
+def interpolate(track: PoseTrack, t_ns: np.ndarray | int, max_gap_ns: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position (N,3) and quaternion (N,4) at ``t_ns`` by linear + slerp interpolation.
+
+    Returns ``(p, q, valid)``; ``valid`` is False outside the track's span and, with
+    ``max_gap_ns``, inside gaps longer than that (values there are still interpolated).
+    """
+    t = np.atleast_1d(np.asarray(t_ns, dtype=np.int64))
+    n = len(track)
+    if n == 0:
+        return (np.full((len(t), 3), np.nan), np.tile([0, 0, 0, 1.0], (len(t), 1)),
+                np.zeros(len(t), bool))
+    if n == 1:
+        ok = t == track.t_ns[0]
+        return np.tile(track.p[0], (len(t), 1)), np.tile(track.q[0], (len(t), 1)), ok
+    i = np.clip(np.searchsorted(track.t_ns, t, side="right") - 1, 0, n - 2)
+    t0 = track.t_ns[i]
+    t1 = track.t_ns[i + 1]
+    w = ((t - t0) / (t1 - t0).astype(float)).clip(0.0, 1.0)
+    p = track.p[i] * (1 - w)[:, None] + track.p[i + 1] * w[:, None]
+    q0, q1 = track.q[i], track.q[i + 1]
+    dot = np.sum(q0 * q1, axis=1)
+    q1 = np.where(dot[:, None] < 0, -q1, q1)
+    # slerp between q0 and q1 as r0 * (r0^-1 r1)^w
+    r0 = Rotation.from_quat(q0)
+    rel = (r0.inv() * Rotation.from_quat(q1)).as_rotvec()
+    q = (r0 * Rotation.from_rotvec(rel * w[:, None])).as_quat()
+    valid = (t >= track.t_ns[0]) & (t <= track.t_ns[-1])
+    if max_gap_ns is not None:
+        valid &= (t1 - t0) <= max_gap_ns
+    return p, q, valid
+
+
+def pose_matrix(track: PoseTrack, t_ns: int, max_gap_ns: int | None = None) -> np.ndarray | None:
+    """4x4 ``T_world_body`` at ``t_ns``, or None when the track does not cover it."""
+    p, q, ok = interpolate(track, np.array([t_ns]), max_gap_ns)
+    if not ok[0]:
+        return None
+    return matrix(p[0], q[0])
+
+
+def velocity(track: PoseTrack) -> np.ndarray:
+    """Velocity (N,3) by central differences on non-uniform stamps (one-sided at ends)."""
+    t = track.t_ns.astype(float) * 1e-9
+    if len(t) < 2:
+        return np.zeros_like(track.p)
+    return np.gradient(track.p, t, axis=0)
+
+
+def chain_transform(edges: dict[str, tuple[str, np.ndarray]], child: str
+                    ) -> tuple[str, np.ndarray] | None:
+    """Compose static transforms up to the root: returns ``(root, T_root_child)``.
+
+    ``edges`` maps a child frame to ``(parent, T_parent_child)``.
+    """
+    T = np.eye(4)
+    frame = child
+    seen = set()
+    if child not in edges:
+        return None
+    while frame in edges and frame not in seen:
+        seen.add(frame)
+        parent, T_pc = edges[frame]
+        T = T_pc @ T
+        frame = parent
+    return frame, T

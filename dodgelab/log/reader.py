@@ -1,0 +1,656 @@
+"""Open any recording, map its topics to roles, and read it in one time-ordered pass.
+
+Inputs: a bare ``.mcap``; a rosbag2 folder (MCAP or sqlite3 storage); a ROS 1 ``.bag``.
+MCAP files are scanned with :mod:`dodgelab.log.mcapio` (fast, and recovers damaged
+files); sqlite3 and ROS 1 bags go through rosbags' ``AnyReader``. Message definitions
+embedded in the bag win over the stock type store.
+
+Example::
+
+    rec = open_recording("trial.mcap", topics={"rgb": "/cam/color"})
+    data = rec.read()                 # frames (RGB-D + pose + keypoints), tracks, gt
+    for frame in rec.iter_frames():   # or streamed, one pass, bounded memory
+        ...
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Typestore
+
+from dodgelab.config import LogConfig
+from dodgelab.errors import (
+    DamagedRecordingError,
+    DodgelabError,
+    EncodingError,
+    InputNotFoundError,
+    MissingRoleError,
+    NotARecordingError,
+)
+from dodgelab.log import decode
+from dodgelab.log.mcapio import ScanState, is_mcap, scan_mcap
+from dodgelab.log.poses import chain_transform, interpolate, make_track, matrix
+from dodgelab.log.topics import GT_PREFIX, RIGID_BODIES, ROLES, TopicRef, detect_roles
+from dodgelab.log.typestore import base_typestore, parse_embedded
+from dodgelab.types import CameraModel, Keypoints2D, PoseTrack, RgbdFrame
+
+POSE_ROLES = ("uav", "wrist", "projectile")
+IMAGE_ROLES = ("rgb", "depth")
+
+
+@dataclass
+class Message:
+    """One message of the pass: role (or None), topic, type, log time and the decoded object."""
+
+    role: str | None
+    topic: str
+    msgtype: str
+    log_ns: int
+    msg: Any
+
+
+@dataclass
+class GroundTruth:
+    """Ground-truth topics (``/dodgelab/gt/...``), used only for scoring."""
+
+    releases: list[dict[str, Any]] = field(default_factory=list)  # {t_ns, p, v, hand, person_id}
+    projectile_t_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    projectile_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    projectile_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    projectile_in_flight: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    projectile_in_view: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    joints_t_ns: list[int] = field(default_factory=list)
+    joints: list[list[tuple[int, np.ndarray]]] = field(default_factory=list)  # per stamp
+
+    _pt: list = field(default_factory=list, repr=False)
+    _pp: list = field(default_factory=list, repr=False)
+    _pv: list = field(default_factory=list, repr=False)
+    _pf: list = field(default_factory=list, repr=False)
+    _pw: list = field(default_factory=list, repr=False)
+
+    @property
+    def present(self) -> bool:
+        return bool(self.releases) or len(self.projectile_t_ns) > 0 or bool(self.joints_t_ns)
+
+    def absorb(self, role: str, msg: Any) -> None:
+        """Add one ground-truth message of role ``gt_<name>``."""
+        name = role[len(GT_PREFIX):]
+        t = decode.stamp_ns(msg.header)
+        if name == "release":
+            self.releases.append({
+                "t_ns": t, "hand": str(msg.hand), "person_id": int(msg.person_id),
+                "p": np.array([msg.position.x, msg.position.y, msg.position.z]),
+                "v": np.array([msg.velocity.x, msg.velocity.y, msg.velocity.z])})
+        elif name == "projectile":
+            self._pt.append(t)
+            self._pp.append((msg.position.x, msg.position.y, msg.position.z))
+            self._pv.append((msg.velocity.x, msg.velocity.y, msg.velocity.z))
+            self._pf.append(bool(msg.in_flight))
+            self._pw.append(bool(msg.in_view))
+        elif name == "joints":
+            self.joints_t_ns.append(t)
+            self.joints.append([(int(p.track_id),
+                                 np.array([[j.x, j.y, j.z] for j in p.joints]))
+                                for p in msg.persons])
+
+    def finalize(self) -> None:
+        """Turn the accumulated projectile samples into arrays."""
+        if self._pt:
+            self.projectile_t_ns = np.asarray(self._pt, np.int64)
+            self.projectile_p = np.asarray(self._pp, float)
+            self.projectile_v = np.asarray(self._pv, float)
+            self.projectile_in_flight = np.asarray(self._pf, bool)
+            self.projectile_in_view = np.asarray(self._pw, bool)
+
+
+@dataclass
+class RecordingData:
+    """Everything :meth:`Recording.read` collected in its one pass."""
+
+    frames: list[RgbdFrame]
+    tracks: dict[str, PoseTrack]
+    keypoints: list[Keypoints2D]
+    gt: GroundTruth
+    camera: CameraModel | None
+    T_uav_cam: np.ndarray | None
+    stats: dict[str, Any]
+
+
+class _Decoder:
+    """Deserialise raw messages with the bag's embedded definitions, falling back to a store."""
+
+    def __init__(self, fallback: Typestore) -> None:
+        self.fallback = fallback
+        self.embedded: Typestore | None = None
+        self._store_for: dict[str, Typestore] = {}
+
+    def add_schemas(self, schemas: dict[str, str]) -> None:
+        types: dict = {}
+        for name, text in schemas.items():
+            if not text.strip():
+                continue
+            try:
+                types.update(parse_embedded(name, text))
+            except Exception:  # noqa: BLE001 - an unparsable embedded schema -> fallback store
+                continue
+        if types:
+            ts = get_typestore(Stores.EMPTY)
+            try:
+                ts.register(types)
+                self.embedded = ts
+            except Exception:  # noqa: BLE001
+                self.embedded = None
+
+    def store(self, msgtype: str) -> Typestore:
+        ts = self._store_for.get(msgtype)
+        if ts is None:
+            ts = self.embedded if (self.embedded is not None
+                                   and msgtype in self.embedded.types) else self.fallback
+            if msgtype not in ts.types:
+                raise EncodingError(f"message type {msgtype} has no definition in the bag "
+                                    "and is not a known ROS 2 type")
+            self._store_for[msgtype] = ts
+        return ts
+
+    def cdr(self, data: bytes | memoryview, msgtype: str) -> Any:
+        return self.store(msgtype).deserialize_cdr(data, msgtype)
+
+    def has_header(self, msgtype: str) -> bool:
+        try:
+            fields = self.store(msgtype).fielddefs[msgtype][1]
+        except (KeyError, EncodingError):
+            return False
+        return bool(fields) and fields[0][0] == "header"
+
+
+def _norm_type(name: str) -> str:
+    if name.count("/") == 1:
+        pkg, n = name.split("/")
+        return f"{pkg}/msg/{n}"
+    return name
+
+
+def _header_stamp_cdr(data: bytes | memoryview) -> int | None:
+    """``header.stamp`` of a CDR message starting with std_msgs/Header, without decoding."""
+    if len(data) < 12:
+        return None
+    little = data[1] == 1
+    sec, nsec = struct.unpack_from("<iI" if little else ">iI", data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+class Recording:
+    """An opened recording: format, topics, roles. Nothing is decoded until you read.
+
+    Use :func:`open_recording` to make one.
+    """
+
+    def __init__(self, path: Path, kind: str, files: list[Path], config: LogConfig,
+                 overrides: dict[str, str], strict: bool) -> None:
+        self.path = path
+        self.kind = kind  # "mcap" | "rosbag2-mcap" | "rosbag2-sqlite3" | "ros1"
+        self.files = files
+        self.config = config
+        self.strict = strict
+        self.topics: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.scan_state: ScanState | None = None
+        self._decoder = _Decoder(base_typestore(config.typestore))
+        self._rigid_bodies: dict[str, list[str]] = {}
+        self._survey()
+        detected = detect_roles(self.topics, self._rigid_bodies)
+        self.detected_roles = dict(detected)
+        merged = dict(detected)
+        for role, topic in {**config.topics, **overrides}.items():
+            ref = TopicRef.parse(topic)
+            if ref.topic not in self.topics:
+                raise MissingRoleError(
+                    f"--topic {role}={topic}: no such topic in {path.name}; topics present: "
+                    f"{', '.join(sorted(self.topics)) or '(none)'}")
+            merged[role] = topic
+        self.roles: dict[str, str] = dict(sorted(merged.items()))
+        self.t0_ns: int | None = None
+
+    # -- survey ---------------------------------------------------------------
+    def _survey(self) -> None:
+        if self.kind in ("mcap", "rosbag2-mcap"):
+            self._survey_mcap()
+        else:
+            self._survey_anyreader()
+
+    def _survey_mcap(self) -> None:
+        schemas: dict[str, str] = {}
+        complete = True
+        for f in self.files:
+            try:
+                with open(f, "rb") as fh:
+                    reader = make_reader(fh)
+                    summary = reader.get_summary()
+                    if summary is None:
+                        raise ValueError("no summary")
+                    for sch in summary.schemas.values():
+                        schemas[sch.name] = sch.data.decode("utf-8", "replace")
+                    by_id = {}
+                    for ch in summary.channels.values():
+                        sch = summary.schemas.get(ch.schema_id)
+                        ty = _norm_type(sch.name) if sch else ""
+                        self.topics[ch.topic] = ty
+                        by_id[ch.id] = ch.topic
+                    if summary.statistics:
+                        for cid, n in summary.statistics.channel_message_counts.items():
+                            t = by_id.get(cid)
+                            if t:
+                                self.counts[t] = self.counts.get(t, 0) + n
+                    for item in reader.iter_metadata():
+                        self.metadata[item.name] = dict(item.metadata)
+            except Exception:  # noqa: BLE001 - no/garbled summary: fall back to scanning
+                complete = False
+                break
+        if not complete:
+            self.topics.clear()
+            self.counts.clear()
+            state = ScanState()
+            for f in self.files:
+                for ch, _m in scan_mcap(f, state):
+                    self.counts[ch.topic] = self.counts.get(ch.topic, 0) + 1
+                for ch in state.channels.values():
+                    sch = state.schemas.get(ch.schema_id)
+                    self.topics.setdefault(ch.topic, _norm_type(sch.name) if sch else "")
+                for sch in state.schemas.values():
+                    schemas[sch.name] = sch.data.decode("utf-8", "replace")
+                self.metadata.update(state.metadata)
+            self.scan_state = state
+            if not self.topics:
+                raise DamagedRecordingError(
+                    f"{self.path}: no complete message could be recovered "
+                    f"({state.summary_line() or 'empty file'})")
+        self._decoder.add_schemas({_norm_type(k): v for k, v in schemas.items()})
+        rb = [t for t, ty in self.topics.items() if ty == RIGID_BODIES]
+        if rb:
+            for m in self._iter_mcap(set(rb), limit_per_topic=1):
+                self._rigid_bodies.setdefault(m.topic, [
+                    n for n, _p, _q in decode.rigid_bodies(m.msg)])
+
+    def _anyreader(self):
+        from rosbags.highlevel import AnyReader
+
+        return AnyReader(self.files, default_typestore=self._decoder.fallback)
+
+    def _survey_anyreader(self) -> None:
+        try:
+            with self._anyreader() as ar:
+                for c in ar.connections:
+                    self.topics[c.topic] = c.msgtype
+                    self.counts[c.topic] = self.counts.get(c.topic, 0) + c.msgcount
+                rb = [c for c in ar.connections if c.msgtype == RIGID_BODIES]
+                for c in rb:
+                    for conn, _t, raw in ar.messages(connections=[c]):
+                        msg = ar.deserialize(raw, conn.msgtype)
+                        self._rigid_bodies[c.topic] = [n for n, _p, _q in
+                                                       decode.rigid_bodies(msg)]
+                        break
+        except DodgelabError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds
+            raise NotARecordingError(
+                f"{self.path}: cannot be read as a {self.kind} bag ({exc})") from None
+
+    # -- raw passes -------------------------------------------------------------
+    def role_of(self) -> dict[str, list[tuple[str, str | None]]]:
+        """``{topic: [(role, body)]}`` for the mapped roles."""
+        out: dict[str, list[tuple[str, str | None]]] = {}
+        for role, ref in self.roles.items():
+            r = TopicRef.parse(ref)
+            out.setdefault(r.topic, []).append((role, r.body))
+        return out
+
+    def _iter_mcap(self, topics: set[str] | None, limit_per_topic: int | None = None,
+                   header_only: bool = False) -> Iterator[Message]:
+        state = ScanState()
+        seen: dict[str, int] = {}
+        for f in self.files:
+            for ch, m in scan_mcap(f, state, topics=topics, strict=self.strict):
+                sch = state.schemas.get(ch.schema_id)
+                ty = _norm_type(sch.name) if sch else self.topics.get(ch.topic, "")
+                if limit_per_topic is not None:
+                    if seen.get(ch.topic, 0) >= limit_per_topic:
+                        if all(seen.get(t, 0) >= limit_per_topic for t in (topics or ())):
+                            return
+                        continue
+                    seen[ch.topic] = seen.get(ch.topic, 0) + 1
+                if header_only:
+                    yield Message(None, ch.topic, ty, m.log_time, m.data)
+                    continue
+                try:
+                    msg = self._decoder.cdr(m.data, ty)
+                except EncodingError:
+                    raise
+                except Exception as exc:  # noqa: BLE001
+                    yield Message(None, ch.topic, ty, m.log_time, exc)
+                    continue
+                yield Message(None, ch.topic, ty, m.log_time, msg)
+        if limit_per_topic is None:
+            self.scan_state = state
+            if state.damaged and self.strict:
+                raise DamagedRecordingError(f"{self.path}: {state.summary_line()}")
+
+    def _iter_anyreader(self, topics: set[str] | None) -> Iterator[Message]:
+        with self._anyreader() as ar:
+            conns = [c for c in ar.connections if topics is None or c.topic in topics]
+            for conn, t, raw in ar.messages(connections=conns):
+                try:
+                    msg = ar.deserialize(raw, conn.msgtype)
+                except Exception as exc:  # noqa: BLE001
+                    yield Message(None, conn.topic, conn.msgtype, t, exc)
+                    continue
+                yield Message(None, conn.topic, conn.msgtype, t, msg)
+
+    def messages(self, topics: set[str] | None = None) -> Iterator[Message]:
+        """Every decoded message of ``topics`` (all if None) in log-time order.
+
+        A message that fails to deserialise is yielded with the exception as ``msg``.
+        """
+        if self.kind in ("mcap", "rosbag2-mcap"):
+            yield from self._iter_mcap(topics)
+        else:
+            yield from self._iter_anyreader(topics)
+
+    def headers(self) -> Iterator[tuple[str, int, int | None]]:
+        """``(topic, log_ns, header_stamp_ns or None)`` for every message, cheaply."""
+        if self.kind in ("mcap", "rosbag2-mcap"):
+            has_h: dict[str, bool] = {}
+            for m in self._iter_mcap(None, header_only=True):
+                h = has_h.get(m.msgtype)
+                if h is None:
+                    h = has_h[m.msgtype] = self._decoder.has_header(m.msgtype)
+                yield m.topic, m.log_ns, _header_stamp_cdr(m.msg) if h else None
+        else:
+            for m in self._iter_anyreader(None):
+                hdr = getattr(m.msg, "header", None)
+                stamp = decode.stamp_ns(hdr) if hdr is not None and hasattr(hdr, "stamp") \
+                    else None
+                yield m.topic, m.log_ns, stamp
+
+    # -- the one pass -------------------------------------------------------------
+    def require(self, roles: list[str] | tuple[str, ...]) -> None:
+        """Raise :class:`MissingRoleError` naming the topics present and the flag to map them."""
+        missing = [r for r in roles if r not in self.roles]
+        if missing:
+            present = ", ".join(f"{t} ({ty.rsplit('/', 1)[-1]})"
+                                for t, ty in sorted(self.topics.items()))
+            raise MissingRoleError(
+                f"{self.path.name}: required role(s) {', '.join(missing)} not found; topics "
+                f"present: {present or '(none)'}; map one with --topic "
+                f"{missing[0]}=TOPIC")
+
+    def iter_frames(self, images: bool = True, sink: RecordingData | None = None
+                    ) -> Iterator[RgbdFrame]:
+        """One time-ordered pass: yield paired RGB-D frames with pose and keypoints.
+
+        Poses, keypoints and ground truth seen during the pass are accumulated into
+        ``sink`` (see :meth:`read`). Frames are buffered only until the UAV track and
+        keypoints covering their stamp have arrived, so memory stays bounded.
+        """
+        cfg = self.config
+        tol = int(cfg.pair_tolerance_ms * 1e6)
+        kp_tol = int(cfg.keypoint_tolerance_ms * 1e6)
+        offset_ns = int(cfg.mocap_offset_ms * 1e6)
+        roles_of = self.role_of()
+        wanted = set(roles_of)
+        if not images:
+            wanted -= {TopicRef.parse(self.roles[r]).topic for r in IMAGE_ROLES
+                       if r in self.roles}
+        sink = sink if sink is not None else _empty_data()
+        st = sink.stats
+        st.setdefault("decoded", {})
+        st.setdefault("failed", {})
+        st.setdefault("unpaired", 0)
+        pose_t: dict[str, list[int]] = {r: [] for r in POSE_ROLES}
+        pose_p: dict[str, list[np.ndarray]] = {r: [] for r in POSE_ROLES}
+        pose_q: dict[str, list[np.ndarray]] = {r: [] for r in POSE_ROLES}
+        tf_edges: dict[str, tuple[str, np.ndarray]] = {}
+        pend_rgb: list[tuple[int, Any]] = []
+        pend_depth: list[tuple[int, Any]] = []
+        ready: list[tuple[int, Any, Any]] = []  # paired (stamp, rgb, depth)
+        kp_stamps: list[int] = []
+        kp_by_stamp: dict[int, Keypoints2D] = {}
+        has_depth = "depth" in self.roles and images
+        has_rgb = "rgb" in self.roles and images
+        has_uav = "uav" in self.roles
+        has_kp = "keypoints" in self.roles
+        index = 0
+        gt = sink.gt
+        last_log = 0
+        cam_frame = None
+
+        def frame_ready(stamp: int, final: bool) -> bool:
+            if final:
+                return True
+            if has_uav and (not pose_t["uav"] or pose_t["uav"][-1] + offset_ns < stamp) \
+                    and last_log < stamp + 500_000_000:
+                return False
+            return not (has_kp and (not kp_stamps or kp_stamps[-1] < stamp - kp_tol)
+                        and last_log < stamp + 500_000_000)
+
+        def emit(stamp: int, rgb_msg: Any, depth_msg: Any) -> RgbdFrame:
+            nonlocal index
+            rgb = decode.color_image(rgb_msg, self.roles.get("rgb", "")) \
+                if rgb_msg is not None else None
+            depth = decode.depth_image(depth_msg, self.roles.get("depth", "")) \
+                if depth_msg is not None else None
+            if rgb is not None and depth is not None and rgb.shape[:2] != depth.shape:
+                raise EncodingError(
+                    f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth {depth.shape[1]}x"
+                    f"{depth.shape[0]} differ: depth must be aligned to colour "
+                    "(align_depth.enable:=true); map the aligned topic with --topic depth=...")
+            T_wc = None
+            if sink.T_uav_cam is None and tf_edges:
+                sink.T_uav_cam = _uav_cam(tf_edges, cam_frame)
+            if has_uav and pose_t["uav"] and sink.T_uav_cam is not None:
+                tr = make_track("uav", pose_t["uav"], pose_p["uav"], pose_q["uav"])
+                p, q, ok = interpolate(tr, np.array([stamp + offset_ns]),
+                                       int(cfg.pose_max_gap_ms * 1e6))
+                if ok[0]:
+                    T_wc = matrix(p[0], q[0]) @ sink.T_uav_cam
+            kp = None
+            if has_kp and kp_stamps:
+                j = bisect.bisect_left(kp_stamps, stamp - kp_tol)
+                if j < len(kp_stamps) and abs(kp_stamps[j] - stamp) <= kp_tol:
+                    kp = kp_by_stamp[kp_stamps[j]]
+            f = RgbdFrame(stamp_ns=stamp, rgb=rgb, depth_m=depth, camera=sink.camera,
+                          T_world_cam=T_wc, keypoints=kp, index=index)
+            index += 1
+            return f
+
+        def pair() -> None:
+            if not has_depth:
+                ready.extend((s, m, None) for s, m in pend_rgb)
+                pend_rgb.clear()
+                return
+            if not has_rgb:
+                ready.extend((s, None, m) for s, m in pend_depth)
+                pend_depth.clear()
+                return
+            while pend_rgb and pend_depth:
+                (sr, mr), (sd, md) = pend_rgb[0], pend_depth[0]
+                if abs(sr - sd) <= tol:
+                    ready.append((sr, mr, md))
+                    pend_rgb.pop(0)
+                    pend_depth.pop(0)
+                elif sr < sd:
+                    pend_rgb.pop(0)
+                    st["unpaired"] += 1
+                else:
+                    pend_depth.pop(0)
+                    st["unpaired"] += 1
+
+        def flush(final: bool) -> Iterator[RgbdFrame]:
+            while ready and frame_ready(ready[0][0], final):
+                s, mr, md = ready.pop(0)
+                yield emit(s, mr, md)
+
+        for m in self.messages(wanted):
+            last_log = m.log_ns
+            for role, body in roles_of.get(m.topic, []):
+                if isinstance(m.msg, Exception):
+                    st["failed"][role] = st["failed"].get(role, 0) + 1
+                    continue
+                try:
+                    self._absorb(role, body, m, sink, gt, pose_t, pose_p, pose_q, tf_edges,
+                                 pend_rgb, pend_depth, kp_stamps, kp_by_stamp)
+                except EncodingError:
+                    raise
+                except Exception:  # noqa: BLE001 - one malformed message: count it, go on
+                    st["failed"][role] = st["failed"].get(role, 0) + 1
+                    continue
+                st["decoded"][role] = st["decoded"].get(role, 0) + 1
+                if role == "camera_info" and cam_frame is None and sink.camera is not None:
+                    cam_frame = sink.camera.frame_id
+                if self.t0_ns is None and role in ("rgb", "depth", "uav"):
+                    self.t0_ns = _stamp_of(m.msg)
+            pair()
+            yield from flush(False)
+        pend_rgb_left = len(pend_rgb) + len(pend_depth)
+        st["unpaired"] += pend_rgb_left if has_rgb and has_depth else 0
+        pair()
+        yield from flush(True)
+        for r in POSE_ROLES:
+            if pose_t[r]:
+                sink.tracks[r] = make_track(r, np.asarray(pose_t[r]) + offset_ns,
+                                            pose_p[r], pose_q[r])
+        sink.keypoints[:] = [kp_by_stamp[s] for s in kp_stamps]
+        if sink.T_uav_cam is None and tf_edges:
+            sink.T_uav_cam = _uav_cam(tf_edges, cam_frame)
+        if self.scan_state is not None:
+            st["damage"] = self.scan_state.summary_line()
+        gt.finalize()
+
+    def _absorb(self, role, body, m, sink, gt, pose_t, pose_p, pose_q, tf_edges,
+                pend_rgb, pend_depth, kp_stamps, kp_by_stamp) -> None:
+        msg = m.msg
+        if role == "rgb":
+            pend_rgb.append((decode.stamp_ns(msg.header), msg))
+        elif role == "depth":
+            pend_depth.append((decode.stamp_ns(msg.header), msg))
+        elif role == "camera_info":
+            if sink.camera is None:
+                sink.camera = decode.camera_info(msg)
+        elif role == "tf_static":
+            for tr in msg.transforms:
+                T = matrix(*decode.pose(tr)[1:])
+                tf_edges[tr.child_frame_id.lstrip("/")] = (tr.header.frame_id.lstrip("/"), T)
+        elif role in POSE_ROLES:
+            if body is not None:
+                t = decode.stamp_ns(msg.header)
+                for name, p, q in decode.rigid_bodies(msg):
+                    if name == body:
+                        pose_t[role].append(t)
+                        pose_p[role].append(p)
+                        pose_q[role].append(q)
+            else:
+                t, p, q = decode.pose(msg)
+                pose_t[role].append(t)
+                pose_p[role].append(p)
+                pose_q[role].append(q)
+        elif role == "keypoints":
+            kp = decode.keypoints2d(msg)
+            if kp.stamp_ns not in kp_by_stamp:
+                bisect.insort(kp_stamps, kp.stamp_ns)
+            kp_by_stamp[kp.stamp_ns] = kp
+        elif role.startswith(GT_PREFIX):
+            gt.absorb(role, msg)
+
+    def read(self, images: bool = True) -> RecordingData:
+        """Read the whole recording in one pass (see :meth:`iter_frames`)."""
+        data = _empty_data()
+        data.frames = list(self.iter_frames(images=images, sink=data))
+        return data
+
+    @property
+    def scenario(self) -> dict[str, Any] | None:
+        """The synthetic scenario stored in the ``dodgelab.scenario`` metadata, if any."""
+        rec = self.metadata.get("dodgelab.scenario")
+        if rec and "json" in rec:
+            try:
+                return json.loads(rec["json"])
+            except json.JSONDecodeError:
+                return None
+        return None
+
+
+def _stamp_of(msg: Any) -> int | None:
+    hdr = getattr(msg, "header", None)
+    return decode.stamp_ns(hdr) if hdr is not None else None
+
+
+def _uav_cam(edges: dict[str, tuple[str, np.ndarray]], cam_frame: str | None
+             ) -> np.ndarray | None:
+    for cf in [cam_frame, "camera_color_optical_frame", "camera_link"]:
+        if cf and (res := chain_transform(edges, cf)) is not None:
+            return res[1]
+    return None
+
+
+def _empty_data() -> RecordingData:
+    return RecordingData(frames=[], tracks={}, keypoints=[], gt=GroundTruth(), camera=None,
+                         T_uav_cam=None, stats={})
+
+
+def _classify(path: Path) -> tuple[str, list[Path]]:
+    if not path.exists():
+        raise InputNotFoundError(f"{path}: no such file or folder; pass a .mcap, a rosbag2 "
+                                 "folder or a ROS 1 .bag")
+    if path.is_dir():
+        meta = path / "metadata.yaml"
+        mcaps = sorted(path.glob("*.mcap"))
+        dbs = sorted(path.glob("*.db3"))
+        if meta.is_file():
+            text = meta.read_text(encoding="utf-8", errors="replace")
+            if "sqlite3" in text or (dbs and not mcaps):
+                return "rosbag2-sqlite3", [path]
+            if mcaps:
+                return "rosbag2-mcap", mcaps
+        if mcaps:
+            return "rosbag2-mcap", mcaps
+        raise NotARecordingError(f"{path}: a folder without metadata.yaml or .mcap files is "
+                                 "not a rosbag2 bag")
+    if path.stat().st_size == 0:
+        raise NotARecordingError(f"{path}: empty file, not a recording")
+    with open(path, "rb") as f:
+        head = f.read(16)
+    if head.startswith(b"\x89MCAP"):
+        return "mcap", [path]
+    if head.startswith(b"#ROSBAG V2.0"):
+        return "ros1", [path]
+    if head.startswith(b"SQLite format 3"):
+        return "rosbag2-sqlite3", [path.parent] if (path.parent / "metadata.yaml").is_file() \
+            else [path]
+    raise NotARecordingError(f"{path}: not a recording (expected MCAP, ROS 1 bag or rosbag2 "
+                             "folder)")
+
+
+def open_recording(path: str | Path, topics: dict[str, str] | None = None,
+                   config: LogConfig | None = None, strict: bool = False) -> Recording:
+    """Open ``path`` (bare .mcap, rosbag2 folder, ROS 1 .bag) and map its roles.
+
+    ``topics`` overrides roles (``{"rgb": "/cam/image"}``; a mocap4r2 body as
+    ``"/rigid_bodies#drone"``). ``strict`` makes any damage an error.
+    """
+    p = Path(path)
+    kind, files = _classify(p)
+    assert is_mcap(files[0]) or kind not in ("mcap",)
+    return Recording(p, kind, files, config or LogConfig(), topics or {}, strict)
+
+
+__all__ = ["ROLES", "GroundTruth", "Message", "Recording", "RecordingData", "open_recording"]

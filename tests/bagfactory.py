@@ -1,0 +1,175 @@
+"""Build small recordings in every supported container and encoding, for the tests.
+
+The content is simple and exactly known: a UAV moving along x at 1 m/s, a camera
+mounted on it, colour frames whose pixel (0, 0) encodes the frame index, depth
+frames of constant known depth, 2D keypoints, wrist and ball mocap.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag1 import Writer as Ros1Writer
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Ros2Writer
+from rosbags.typesys import Stores, get_typestore
+
+from dodgelab.log.msgs import (
+    CAMERA_INFO,
+    COMPRESSED_IMAGE,
+    IMAGE,
+    KEYPOINTS_2D,
+    POSE_STAMPED,
+    TF_MESSAGE,
+    MsgFactory,
+)
+from dodgelab.log.typestore import base_typestore
+from dodgelab.log.writer import McapBagWriter
+from dodgelab.types import CameraModel, Keypoints2D, Person2D
+
+T0 = 1_700_000_000_000_000_000
+W, H = 64, 48
+K = np.array([[50.0, 0, 32.0], [0, 50.0, 24.0], [0, 0, 1]])
+CAM = CameraModel(W, H, K)
+# camera looks along body +x: optical z = body x, optical x = -body y, optical y = -body z
+R_UAV_CAM = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], float)
+P_UAV_CAM = np.array([0.1, 0.0, 0.05])
+
+
+def q_uav_cam() -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R_UAV_CAM).as_quat()
+
+
+def uav_pos(t_ns: int) -> np.ndarray:
+    t = (t_ns - T0) * 1e-9
+    return np.array([t * 1.0, 0.0, 1.5])
+
+
+def color_frame(i: int) -> np.ndarray:
+    img = np.zeros((H, W, 3), np.uint8)
+    img[..., 0] = 200
+    img[..., 1] = 50
+    img[..., 2] = 10
+    img[0, 0] = (i % 256, 0, 0)
+    return img
+
+
+def depth_m(i: int) -> np.ndarray:
+    d = np.full((H, W), 2.0 + 0.01 * i, np.float32)
+    d[:, :4] = 0.0  # invalid band
+    return d
+
+
+def messages(n_frames: int = 10, rgb_encoding: str = "rgb8", depth_encoding: str = "16UC1",
+             compressed: str | None = None, prefix: str = "/camera/camera",
+             ts=None):
+    """Yield (topic, msgtype, log_ns, msg) in log-time order."""
+    f = MsgFactory(ts or base_typestore())
+    out = []
+    tf = f.tf_message([f.transform_stamped(T0, "uav", "camera_color_optical_frame",
+                                           P_UAV_CAM, q_uav_cam())])
+    out.append(("/tf_static", TF_MESSAGE, T0, tf))
+    for k in range(0, n_frames * 4 + 8):  # mocap at 120 Hz
+        t = T0 + k * 8_333_333
+        out.append(("/vrpn_mocap/uav/pose", POSE_STAMPED, t,
+                    f.pose_stamped(t, "world", uav_pos(t), np.array([0, 0, 0, 1.0]))))
+        out.append(("/vrpn_mocap/wrist/pose", POSE_STAMPED, t,
+                    f.pose_stamped(t, "world", np.array([4.0, 0.3, 1.4]),
+                                   np.array([0, 0, 0, 1.0]))))
+        out.append(("/vrpn_mocap/ball/pose", POSE_STAMPED, t,
+                    f.pose_stamped(t, "world", np.array([4.0, 0.3, 1.5]),
+                                   np.array([0, 0, 0, 1.0]))))
+    for i in range(n_frames):
+        t = T0 + 10_000_000 + i * 33_333_333
+        rgb = color_frame(i)
+        d = depth_m(i)
+        if compressed:
+            out.append((f"{prefix}/color/image_raw/compressed", COMPRESSED_IMAGE, t,
+                        f.compressed_image(t, "camera_color_optical_frame", rgb, compressed)))
+            out.append((f"{prefix}/aligned_depth_to_color/image_raw/compressedDepth",
+                        COMPRESSED_IMAGE, t,
+                        f.compressed_depth(t, "camera_color_optical_frame",
+                                           np.round(d * 1000).astype(np.uint16))))
+        else:
+            arr = rgb[..., ::-1] if rgb_encoding == "bgr8" else rgb
+            out.append((f"{prefix}/color/image_raw", IMAGE, t,
+                        f.image(t, "camera_color_optical_frame", arr, rgb_encoding)))
+            darr = np.round(d * 1000).astype(np.uint16) if depth_encoding == "16UC1" else d
+            out.append((f"{prefix}/aligned_depth_to_color/image_raw", IMAGE, t,
+                        f.image(t, "camera_color_optical_frame", darr, depth_encoding)))
+        out.append((f"{prefix}/color/camera_info", CAMERA_INFO, t, f.camera_info(t, CAM)))
+        uv = np.tile([[30.0, 20.0]], (17, 1)) + np.arange(17)[:, None]
+        kp = Keypoints2D(t, [Person2D(0, uv, np.full(17, 0.9))], latency_ms=15.0)
+        out.append(("/dodgelab/detector/keypoints", KEYPOINTS_2D, t + 15_000_000,
+                    f.keypoints2d(kp)))
+    out.sort(key=lambda x: x[2])
+    return out
+
+
+def write_mcap(path: Path, **kw) -> Path:
+    with McapBagWriter(path) as w:
+        for topic, ty, t, msg in messages(**kw):
+            w.write(topic, ty, msg, t)
+    return path
+
+
+def write_rosbag2(path: Path, storage: str = "sqlite3", **kw) -> Path:
+    ts = base_typestore()
+    plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+    with Ros2Writer(path, version=9, storage_plugin=plugin) as w:
+        conns = {}
+        for topic, ty, t, msg in messages(ts=ts, **kw):
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, ty, typestore=ts)
+            w.write(conns[topic], t, bytes(ts.serialize_cdr(msg, ty)))
+    return path
+
+
+def _ros1_store():
+    from rosbags.typesys import get_types_from_msg
+
+    from dodgelab.log.typestore import dodgelab_msg_texts
+
+    ts1 = get_typestore(Stores.ROS1_NOETIC)
+    types = dict(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                    "tf2_msgs/msg/TFMessage"))
+    for name, text in dodgelab_msg_texts().items():
+        types.update(get_types_from_msg(text, name))
+    ts1.register(types)
+    return ts1
+
+
+def _to_ros1(obj, ts1):
+    """Copy a ROS 2 message object into the ROS 1 class of the same type (adds Header.seq)."""
+    if isinstance(obj, list):
+        return [_to_ros1(o, ts1) for o in obj]
+    ty = getattr(obj, "__msgtype__", None)
+    if ty is None:
+        return obj
+    cls = ts1.types[ty]
+    kw = {}
+    for name in cls.__dataclass_fields__:
+        if name == "__msgtype__":
+            continue
+        if ty == "std_msgs/msg/Header" and name == "seq":
+            kw[name] = 0
+            continue
+        kw[name] = _to_ros1(getattr(obj, name.lower()), ts1)
+    return cls(**kw)
+
+
+def write_ros1(path: Path, **kw) -> Path:
+    """A ROS 1 bag (Noetic types, Header with seq) with the older ``/camera/...`` names."""
+    ts2 = base_typestore()
+    ts1 = _ros1_store()
+    with Ros1Writer(path) as w:
+        conns = {}
+        for topic, ty, t, msg in messages(ts=ts2, prefix="/camera", **kw):
+            m1 = _to_ros1(msg, ts1)
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, ty, typestore=ts1)
+            w.write(conns[topic], t, bytes(ts1.serialize_ros1(m1, ty)))
+    return path
