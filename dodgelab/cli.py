@@ -129,12 +129,12 @@ def synth(
     ] = None,
 ) -> None:
     """Write synthetic recordings (ROS 2 MCAP, as a real rig writes) with ground truth."""
-    from dodgelab.synth import suites as S
+    from dodgelab.synth import suites
 
     if (suite is None) == (scenario is None):
         raise UsageError("give exactly one of --suite NAME or --scenario FILE.toml")
     if scenario is not None:
-        path = S.synth_scenario(scenario, out_dir)
+        path = suites.synth_scenario(scenario, out_dir)
         out.print(f"wrote {path}")
         return
     from rich.progress import BarColumn, Progress, TimeRemainingColumn
@@ -148,7 +148,7 @@ def synth(
             prog.update(task, completed=done, total=total)
 
         kwargs = {"transport": transport} if transport else {}
-        index = S.synth_suite(suite, seed, out_dir, jobs=jobs, progress=progress, **kwargs)
+        index = suites.synth_suite(suite, seed, out_dir, jobs=jobs, progress=progress, **kwargs)
     out.print(f"wrote {index}")
 
 

@@ -247,6 +247,9 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
             elif isinstance(rec, Footer):
                 state.complete = True
                 break
+        if not state.complete and not any(d.kind == "truncated" for d in state.damage):
+            state.stopped_at = pos
+            damage("truncated", pos, "file ends between records: no footer")
     while heap:
         _, _, cid, m = heapq.heappop(heap)
         if cid not in state.channels:

@@ -1,0 +1,190 @@
+"""Every container and encoding reads back to the same frames, poses and keypoints."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import bagfactory as bf
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from dodgelab.errors import MissingRoleError
+from dodgelab.log import ROLES, open_recording
+from dodgelab.log.inspect import info
+from dodgelab.log.writer import McapBagWriter
+
+
+def _check_frames(data, n=10, depth_exact=True):
+    assert len(data.frames) == n
+    for i, f in enumerate(data.frames):
+        assert f.rgb is not None and f.rgb.shape == (bf.H, bf.W, 3)
+        assert f.depth_m is not None and f.depth_m.shape == (bf.H, bf.W)
+        if depth_exact:
+            assert abs(float(f.depth_m[10, 10]) - (2.0 + 0.01 * i)) < 1.5e-6
+        assert f.depth_m[10, 0] == 0.0  # invalid band
+        # T_world_cam = T_world_uav(t) . T_uav_cam, UAV at (t, 0, 1.5) with identity attitude
+        expected_t = bf.uav_pos(f.stamp_ns) + bf.P_UAV_CAM
+        np.testing.assert_allclose(f.T_world_cam[:3, 3], expected_t, atol=1e-9)
+        np.testing.assert_allclose(f.T_world_cam[:3, :3], bf.R_UAV_CAM, atol=1e-12)
+        if f.keypoints is not None:
+            assert f.keypoints.stamp_ns == f.stamp_ns
+            assert f.keypoints.persons[0].uv[3, 0] == 33.0
+    assert set(data.tracks) == {"uav", "wrist", "projectile"}
+    assert data.camera is not None and data.camera.fx == 50.0
+
+
+def test_bare_mcap_all_roles(tmp_path):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    rec = open_recording(p)
+    assert set(ROLES) <= set(rec.roles)
+    data = rec.read()
+    _check_frames(data)
+    assert data.frames[3].rgb[0, 0, 0] == 3
+    assert all(f.keypoints is not None for f in data.frames)
+
+
+def test_rosbag2_sqlite3_bgr8_32fc1(tmp_path):
+    p = bf.write_rosbag2(tmp_path / "bag", rgb_encoding="bgr8", depth_encoding="32FC1")
+    rec = open_recording(p)
+    assert rec.kind == "rosbag2-sqlite3"
+    data = rec.read()
+    _check_frames(data)
+    assert data.frames[5].rgb[0, 0].tolist() == [5, 0, 0]  # bgr8 came back as RGB
+    res = info(rec, check=True)
+    assert all(c["failed"] == 0 and c["decoded"] > 0 for c in res["check"].values())
+    assert res["images"]["depth"]["encodings"] == ["32FC1"]
+    assert res["images"]["rgb"]["encodings"] == ["bgr8"]
+
+
+def test_rosbag2_mcap_folder(tmp_path):
+    p = bf.write_rosbag2(tmp_path / "bag", storage="mcap")
+    rec = open_recording(p)
+    assert rec.kind == "rosbag2-mcap"
+    _check_frames(rec.read())
+
+
+def test_ros1_bag_jpeg_and_compressed_depth(tmp_path):
+    p = bf.write_ros1(tmp_path / "a.bag", compressed="jpeg")
+    rec = open_recording(p)
+    assert rec.kind == "ros1"
+    assert rec.roles["rgb"] == "/camera/color/image_raw/compressed"
+    assert rec.roles["depth"] == "/camera/aligned_depth_to_color/image_raw/compressedDepth"
+    data = rec.read()
+    _check_frames(data, depth_exact=True)
+    res = info(rec, check=True)
+    assert set(res["check"]) >= set(ROLES)
+    assert all(c["failed"] == 0 and c["decoded"] > 0 for c in res["check"].values())
+    assert res["check"]["rgb"]["decoded"] == 10
+
+
+def test_info_json_fields(tmp_path):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    res = info(open_recording(p))
+    assert abs(res["duration_s"] - 0.391667) < 1e-3
+    t = {x["name"]: x for x in res["topics"]}
+    assert t["/vrpn_mocap/uav/pose"]["count"] == 48
+    assert abs(t["/vrpn_mocap/uav/pose"]["rate_hz"] - 120.0) < 0.01
+    assert abs(t["/camera/camera/color/image_raw"]["rate_hz"] - 30.0) < 0.01
+    # keypoints are logged 15 ms after the image stamp (inference latency)
+    assert abs(res["clock"]["log_minus_stamp_ms"]["keypoints"] - 15.0) < 1e-3
+
+
+def test_topic_override_and_missing_role(tmp_path):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    rec = open_recording(p, topics={"projectile": "/vrpn_mocap/wrist/pose"})
+    assert rec.roles["projectile"] == "/vrpn_mocap/wrist/pose"
+    with pytest.raises(MissingRoleError, match="/vrpn_mocap/uav/pose"):
+        open_recording(p, topics={"uav": "/nope"})
+    rec = open_recording(bf.write_mcap(tmp_path / "b.mcap"))
+    rec.roles.pop("uav")
+    with pytest.raises(MissingRoleError, match=r"--topic uav=TOPIC"):
+        rec.require(["rgb", "uav"])
+
+
+def test_embedded_definitions_win_mocap4r2_rigid_bodies(tmp_path):
+    """A type unknown to the stock store decodes through the definition in the bag."""
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    types = {}
+    types.update(get_types_from_msg(
+        "string rigid_body_name\ngeometry_msgs/Pose pose", "mocap4r2_msgs/msg/RigidBody"))
+    types.update(get_types_from_msg(
+        "std_msgs/Header header\nuint32 frame_number\nmocap4r2_msgs/RigidBody[] rigidbodies",
+        "mocap4r2_msgs/msg/RigidBodies"))
+    ts.register(types)
+    from dodgelab.log.msgs import MsgFactory
+
+    f = MsgFactory(ts)
+    RB, RBS = ts.types["mocap4r2_msgs/msg/RigidBody"], ts.types["mocap4r2_msgs/msg/RigidBodies"]
+    path = tmp_path / "rb.mcap"
+    with McapBagWriter(path, ts=ts) as w:
+        for k in range(20):
+            t = bf.T0 + k * 10_000_000
+            bodies = [RB(rigid_body_name="drone1", pose=f.pose(np.array([k, 0, 1.0]),
+                                                               np.array([0, 0, 0, 1.0]))),
+                      RB(rigid_body_name="ball", pose=f.pose(np.array([0, k, 2.0]),
+                                                             np.array([0, 0, 0, 1.0])))]
+            w.write("/rigid_bodies", "mocap4r2_msgs/msg/RigidBodies",
+                    RBS(header=f.header(t, "world"), frame_number=k, rigidbodies=bodies), t)
+    rec = open_recording(path)
+    assert rec.roles["uav"] == "/rigid_bodies#drone1"
+    assert rec.roles["projectile"] == "/rigid_bodies#ball"
+    data = rec.read()
+    np.testing.assert_allclose(data.tracks["uav"].p[:, 0], np.arange(20))
+    np.testing.assert_allclose(data.tracks["projectile"].p[:, 1], np.arange(20))
+    res = info(rec, check=True)
+    assert res["check"]["uav"] == {"decoded": 20, "failed": 0}
+
+
+def test_cli_info_json_and_exit_codes(tmp_path):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    cmd = [sys.executable, "-m", "dodgelab.cli", "info", str(p), "--json", "--check"]
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert set(ROLES) <= set(d["roles"]) and d["check"]["rgb"]["decoded"] == 10
+    r = subprocess.run([sys.executable, "-m", "dodgelab.cli", "info", str(tmp_path / "no")],
+                       capture_output=True, text=True, check=False)
+    assert r.returncode == 3 and "no such file" in r.stderr and "Traceback" not in r.stderr
+    (tmp_path / "x.txt").write_text("hello")
+    r = subprocess.run([sys.executable, "-m", "dodgelab.cli", "info", str(tmp_path / "x.txt")],
+                       capture_output=True, text=True, check=False)
+    assert r.returncode == 4 and "not a recording" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_color_depth_size_mismatch_is_clear(tmp_path, monkeypatch):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    rec = open_recording(p)
+    orig = bf.depth_m
+    assert orig is not None
+    from dodgelab.errors import EncodingError
+    from dodgelab.log import decode as dec
+
+    monkeypatch.setattr(dec, "depth_image", lambda m, t="": np.zeros((10, 10), np.float32))
+    with pytest.raises(EncodingError, match="aligned"):
+        rec.read()
+
+
+def test_frames_stream_equals_read(tmp_path):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    a = [f.stamp_ns for f in open_recording(p).iter_frames()]
+    b = [f.stamp_ns for f in open_recording(p).read().frames]
+    assert a == b and len(a) == 10 and a == sorted(a)
+
+
+def test_images_false_skips_image_topics(tmp_path):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    data = open_recording(p).read(images=False)
+    assert data.frames == [] and len(data.tracks["uav"]) == 48
+
+
+def test_path_is_never_modified(tmp_path):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    before = Path(p).read_bytes()
+    info(open_recording(p), check=True)
+    open_recording(p).read()
+    assert Path(p).read_bytes() == before

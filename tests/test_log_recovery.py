@@ -1,0 +1,126 @@
+"""Damaged recordings: truncated and corrupted copies recover what can be recovered."""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+import sys
+
+import bagfactory as bf
+import pytest
+
+from dodgelab.errors import DamagedRecordingError
+from dodgelab.log import open_recording
+from dodgelab.log.inspect import info
+from dodgelab.log.mcapio import ScanState, scan_mcap
+from dodgelab.log.writer import McapBagWriter
+
+
+@pytest.fixture
+def bag(tmp_path):
+    p = tmp_path / "big.mcap"
+    with McapBagWriter(p, chunk_size=20_000) as w:
+        for topic, ty, t, msg in bf.messages(n_frames=30):
+            w.write(topic, ty, msg, t)
+    return p
+
+
+def _records(data: bytes):
+    """Independent walk of the MCAP framing: (offset, opcode, end)."""
+    pos, out = 8, []
+    while pos + 9 <= len(data):
+        op = data[pos]
+        (n,) = struct.unpack_from("<Q", data, pos + 1)
+        out.append((pos, op, pos + 9 + n))
+        pos += 9 + n
+    return out
+
+
+def _messages_in_complete_chunks(data: bytes, cut: int) -> int:
+    """Count messages inside chunks that end before ``cut`` (decoded independently)."""
+    import io
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    n = 0
+    for pos, op, end in _records(data):
+        if op == 0x06 and end <= cut:
+            ch = Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9:end])))
+            n += sum(isinstance(r, Message) for r in breakup_chunk(ch, validate_crc=True))
+    return n
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.5, 0.9, 0.999])
+def test_truncated_recovers_every_complete_message(bag, tmp_path, fraction):
+    data = bag.read_bytes()
+    cut = int(len(data) * fraction)
+    t = tmp_path / "trunc.mcap"
+    t.write_bytes(data[:cut])
+    st = ScanState()
+    n = sum(1 for _ in scan_mcap(t, st))
+    assert n == _messages_in_complete_chunks(data, cut)
+    assert st.damage and st.damage[0].kind == "truncated" and not st.complete
+    assert st.damage[0].offset <= cut
+    assert "recovered" in st.summary_line() and str(n) in st.summary_line()
+    rec = open_recording(t)  # no summary: roles come from the scan
+    if n:
+        res = info(rec)
+        assert res["damage"]["damaged"] and res["damage"]["recovered_messages"] == n
+    with pytest.raises(DamagedRecordingError, match="truncated"):
+        list(open_recording(t, strict=True).messages())
+
+
+def test_corrupt_chunk_skipped_and_reported(bag, tmp_path):
+    data = bytearray(bag.read_bytes())
+    chunks = [(p, e) for p, op, e in _records(bytes(data)) if op == 0x06]
+    pos, end = chunks[len(chunks) // 2]
+    mid = (pos + end) // 2
+    data[mid:mid + 16] = b"\xff" * 16  # inside the compressed payload
+    t = tmp_path / "corrupt.mcap"
+    t.write_bytes(bytes(data))
+    st = ScanState()
+    n = sum(1 for _ in scan_mcap(t, st))
+    total = _messages_in_complete_chunks(bag.read_bytes(), len(data))
+    import io
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+    from mcap.stream_reader import breakup_chunk
+
+    lost = len(breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(bag.read_bytes()[pos + 9:end])))))
+    assert st.complete and [d.kind for d in st.damage] == ["corrupt_chunk"]
+    assert st.damage[0].offset == pos
+    assert total - lost <= n < total
+    data_ = open_recording(t).read()
+    assert len(data_.frames) > 0 and "corrupt" in data_.stats["damage"]
+    with pytest.raises(DamagedRecordingError):
+        open_recording(t, strict=True).read()
+
+
+def test_garbled_record_header_resyncs(bag, tmp_path):
+    data = bytearray(bag.read_bytes())
+    chunks = [(p, e) for p, op, e in _records(bytes(data)) if op == 0x06]
+    pos, _ = chunks[2]
+    data[pos:pos + 40] = b"\x00" * 40  # destroys the chunk's opcode and header
+    t = tmp_path / "garbled.mcap"
+    t.write_bytes(bytes(data))
+    st = ScanState()
+    n = sum(1 for _ in scan_mcap(t, st))
+    assert st.damage and st.damage[0].kind == "corrupt_chunk"
+    assert n > 0.7 * _messages_in_complete_chunks(bag.read_bytes(), len(data))
+
+
+def test_cli_exit_codes_on_damage(bag, tmp_path):
+    data = bag.read_bytes()
+    t = tmp_path / "trunc.mcap"
+    t.write_bytes(data[: len(data) // 2])
+    run = [sys.executable, "-m", "dodgelab.cli", "info", str(t)]
+    r = subprocess.run(run, capture_output=True, text=True, check=False)
+    assert r.returncode == 0 and "truncated at byte" in r.stderr and "recovered" in r.stderr
+    r = subprocess.run(run + ["--strict"], capture_output=True, text=True, check=False)
+    assert r.returncode == 5 and "Traceback" not in r.stderr
+    t.write_bytes(data[:20])  # nothing complete at all
+    r = subprocess.run(run, capture_output=True, text=True, check=False)
+    assert r.returncode == 5 and "no complete message" in r.stderr
