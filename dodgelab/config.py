@@ -127,15 +127,15 @@ class ThreatConfig:
 
 @dataclass
 class PlanningConfig:
-    """UAD trajectory optimisation (§III-B-2, eq. 7)."""
+    """UAD trajectory optimisation (§III-B-2, eq. 6)."""
 
-    w_s: float = param(10.0, PAPER, "omega_s, eq. 7")
-    w_o: float = param(10.0, PAPER, "omega_o, eq. 7")
-    w_f: float = param(10.0, PAPER, "omega_f, eq. 7")
-    w_t: float = param(0.5, PAPER, "omega_t, eq. 7")
-    w_d: float = param(20.0, PAPER, "omega_d, eq. 7")
-    w_v: float = param(5.8, PAPER, "omega_v, eq. 7")
-    horizon_s: float = param(4.0, PAPER, "T = 4.0 in eq. 7")
+    w_s: float = param(10.0, PAPER, "omega_s, eq. 6")
+    w_o: float = param(10.0, PAPER, "omega_o, eq. 6")
+    w_f: float = param(10.0, PAPER, "omega_f, eq. 6")
+    w_t: float = param(0.5, PAPER, "omega_t, eq. 6")
+    w_d: float = param(20.0, PAPER, "omega_d, eq. 6")
+    w_v: float = param(5.8, PAPER, "omega_v, eq. 6")
+    horizon_s: float = param(4.0, PAPER, "T = 4.0 in eq. 6; caps how long a plan must outlast the threats")
     pieces: int = param(5, ASSUMED, "M: enough freedom for a lateral dodge and return")
     samples_per_piece: int = param(16, ASSUMED, "K: GCOPTER's IntegralIntervs default")
     v_max: float = param(3.0, ASSUMED, "speed limit of a 1.35 kg racer-class quadrotor")
@@ -147,6 +147,14 @@ class PlanningConfig:
     lbfgs_max_iterations: int = param(200, ASSUMED, "bounded solve time at camera rate")
     lbfgs_delta: float = param(1e-5, ASSUMED, "GCOPTER RelCostTol")
     lbfgs_past: int = param(3, ASSUMED, "GCOPTER past")
+    chi_f: float = param(1e4, ASSUMED, "penalty scale inside J_f (and J_c): GCOPTER chi = 1e4")
+    chi_o: float = param(1e4, ASSUMED, "penalty scale inside J_o: GCOPTER chi = 1e4")
+    chi_d: float = param(1e3, ASSUMED, "penalty scale inside J_d: makes eq. 8 outweigh jerk")
+    chi_v: float = param(1.0, ASSUMED, "penalty scale inside J_v: eq. 10 as written")
+    escape_margin: float = param(
+        0.2, ASSUMED, "cold start: escape 20% beyond R(t)+R_s of the closest candidate")
+    obstacles: list = param(
+        [], ASSUMED, "static obstacles for J_o: tables {type=sphere|box, center, radius, lo, hi}")
 
 
 @dataclass
@@ -160,7 +168,14 @@ class SimConfig:
     latency_keypoints_ms: float = param(
         20.0, ASSUMED, "RTMPose share of the paper's 26.4 ms perception (§IV-B-2)")
     latency_papt_ms: float = param(6.4, ASSUMED, "the rest of the 26.4 ms perception latency")
-    latency_plan_ms: float = param(10.0, ASSUMED, "one replan at p50 (bench uad_replan_warm)")
+    latency_plan_ms: float = param(
+        2.0, ASSUMED, "fixed part of a replan (setup, sampling) in the latency model")
+    latency_plan_per_eval_ms: float = param(
+        0.15, ASSUMED, "per cost evaluation, as measured by bench uad_replan_* on one core")
+    latency: str = param(
+        "model", ASSUMED, "'model' (deterministic, from the costs above) or 'measured'")
+    recorded_lookahead_s: float = param(
+        1.0, ASSUMED, "before the trigger the UAV's plan is its recorded path this far ahead")
 
 
 @dataclass
@@ -184,6 +199,30 @@ class SynthConfig:
     cy: float = param(242.0, ASSUMED, "typical D455 640x480 colour intrinsics")
     depth_baseline_m: float = param(0.095, ASSUMED, "D455 stereo baseline, 95 mm (datasheet)")
     depth_subpixel: float = param(0.08, ASSUMED, "Intel tuning white paper subpixel s")
+    depth_disparity_steps: int = param(
+        32, ASSUMED, "D4xx disparity output resolution 1/32 px: gives the far-range terracing")
+    depth_noise_cell_px: int = param(
+        16, ASSUMED, "stereo noise is correlated over the matching window + spatial filter")
+    depth_min_m: float = param(0.52, ASSUMED, "D455 min-Z (~0.52 m, datasheet)")
+    depth_max_m: float = param(10.0, ASSUMED, "beyond ~10 m the D455 returns no depth")
+    camera_transport_ms: float = param(
+        4.0, ASSUMED, "USB transfer + driver: log_time trails the hardware stamp by a few ms")
+    mocap_noise_m: float = param(0.0003, ASSUMED, "sub-millimetre marker noise of a mocap system")
+    mocap_dropout: float = param(0.004, ASSUMED, "occasional single-sample marker dropouts")
+    mocap_clock_offset_max_ms: float = param(
+        5.0, ASSUMED, "small constant mocap-to-camera clock offset, drawn in +-5 ms per trial")
+    wrist_marker_offset_m: list = param(
+        [0.01, 0.0, 0.035], ASSUMED, "marker fixture 3.5 cm dorsal, 1 cm distal of the wrist joint")
+    keypoint_latency_ms: float = param(
+        20.0, ASSUMED, "RTMPose share of the paper's 26.4 ms perception latency (§IV-B-2)")
+    keypoint_latency_sd_ms: float = param(3.0, ASSUMED, "CPU inference time varies by a few ms")
+    keypoint_jitter_px: float = param(1.0, ASSUMED, "detector pixel noise at close range")
+    keypoint_jitter_px_per_m: float = param(
+        0.3, ASSUMED, "pixel jitter grows with distance (smaller person, coarser features)")
+    keypoint_miss_rate: float = param(0.01, ASSUMED, "frames where the person is not detected")
+    keypoint_swap_rate: float = param(0.004, ASSUMED, "rare left/right confusions of a detector")
+    jpeg_quality: int = param(80, ASSUMED, "image_transport default is 80 (compressed transport)")
+    png_level: int = param(1, ASSUMED, "compressedDepth png_level default is 1 (fast)")
 
 
 @dataclass
