@@ -144,15 +144,21 @@ class PlanningConfig:
     epsilon: float = param(1e-3, ASSUMED, "eps in eq. 10 for numerical stability")
     smoothing_mu: float = param(1e-2, ASSUMED, "GCOPTER SmoothingEps for the smoothed L1")
     lbfgs_memory: int = param(16, ASSUMED, "enough curvature pairs for ~20 variables")
-    lbfgs_max_iterations: int = param(200, ASSUMED, "bounded solve time at camera rate")
+    lbfgs_max_iterations: int = param(
+        40, ASSUMED, "cold solve cap: ~60 evaluations, within 30 ms; later replans refine")
     lbfgs_delta: float = param(1e-5, ASSUMED, "GCOPTER RelCostTol")
     lbfgs_past: int = param(3, ASSUMED, "GCOPTER past")
+    lbfgs_warm_max_iterations: int = param(
+        10, ASSUMED, "warm replan cap: refines the current plan in ~20 evaluations (10 ms)")
     chi_f: float = param(1e4, ASSUMED, "penalty scale inside J_f (and J_c): GCOPTER chi = 1e4")
     chi_o: float = param(1e4, ASSUMED, "penalty scale inside J_o: GCOPTER chi = 1e4")
-    chi_d: float = param(1e3, ASSUMED, "penalty scale inside J_d: makes eq. 8 outweigh jerk")
+    chi_d: float = param(1e5, ASSUMED, "penalty scale inside J_d: makes eq. 8 outweigh jerk")
+    clearance_margin_m: float = param(
+        0.05, ASSUMED, "added to R_s inside J_d: absorbs the soft penalty's residual overlap")
     chi_v: float = param(1.0, ASSUMED, "penalty scale inside J_v: eq. 10 as written")
     escape_margin: float = param(
-        0.2, ASSUMED, "cold start: escape 20% beyond R(t)+R_s of the closest candidate")
+        0.1, ASSUMED, "cold start: escape to 0.1 m beyond every grown envelope")
+    min_height_m: float = param(0.3, ASSUMED, "cold start never escapes below this height")
     obstacles: list = param(
         [], ASSUMED, "static obstacles for J_o: tables {type=sphere|box, center, radius, lo, hi}")
 

@@ -1,0 +1,1 @@
+"""Exports at the edge: TUM trajectories (``tum``), Rerun and MCAP outputs."""

@@ -1,0 +1,417 @@
+"""PAPT: pose-aware projectile trajectory prediction (§III-A).
+
+Per frame: 2D keypoints -> robust window depth -> world points (eq. 1) -> per tracked
+wrist a cubic smoothing spline per axis over the last N valid frames (§III-A-2) ->
+release candidates t_L (||a|| > theta_a and a.v > 0) on a fine time grid -> ballistic
+prediction (eq. 2) and survival time T_s.
+
+Smoothing rule. Each axis is fitted with FITPACK's smoothing criterion (the one behind
+``scipy.interpolate.UnivariateSpline`` / ``make_splrep``) on the fixed knot set of the
+interpolating cubic (interior knots at t_2..t_{n-3}): among cubic splines whose residual
+``sum (f(t_i) - y_i)^2 <= S`` it takes the one with the smallest sum of squared jumps of
+f''' at the knots, with ``S = spline_smoothing * n * spline_sigma_m^2`` (Reinsch's rule:
+residual at the expected noise level). A window that a single cubic already fits to S
+gives that cubic. Unlike the natural ∫f''² spline it does not force a = 0 at the newest
+frame, which is where a throw's acceleration first shows. Solved in closed form per
+window (truncated-power basis, one 6x6 SVD, a scalar Newton solve for the multiplier);
+``tests/test_papt.py`` checks it against ``scipy.interpolate.make_splrep``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dodgelab.config import PerceptionConfig
+from dodgelab.perception.depth import (
+    LOW_SCORE,
+    REASON_NAMES,
+    DepthResult,
+    DepthTemporalGate,
+    back_project,
+    window_depth,
+)
+from dodgelab.types import LEFT_WRIST, RIGHT_WRIST, Keypoints2D, ReleaseCandidate, RgbdFrame
+
+N_JOINTS = 17
+TRACKED_JOINTS: tuple[int, ...] = (LEFT_WRIST, RIGHT_WRIST)
+STAGES: tuple[str, ...] = ("depth", "lift", "spline", "candidates")
+
+
+# --------------------------------------------------------------------------- ballistics
+
+
+def predict(p0: np.ndarray, v0: np.ndarray, t: np.ndarray | float, g: float = 9.81) -> np.ndarray:
+    """Eq. 2 position p_pro(t) = p0 + v0 t + g t^2 / 2, ``g = [0, 0, -g]``; t since release.
+
+    ``p0, v0`` (..., 3) and ``t`` broadcast against ``p0[..., 0]``; returns (..., 3).
+    """
+    p0, v0 = np.asarray(p0, float), np.asarray(v0, float)
+    t = np.asarray(t, float)[..., None]
+    p = p0 + v0 * t
+    return p + np.array([0.0, 0.0, -0.5 * g]) * t * t
+
+
+def predict_velocity(v0: np.ndarray, t: np.ndarray | float, g: float = 9.81) -> np.ndarray:
+    """Eq. 2 velocity v_pro(t) = v0 + g t (broadcast as in :func:`predict`)."""
+    t = np.asarray(t, float)[..., None]
+    return np.asarray(v0, float) + np.array([0.0, 0.0, -g]) * t
+
+
+def survival_time(
+    p0: np.ndarray, v0: np.ndarray, floor_z: float, g: float = 9.81, horizon: float = 2.0
+) -> np.ndarray:
+    """T_s: time from release until eq. 2 reaches ``z = floor_z``, capped at ``horizon``.
+
+    Closed form: the later root of z0 + vz t - g t^2/2 = floor_z. Already below the floor
+    gives 0. Vectorised over leading axes of ``p0, v0`` (..., 3).
+    """
+    p0, v0 = np.asarray(p0, float), np.asarray(v0, float)
+    h = p0[..., 2] - floor_z
+    vz = v0[..., 2]
+    if g > 0:
+        with np.errstate(invalid="ignore"):
+            ts = (vz + np.sqrt(np.maximum(vz * vz + 2.0 * g * h, 0.0))) / g
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ts = np.where(vz < 0, -h / vz, np.inf)
+    ts = np.where(h < 0, 0.0, ts)
+    return np.minimum(ts, horizon)
+
+
+# --------------------------------------------------------------------- smoothing spline
+
+
+@dataclass
+class SmoothingSpline:
+    """Cubic smoothing spline of (t_i, y_i), several columns at once (see module doc).
+
+    ``f(t) = sum_k beta_k tau^k + sum_j b_j (tau - kappa_j)_+^3`` with ``tau = (t - t0)/T``
+    and knots ``kappa = tau_2..tau_{n-3}``: the jump of the third derivative at knot j is
+    6 b_j / T^3, so the criterion is a ridge on b. The n x n basis matrix X at the data is
+    invertible, so with ``W = (X^-1)[4:]`` the fit is ``min |y - f|^2 + lambda |W f|^2``;
+    in the SVD of W the residual is ``sum_j c_j^2 / (1 + rho / sigma_j^2)^2`` with
+    ``c = V^T y`` and ``rho = 1/lambda``, solved for ``RSS = s`` per column.
+    """
+
+    t0: float
+    T: float
+    kappa: np.ndarray  # (n-4,) interior knots in tau
+    theta: np.ndarray  # (n, m) coefficients [beta (4); b (n-4)]
+    rss: np.ndarray  # (m,) residual sum of squares reached
+
+    @classmethod
+    def fit(cls, t: np.ndarray, y: np.ndarray, s: float) -> SmoothingSpline:
+        """Fit ``y`` (n,) or (n, m) at increasing ``t`` (n >= 4) with residual bound ``s``."""
+        t = np.asarray(t, float)
+        y2 = np.asarray(y, float).reshape(len(t), -1)
+        n = t.shape[0]
+        if n < 4:
+            raise ValueError("a cubic smoothing spline needs at least 4 points")
+        t0, T = float(t[0]), float(t[-1] - t[0])
+        if not T > 0:
+            raise ValueError("stamps must be increasing")
+        tau = (t - t0) / T
+        kappa = tau[2:-2]
+        Xinv = np.linalg.inv(_basis(tau, kappa, 0))
+        if n == 4:
+            return cls(t0, T, kappa, Xinv @ y2, np.zeros(y2.shape[1]))
+        _, sig, Vt = np.linalg.svd(Xinv[4:], full_matrices=False)
+        c = Vt @ y2  # (n-4, m)
+        s2 = 1.0 / (sig * sig)
+        rho = _solve_rho(s2, c * c, s)
+        with np.errstate(invalid="ignore"):
+            shrink = 1.0 / (1.0 + rho[None, :] * s2[:, None])  # residual factor per component
+        shrink = np.where(np.isinf(rho)[None, :], 0.0, shrink)
+        r = shrink * c
+        f = y2 - Vt.T @ r
+        return cls(t0, T, kappa, Xinv @ f, (r * r).sum(axis=0))
+
+    def __call__(self, t: np.ndarray | float, nu: int = 0) -> np.ndarray:
+        """The ``nu``-th derivative (0..3) at ``t``: shape (len(t), m)."""
+        tau = (np.atleast_1d(np.asarray(t, float)) - self.t0) / self.T
+        return (_basis(tau, self.kappa, nu) @ self.theta) / self.T**nu
+
+    def kinematics(self, t: np.ndarray) -> np.ndarray:
+        """Value, first and second derivative at ``t`` (G,) in one go: shape (3, G, m)."""
+        tau = (np.asarray(t, float) - self.t0) / self.T
+        z = np.maximum(tau[:, None] - self.kappa[None, :], 0.0)
+        B = np.zeros((3, tau.shape[0], 4 + self.kappa.shape[0]))
+        B[0, :, 0] = B[1, :, 1] = 1.0
+        B[0, :, 1] = tau
+        B[0, :, 2] = tau * tau
+        B[0, :, 3] = tau**3
+        B[1, :, 2] = 2.0 * tau
+        B[1, :, 3] = 3.0 * tau * tau
+        B[2, :, 2] = 2.0
+        B[2, :, 3] = 6.0 * tau
+        B[0, :, 4:] = z**3
+        B[1, :, 4:] = 3.0 * z * z
+        B[2, :, 4:] = 6.0 * z
+        out = B @ self.theta
+        out[1] /= self.T
+        out[2] /= self.T * self.T
+        return out
+
+
+def _basis(tau: np.ndarray, kappa: np.ndarray, nu: int) -> np.ndarray:
+    """Truncated-power cubic basis [1, tau, tau^2, tau^3, (tau-kappa)_+^3], nu-th derivative."""
+    z = np.maximum(tau[:, None] - kappa[None, :], 0.0)
+    o, zr = np.ones_like(tau), np.zeros_like(tau)
+    if nu == 0:
+        poly = [o, tau, tau * tau, tau**3]
+        trunc = z**3
+    elif nu == 1:
+        poly = [zr, o, 2 * tau, 3 * tau * tau]
+        trunc = 3 * z * z
+    elif nu == 2:
+        poly = [zr, zr, 2 * o, 6 * tau]
+        trunc = 6 * z
+    elif nu == 3:
+        poly = [zr, zr, zr, 6 * o]
+        trunc = 6.0 * (z > 0)
+    else:
+        raise ValueError("derivative order must be 0..3")
+    return np.column_stack(poly + [trunc])
+
+
+def _solve_rho(s2: np.ndarray, c2: np.ndarray, S: float, iters: int = 30) -> np.ndarray:
+    """rho (per column) with RSS(rho) = sum_j c2_j / (1 + rho s2_j)^2 = S.
+
+    Reinsch's iteration: Newton on RSS^(-1/2) = S^(-1/2) from rho = 0, which converges
+    monotonically (RSS^(-1/2) is concave increasing in rho). rho = 0 is the least-squares
+    cubic (kept when it already meets S); S <= 0 gives rho = inf (interpolation). Plain
+    floats: for the n - 4 ~ 6 terms of a PAPT window this beats numpy's per-call overhead.
+    """
+    m = c2.shape[1]
+    if S <= 0:
+        return np.full(m, np.inf)
+    s2l = s2.tolist()
+    out = []
+    for col in c2.T.tolist():
+        rho = 0.0
+        for _ in range(iters):
+            rss = d = 0.0
+            for a, c in zip(s2l, col, strict=True):
+                q = 1.0 / (1.0 + rho * a)
+                q2 = q * q
+                rss += c * q2
+                d += c * a * q2 * q  # -dRSS/drho / 2
+            if rss <= S * (1.0 + 1e-10) or d <= 0.0:
+                break
+            rho += rss * (math.sqrt(rss / S) - 1.0) / d
+        out.append(rho)
+    return np.asarray(out)
+
+
+# ------------------------------------------------------------------------- outputs
+
+
+@dataclass
+class JointKinematics:
+    """Spline state of one tracked joint at ``t`` (s): world position, velocity, acceleration."""
+
+    person_id: int
+    joint: int
+    t: float
+    p: np.ndarray  # (3,)
+    v: np.ndarray  # (3,)
+    a: np.ndarray  # (3,)
+    n_points: int
+    p_raw: np.ndarray  # (3,) this frame's lifted point (eq. 1), before smoothing
+
+
+@dataclass
+class Person3D:
+    """One person's lifted joints: ``joints`` (17, 3) world (NaN where ``~valid``)."""
+
+    person_id: int
+    joints: np.ndarray
+    valid: np.ndarray
+    depth_m: np.ndarray  # (17,) window depth, NaN when rejected
+    reason: np.ndarray  # (17,) int8 codes of dodgelab.perception.depth.REASON_NAMES
+    wrists: dict[int, JointKinematics] = field(default_factory=dict)
+
+
+@dataclass
+class PerceptionOutput:
+    """What PAPT produced for one frame (consumed by threat, planning, replay, metrics)."""
+
+    stamp_ns: int
+    t: float  # s relative to t0
+    persons: list[Person3D]
+    candidates: list[ReleaseCandidate]  # new at this step (created_s == t)
+    timings_ms: dict[str, float]
+    skipped: str | None = None  # why the frame was unusable, else None
+    rejected: dict[str, int] = field(default_factory=dict)  # tracked-joint rejections by reason
+    camera_p: np.ndarray | None = None  # (3,) camera position in the world, when posed
+
+    def joint(self, joint: int, person_id: int | None = None) -> JointKinematics | None:
+        """Kinematics of ``joint`` for ``person_id`` (or the first person that has it)."""
+        for ps in self.persons:
+            if (person_id is None or ps.person_id == person_id) and joint in ps.wrists:
+                return ps.wrists[joint]
+        return None
+
+
+# --------------------------------------------------------------------------- tracker
+
+
+class _Track:
+    """History of one person: depth gate for all joints, last N points per tracked joint."""
+
+    def __init__(self, cfg: PerceptionConfig):
+        self.gate = DepthTemporalGate(N_JOINTS, cfg.depth_temporal_max_jump_m,
+                                      cfg.depth_temporal_max_rejects, cfg.track_max_gap_s)
+        self.t_hist: dict[int, list[float]] = {j: [] for j in TRACKED_JOINTS}
+        self.p_hist: dict[int, list[np.ndarray]] = {j: [] for j in TRACKED_JOINTS}
+        self.last_seen = -math.inf
+
+    def push(self, joint: int, t: float, p: np.ndarray, n_max: int, max_gap: float) -> None:
+        th, ph = self.t_hist[joint], self.p_hist[joint]
+        if th and (t - th[-1] > max_gap or t <= th[-1]):
+            th.clear()
+            ph.clear()
+        th.append(t)
+        ph.append(p)
+        if len(th) > n_max:
+            del th[0], ph[0]
+
+
+class Papt:
+    """Stateful PAPT over a time-ordered frame stream (§III-A).
+
+    ``Papt(config, t0_ns)``; call :meth:`step` once per frame in stamp order. Person
+    identities come from ``Person2D.track_id``; people may enter and leave (a track unseen
+    for ``track_max_gap_s`` is dropped).
+    """
+
+    def __init__(self, config: PerceptionConfig, t0_ns: int):
+        self.cfg = config
+        self.t0_ns = int(t0_ns)
+        self.tracks: dict[int, _Track] = {}
+        self.skip_counts: dict[str, int] = {}
+
+    def _skip(self, out: PerceptionOutput, why: str) -> PerceptionOutput:
+        out.skipped = why
+        self.skip_counts[why] = self.skip_counts.get(why, 0) + 1
+        return out
+
+    def step(self, frame: RgbdFrame, keypoints: Keypoints2D | None) -> PerceptionOutput:
+        """Process one frame with its 2D keypoints; never raises on missing data."""
+        cfg = self.cfg
+        t = (int(frame.stamp_ns) - self.t0_ns) * 1e-9
+        timings = dict.fromkeys(STAGES, 0.0)
+        out = PerceptionOutput(int(frame.stamp_ns), t, [], [], timings)
+        self._expire(t)
+        if keypoints is None:
+            return self._skip(out, "no_keypoints")
+        if frame.depth_m is None or frame.camera is None:
+            return self._skip(out, "no_depth")
+        if frame.T_world_cam is None:
+            return self._skip(out, "no_pose")
+        out.camera_p = np.asarray(frame.T_world_cam, float)[:3, 3].copy()
+        persons = keypoints.persons
+        if not persons:
+            return self._skip(out, "no_persons")
+
+        c0 = time.perf_counter()
+        uv = np.concatenate([np.asarray(p.uv, float).reshape(N_JOINTS, 2) for p in persons])
+        score = np.concatenate([np.asarray(p.score, float).reshape(N_JOINTS) for p in persons])
+        res = window_depth(frame.depth_m, uv, cfg.depth_window_px, cfg.depth_mad_k,
+                           cfg.depth_min_valid_fraction, cfg.depth_min_m, cfg.depth_max_m,
+                           cfg.depth_mad_floor_m)
+        low = score < cfg.keypoint_min_score
+        res.valid &= ~low
+        res.reason[low] = LOW_SCORE
+        res.d[low] = np.nan
+        c1 = time.perf_counter()
+        P = back_project(uv[:, 0], uv[:, 1], np.nan_to_num(res.d), frame.camera.K,
+                         frame.T_world_cam)
+        c2 = time.perf_counter()
+        timings["depth"] = (c1 - c0) * 1e3
+        timings["lift"] = (c2 - c1) * 1e3
+
+        n_ok = 0
+        seen: set[int] = set()
+        for i, p2 in enumerate(persons):
+            if p2.track_id in seen:  # a duplicated id would corrupt its track: keep the first
+                out.rejected["duplicate_track_id"] = out.rejected.get("duplicate_track_id", 0) + 1
+                continue
+            seen.add(p2.track_id)
+            sl = slice(i * N_JOINTS, (i + 1) * N_JOINTS)
+            tr = self.tracks.get(p2.track_id)
+            if tr is None:
+                tr = self.tracks[p2.track_id] = _Track(cfg)
+            tr.last_seen = t
+            g0 = time.perf_counter()
+            r = tr.gate.apply(t, DepthResult(res.d[sl], res.valid[sl], res.reason[sl]))
+            joints = np.where(r.valid[:, None], P[sl], np.nan)
+            ps = Person3D(p2.track_id, joints, r.valid, r.d, r.reason)
+            out.persons.append(ps)
+            timings["depth"] += (time.perf_counter() - g0) * 1e3
+            js = []
+            for j in TRACKED_JOINTS:
+                if r.valid[j]:
+                    js.append(j)
+                else:
+                    name = REASON_NAMES[int(r.reason[j])]
+                    out.rejected[name] = out.rejected.get(name, 0) + 1
+            if js:
+                n_ok += len(js)
+                self._update_joints(out, tr, ps, js, t)
+        if n_ok == 0:
+            return self._skip(out, "no_valid_wrist")
+        return out
+
+    def _update_joints(self, out: PerceptionOutput, tr: _Track, ps: Person3D, js: list[int],
+                       t: float) -> None:
+        """Push this frame's points, refit the splines, emit candidates (§III-A-2, eq. 2)."""
+        cfg = self.cfg
+        for j in js:
+            tr.push(j, t, ps.joints[j], cfg.spline_window_n, cfg.track_max_gap_s)
+        # joints seen in the same frames share one fit (columns are independent)
+        groups = ([js] if len(js) == 2 and tr.t_hist[js[0]] == tr.t_hist[js[1]]
+                  else [[j] for j in js])
+        n_min = max(cfg.spline_min_n, 4)
+        dt = cfg.candidate_grid_ms * 1e-3
+        for grp in groups:
+            th = tr.t_hist[grp[0]]
+            n = len(th)
+            if n < n_min:
+                continue
+            s1 = time.perf_counter()
+            tk = np.asarray(th)
+            Y = np.concatenate([np.asarray(tr.p_hist[j]) for j in grp], axis=1)
+            S = cfg.spline_smoothing * n * cfg.spline_sigma_m**2
+            spl = SmoothingSpline.fit(tk, Y, S)
+            # t_L grid: absolute multiples of the step (successive frames revisit the same
+            # instants) over the recent part of the window, plus the frame time itself.
+            t_lo = max(tk[0], t - cfg.candidate_recent_s)
+            grid = np.arange(math.ceil(t_lo / dt - 1e-9), math.floor(t / dt + 1e-9) + 1) * dt
+            tg = np.append(grid[grid < t - 1e-9], t)
+            kin = spl.kinematics(tg)  # (3, G, 3 * len(grp))
+            s2 = time.perf_counter()
+            out.timings_ms["spline"] += (s2 - s1) * 1e3
+            for k, j in enumerate(grp):
+                pg, vg, ag = kin[:, :, 3 * k:3 * k + 3]
+                ps.wrists[j] = JointKinematics(ps.person_id, j, t, pg[-1], vg[-1], ag[-1], n,
+                                               ps.joints[j])
+                # release candidates: ||a|| > theta_a and a . v > 0 (§III-A-2)
+                hit = ((ag * ag).sum(axis=1) > cfg.theta_a**2) & ((ag * vg).sum(axis=1) > 0)
+                if not hit.any():
+                    continue
+                p0, v0 = pg[hit], cfg.velocity_gain * vg[hit]
+                Ts = survival_time(p0, v0, cfg.floor_z_m, cfg.gravity, cfg.prediction_horizon_s)
+                for tl, a, b, ts in zip(tg[hit].tolist(), p0, v0, Ts.tolist(), strict=True):
+                    out.candidates.append(ReleaseCandidate(tl, a, b, ts, t, ps.person_id, j))
+            out.timings_ms["candidates"] += (time.perf_counter() - s2) * 1e3
+
+    def _expire(self, t: float) -> None:
+        gone = [k for k, tr in self.tracks.items() if t - tr.last_seen > self.cfg.track_max_gap_s]
+        for k in gone:
+            del self.tracks[k]
+

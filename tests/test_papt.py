@@ -1,0 +1,228 @@
+"""PAPT: smoothing spline, ballistics, candidates on an analytic throw, robustness."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+from scipy.interpolate import UnivariateSpline, make_interp_spline, make_splrep
+
+from dodgelab.bench import BenchContext
+from dodgelab.bench.papt import Throw, bench_papt_frame, synthetic_stream, throw_wrist
+from dodgelab.config import PerceptionConfig
+from dodgelab.perception.papt import (
+    Papt,
+    SmoothingSpline,
+    predict,
+    predict_velocity,
+    survival_time,
+)
+from dodgelab.types import LEFT_WRIST, RIGHT_WRIST, Keypoints2D, Person2D
+
+RNG = np.random.default_rng(7)
+T_N = np.sort(np.linspace(0.0, 0.3, 10) + RNG.uniform(-0.004, 0.004, 10))  # jittered 30 Hz
+
+
+# ------------------------------------------------------------------ smoothing spline
+
+
+def test_spline_derivatives_of_known_cubic_exact_for_any_smoothing():
+    y = np.stack([1 + 2 * T_N - 3 * T_N**2 + 4 * T_N**3, -T_N**3, 0.5 + 0 * T_N], axis=1)
+    tg = np.linspace(T_N[0], T_N[-1], 37)
+    for s in (0.0, 1e-4, 1.0):
+        sp = SmoothingSpline.fit(T_N, y, s)
+        k = sp.kinematics(tg)
+        np.testing.assert_allclose(k[0][:, 0], 1 + 2 * tg - 3 * tg**2 + 4 * tg**3, atol=1e-10)
+        np.testing.assert_allclose(k[1][:, 0], 2 - 6 * tg + 12 * tg**2, atol=1e-8)
+        np.testing.assert_allclose(k[2][:, 0], -6 + 24 * tg, atol=1e-6)
+        np.testing.assert_allclose(k[2][:, 1], -6 * tg, atol=1e-6)
+        np.testing.assert_allclose(k[1][:, 2], 0, atol=1e-8)
+        for nu in range(3):
+            np.testing.assert_allclose(sp(tg, nu), k[nu], atol=1e-9)
+
+
+def test_spline_interpolates_quintic_with_zero_smoothing_like_scipy():
+    y = np.sin(9 * T_N) + T_N**5
+    sp = SmoothingSpline.fit(T_N, y, 0.0)
+    ref = make_interp_spline(T_N, y, k=3)  # not-a-knot = knots t_2..t_{n-3}
+    tg = np.linspace(T_N[0], T_N[-1], 41)
+    for nu in range(3):
+        np.testing.assert_allclose(sp(tg, nu)[:, 0], ref(tg, nu), atol=1e-8 * 10**nu)
+
+
+def test_spline_matches_fitpack_smoothing_on_the_same_knots():
+    y = np.sin(8 * T_N) + RNG.normal(0, 0.02, T_N.size)
+    knots = np.r_[[T_N[0]] * 4, T_N[2:-2], [T_N[-1]] * 4]
+    tg = np.linspace(T_N[0], T_N[-1], 41)
+    for s in (1e-4, 5e-4, 1e-3):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ref = make_splrep(T_N, y, k=3, s=s, t=knots)
+        fp = float(((ref(T_N) - y) ** 2).sum())  # FITPACK meets s to 1e-3; use its residual
+        sp = SmoothingSpline.fit(T_N, y, fp)
+        assert sp.rss[0] == pytest.approx(fp, rel=1e-8)
+        for nu in range(3):
+            np.testing.assert_allclose(sp(tg, nu)[:, 0], ref(tg, nu), atol=1e-7 * 10**nu)
+
+
+def test_spline_large_smoothing_is_least_squares_cubic_like_univariatespline():
+    y = np.sin(8 * T_N) + RNG.normal(0, 0.02, T_N.size)
+    sp = SmoothingSpline.fit(T_N, y, 10.0)
+    us = UnivariateSpline(T_N, y, k=3, s=10.0)
+    tg = np.linspace(T_N[0], T_N[-1], 41)
+    for nu in range(3):
+        np.testing.assert_allclose(sp(tg, nu)[:, 0], us(tg, nu), atol=1e-8 * 10**nu)
+    np.testing.assert_allclose(sp(tg)[:, 0], np.polyval(np.polyfit(T_N, y, 3), tg), atol=1e-9)
+
+
+def test_spline_residual_reaches_s_per_column():
+    y = np.stack([np.sin(8 * T_N), np.cos(11 * T_N), T_N**4 * 50], axis=1)
+    y = y + RNG.normal(0, 0.02, y.shape)
+    s = 1e-3
+    sp = SmoothingSpline.fit(T_N, y, s)
+    res = ((sp(T_N) - y) ** 2).sum(axis=0)
+    lsq = [((np.polyval(np.polyfit(T_N, y[:, k], 3), T_N) - y[:, k]) ** 2).sum() for k in range(3)]
+    for k in range(3):
+        assert res[k] == pytest.approx(min(s, lsq[k]), rel=1e-7)
+
+
+# ----------------------------------------------------------------------- ballistics
+
+
+def test_predict_and_survival_closed_form():
+    p0, v0, g = np.array([1.0, 2.0, 1.5]), np.array([-6.0, 0.5, 2.0]), 9.81
+    t = np.array([0.0, 0.1, 0.35])
+    P = predict(p0, v0, t, g)
+    for i, ti in enumerate(t):
+        np.testing.assert_allclose(P[i], [1 - 6 * ti, 2 + 0.5 * ti, 1.5 + 2 * ti - 0.5 * g * ti**2])
+    np.testing.assert_allclose(predict_velocity(v0, 0.2, g), [-6.0, 0.5, 2.0 - 0.2 * g])
+    ts = survival_time(p0, v0, 0.0, g, horizon=5.0)
+    assert ts == pytest.approx((2.0 + np.sqrt(4.0 + 2 * g * 1.5)) / g)
+    assert predict(p0, v0, ts, g)[2] == pytest.approx(0.0, abs=1e-12)
+    # vectorised, horizon cap, already below the floor, g = 0
+    P0 = np.array([[0, 0, 1.5], [0, 0, 100.0], [0, 0, -0.1]])
+    V0 = np.zeros((3, 3))
+    np.testing.assert_allclose(survival_time(P0, V0, 0.0, g, 2.0),
+                               [np.sqrt(2 * 1.5 / g), 2.0, 0.0])
+    assert survival_time(p0, np.array([0, 0, -3.0]), 0.0, 0.0, 9.0) == pytest.approx(0.5)
+    assert survival_time(p0, np.array([0, 0, 1.0]), 0.0, 0.0, 9.0) == 9.0
+
+
+# ------------------------------------------------------------------ papt on streams
+
+
+def _run(stream, cfg=None):
+    cfg = cfg or PerceptionConfig()
+    papt = Papt(cfg, stream[0][0].stamp_ns)
+    return papt, [papt.step(f, k) for f, k in stream]
+
+
+def test_candidates_on_analytic_throw():
+    th = Throw()
+    papt, outs = _run(synthetic_stream(60, throw=th))
+    cands = [c for o in outs for c in o.candidates]
+    assert cands, "the throw must produce release candidates"
+    assert all(c.created_s >= th.t1 for c in cands)  # nothing while the arm is at rest
+    assert all(c.person_id == 1 and c.joint == RIGHT_WRIST for c in cands)
+    first = min(c.created_s for c in cands)
+    assert first <= th.t_release  # the throw is seen before the release
+    tl = np.array([c.t_release_s for c in cands])
+    assert np.any((tl >= th.t1) & (tl <= th.t_release))
+    # grid finer than the frames: instants between frame stamps
+    assert np.any(np.abs(tl * 30 - np.round(tl * 30)) > 0.05)
+    # candidates in the acceleration phase point along the throw, with eq. 2 survival times
+    u = np.asarray(th.u)
+    acc = [c for c in cands if th.t1 + 0.03 <= c.t_release_s <= th.t_release]
+    assert acc
+    for c in acc:
+        assert c.v0 @ u / np.linalg.norm(c.v0) > 0.95
+        assert c.survival_s == pytest.approx(
+            float(survival_time(c.p0, c.v0, 0.0, 9.81, 2.0)))
+        assert 0.0 < c.survival_s <= 2.0
+    for o in outs:
+        assert all(c.created_s == o.t for c in o.candidates)
+    # at rest before the throw the spline is still
+    rest = [o.joint(RIGHT_WRIST) for o in outs if 0.3 < o.t < th.t1 - 0.01]
+    assert rest and all(np.abs(k.v).max() < 1e-6 and np.abs(k.a).max() < 1e-4 for k in rest)
+    assert papt.skip_counts == {}
+
+
+def test_tracked_wrist_follows_truth_with_noise():
+    outs = _run(synthetic_stream(60, depth_noise_m=0.01, pixel_noise=0.5, seed=2))[1]
+    err = [np.linalg.norm(o.joint(RIGHT_WRIST).p - throw_wrist(o.t)[0][0])
+           for o in outs if o.joint(RIGHT_WRIST) is not None]
+    assert len(err) >= 50 and np.sqrt(np.mean(np.square(err))) < 0.03
+    assert outs[-1].joint(LEFT_WRIST) is not None
+    assert set(outs[-1].timings_ms) == {"depth", "lift", "spline", "candidates"}
+
+
+def test_velocity_gain_scales_v0():
+    cfg = dataclasses.replace(PerceptionConfig(), velocity_gain=1.25)
+    base = [c for o in _run(synthetic_stream(45))[1] for c in o.candidates]
+    gain = [c for o in _run(synthetic_stream(45), cfg)[1] for c in o.candidates]
+    assert len(base) == len(gain) > 0
+    for a, b in zip(base, gain, strict=True):
+        np.testing.assert_allclose(b.v0, 1.25 * a.v0)
+
+
+def test_missing_inputs_are_skipped_not_raised():
+    stream = synthetic_stream(12)
+    papt = Papt(PerceptionConfig(), stream[0][0].stamp_ns)
+    f, k = stream[0]
+    assert papt.step(f, None).skipped == "no_keypoints"
+    assert papt.step(dataclasses.replace(f, depth_m=None), k).skipped == "no_depth"
+    assert papt.step(dataclasses.replace(f, camera=None), k).skipped == "no_depth"
+    assert papt.step(dataclasses.replace(f, T_world_cam=None), k).skipped == "no_pose"
+    assert papt.step(f, Keypoints2D(f.stamp_ns, [])).skipped == "no_persons"
+    zero = dataclasses.replace(f, depth_m=np.zeros_like(f.depth_m))
+    out = papt.step(zero, k)
+    assert out.skipped == "no_valid_wrist" and out.rejected == {"no_depth": 2}
+    assert not out.persons[0].valid.any()
+    uv = k.persons[0].uv.copy()
+    uv[[LEFT_WRIST, RIGHT_WRIST]] = [[-40.0, 100.0], [700.0, 100.0]]
+    uv[0] = np.nan
+    kp = Keypoints2D(f.stamp_ns, [Person2D(1, uv, k.persons[0].score)])
+    out = papt.step(f, kp)
+    assert out.skipped == "no_valid_wrist" and out.rejected == {"outside_image": 2}
+    low = Keypoints2D(f.stamp_ns, [Person2D(1, k.persons[0].uv, np.full(17, 0.1))])
+    assert papt.step(f, low).rejected == {"low_score": 2}
+    assert papt.skip_counts == {"no_keypoints": 1, "no_depth": 2, "no_pose": 1, "no_persons": 1,
+                                "no_valid_wrist": 3}
+
+
+def test_person_entering_and_leaving():
+    stream = synthetic_stream(60)
+    papt = Papt(PerceptionConfig(), stream[0][0].stamp_ns)
+    seen2, outs = 0, []
+    for i, (f, k) in enumerate(stream):
+        persons = []
+        if not 20 <= i < 35:  # person 1 leaves for 0.5 s, then comes back
+            persons.append(k.persons[0])
+        if 10 <= i < 45:  # person 2 enters, later leaves; 30 px to the right
+            persons.append(Person2D(2, k.persons[0].uv + [30.0, 0.0], k.persons[0].score))
+        out = papt.step(f, Keypoints2D(f.stamp_ns, persons))
+        outs.append(out)
+        seen2 += any(p.person_id == 2 for p in out.persons)
+        assert {p.person_id for p in out.persons} == {p.track_id for p in persons}
+    assert seen2 == 35
+    assert outs[39].joint(RIGHT_WRIST, 1) is None  # history restarted after the gap
+    assert outs[40].joint(RIGHT_WRIST, 1) is not None  # refit after spline_min_n (6) frames
+    assert 2 not in papt.tracks and 1 in papt.tracks  # person 2 expired
+    assert papt.skip_counts == {}
+
+
+def test_bench_papt_frame_quick():
+    r = bench_papt_frame(BenchContext(quick=True))
+    assert {"p50_ms", "p95_ms", "p99_ms", "n"} <= set(r) and r["candidates_per_frame"] > 0
+
+
+def test_duplicate_track_id_keeps_first():
+    stream = synthetic_stream(8)
+    papt = Papt(PerceptionConfig(), stream[0][0].stamp_ns)
+    for f, k in stream:
+        p = k.persons[0]
+        out = papt.step(f, Keypoints2D(f.stamp_ns, [p, Person2D(1, p.uv + 50.0, p.score)]))
+        assert len(out.persons) == 1 and out.rejected == {"duplicate_track_id": 1}
+    assert out.joint(RIGHT_WRIST) is not None
