@@ -13,7 +13,7 @@ import numpy as np
 from rosbags.typesys.store import Typestore
 
 from dodgelab.log.typestore import base_typestore
-from dodgelab.types import CameraModel, Keypoints2D
+from dodgelab.types import CameraModel, Keypoints2D, ReleaseCandidate
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
@@ -30,6 +30,10 @@ PROJECTILE_STATE = "dodgelab_msgs/msg/ProjectileState"
 CANDIDATES = "dodgelab_msgs/msg/Candidates"
 EVENT = "dodgelab_msgs/msg/Event"
 PATH = "nav_msgs/msg/Path"
+RELEASE_CANDIDATE = "dodgelab_msgs/msg/ReleaseCandidate"
+FLOAT64 = "std_msgs/msg/Float64"
+MARKER = "visualization_msgs/msg/Marker"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 
 
 class MsgFactory:
@@ -173,3 +177,70 @@ class MsgFactory:
         poses = [self.pose_stamped(int(s), frame_id, p, q)
                  for s, p in zip(stamps_ns, positions, strict=True)]
         return self.T[PATH](header=self.header(t_ns, frame_id), poses=poses)
+
+    # -- outputs (appended for dodgelab.export.outputs_mcap) ----------------
+    def duration(self, dt_ns: int) -> Any:
+        """builtin_interfaces/Duration of ``dt_ns`` ≥ 0 nanoseconds."""
+        dt_ns = max(int(dt_ns), 0)
+        return self.T["builtin_interfaces/msg/Duration"](sec=dt_ns // 10**9,
+                                                          nanosec=dt_ns % 10**9)
+
+    def color(self, rgba: tuple[float, float, float, float]) -> Any:
+        """std_msgs/ColorRGBA from components in [0, 1]."""
+        r, g, b, a = (float(x) for x in rgba)
+        return self.T["std_msgs/msg/ColorRGBA"](r=r, g=g, b=b, a=a)
+
+    def float64(self, value: float) -> Any:
+        """std_msgs/Float64."""
+        return self.T[FLOAT64](data=float(value))
+
+    def release_candidate(self, t0_ns: int, c: ReleaseCandidate) -> Any:
+        """dodgelab_msgs/ReleaseCandidate; ``t_release`` = ``t0_ns + c.t_release_s``."""
+        return self.T[RELEASE_CANDIDATE](
+            t_release=self.time(t0_ns + round(c.t_release_s * 1e9)),
+            person_id=int(c.person_id), joint=int(c.joint),
+            p0=self.point(np.asarray(c.p0, float).reshape(3)),
+            v0=self.vector3(np.asarray(c.v0, float).reshape(3)),
+            survival_s=float(c.survival_s))
+
+    def candidates(self, t_ns: int, t0_ns: int, cands: list[ReleaseCandidate],
+                   ivory: tuple[float, float, float], frame_id: str = "world") -> Any:
+        """dodgelab_msgs/Candidates with the ivory coefficients ``(alpha, beta, gamma)``."""
+        a, b, g = (float(x) for x in ivory)
+        return self.T[CANDIDATES](header=self.header(t_ns, frame_id), alpha=a, beta=b, gamma=g,
+                                  candidates=[self.release_candidate(t0_ns, c) for c in cands])
+
+    def marker(self, t_ns: int, ns: str, mid: int, mtype: int, *, action: int = 0,
+               points: np.ndarray | None = None, position: np.ndarray | None = None,
+               scale: tuple[float, float, float] = (1.0, 1.0, 1.0),
+               rgba: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0),
+               lifetime_ns: int = 0, frame_id: str = "world", text: str = "") -> Any:
+        """visualization_msgs/Marker (``mtype``: Marker.SPHERE=2, LINE_STRIP=4, ...).
+
+        ``position`` sets the pose (identity orientation), ``points`` the point list;
+        ``lifetime_ns`` 0 means forever (ROS convention).
+        """
+        T = self.T
+        P = T["geometry_msgs/msg/Point"]  # from plain floats: ~5x faster than self.point
+        pts = [] if points is None else [
+            P(x=x, y=y, z=z) for x, y, z in np.asarray(points, float).reshape(-1, 3).tolist()]
+        x, y, z = (0.0, 0.0, 0.0) if position is None else \
+            np.asarray(position, float).reshape(3).tolist()
+        empty = np.zeros(0, np.uint8)
+        return T[MARKER](
+            header=self.header(t_ns, frame_id), ns=ns, id=int(mid), type=int(mtype),
+            action=int(action),
+            pose=T["geometry_msgs/msg/Pose"](
+                position=P(x=x, y=y, z=z),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+            scale=T["geometry_msgs/msg/Vector3"](*(float(v) for v in scale)),
+            color=self.color(rgba), lifetime=self.duration(lifetime_ns), frame_locked=False,
+            points=pts, colors=[], texture_resource="",
+            texture=T[COMPRESSED_IMAGE](header=self.header(0, ""), format="", data=empty),
+            uv_coordinates=[], text=text, mesh_resource="",
+            mesh_file=T["visualization_msgs/msg/MeshFile"](filename="", data=empty),
+            mesh_use_embedded_materials=False)
+
+    def marker_array(self, markers: list[Any]) -> Any:
+        """visualization_msgs/MarkerArray."""
+        return self.T[MARKER_ARRAY](markers=markers)

@@ -1,0 +1,1 @@
+"""Closed-loop replay: the UAV model and the replay engine."""

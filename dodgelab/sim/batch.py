@@ -1,0 +1,203 @@
+"""Replay to files: one trial to a folder, or many trials (a folder of logs or a suite).
+
+``replay_to_dir`` writes ``result.json`` (schema ``schemas/result.schema.json``),
+``outputs.mcap``, optionally ``replay.rrd``, and ``timing.json`` (measured wall-clock
+figures, which are not deterministic and so are kept out of ``result.json``). Every
+file is written under a temporary name and renamed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dodgelab.config import Config
+from dodgelab.errors import ConfigError, DodgelabError, InputNotFoundError, UsageError
+
+RESULT_SCHEMA = Path(__file__).resolve().parents[2] / "schemas" / "result.schema.json"
+
+
+def dumps(obj: Any) -> str:
+    """Canonical JSON used for every result file (sorted keys, stable floats)."""
+    return json.dumps(obj, sort_keys=True, indent=2, allow_nan=False) + "\n"
+
+
+def atomic_write(path: Path, text: str | bytes) -> None:
+    """Write ``path`` via a temporary sibling and a rename."""
+    tmp = path.with_name(path.name + ".part")
+    if isinstance(text, str):
+        tmp.write_text(text, encoding="utf-8")
+    else:
+        tmp.write_bytes(text)
+    os.replace(tmp, path)
+
+
+def validate_result(result: dict[str, Any]) -> None:
+    """Validate against ``schemas/result.schema.json`` (raises ValueError)."""
+    import jsonschema
+
+    schema = json.loads(RESULT_SCHEMA.read_text(encoding="utf-8"))
+    try:
+        jsonschema.validate(result, schema)
+    except jsonschema.ValidationError as exc:
+        raise ValueError(f"result.json does not match its schema: {exc.message}") from None
+
+
+def recording_id(trial: str, planner: str, seed: int, config_hash: str) -> str:
+    """A deterministic Rerun recording id for (trial, planner, seed, config)."""
+    h = hashlib.sha256(f"{trial}|{planner}|{seed}|{config_hash}".encode()).hexdigest()
+    return f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}"
+
+
+def replay_to_dir(log: Path, out_dir: Path, planner: str = "uad", keypoints: str = "recorded",
+                  config: Config | None = None, topics: dict[str, str] | None = None,
+                  seed: int = 0, rerun: bool = True, strict: bool = False,
+                  keypoint_options: dict[str, Any] | None = None,
+                  factors: dict[str, Any] | None = None, trial: str | None = None
+                  ) -> dict[str, Any]:
+    """Replay ``log`` and write its outputs into ``out_dir``; returns the result dict."""
+    from dodgelab.export.outputs_mcap import write_outputs_mcap
+    from dodgelab.sim.replay import run_replay
+
+    cfg = config or Config()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    outcome = run_replay(log, planner=planner, keypoints=keypoints, config=cfg, topics=topics,
+                         seed=seed, keep_frames=rerun, strict=strict,
+                         keypoint_options=keypoint_options, trial=trial)
+    result = outcome.result
+    if factors:
+        result["factors"] = factors
+    validate_result(result)
+    write_outputs_mcap(outcome.trace, out_dir / "outputs.mcap")
+    if rerun:
+        from dodgelab.export.rerun import write_rrd
+
+        write_rrd(outcome.trace, outcome.frames, out_dir / "replay.rrd",
+                  recording_id=recording_id(result["trial"], planner, seed, result["config_hash"]))
+    atomic_write(out_dir / "timing.json", json.dumps(outcome.timing, indent=2, sort_keys=True,
+                                                     default=float) + "\n")
+    atomic_write(out_dir / "result.json", dumps(result))
+    return result
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial to replay: the log, its id and the factors (from a suite.json)."""
+
+    trial: str
+    log: Path
+    factors: dict[str, Any]
+
+
+def collect_trials(inputs: list[Path]) -> list[TrialSpec]:
+    """Logs, folders of logs, or ``suite.json`` files -> trials, in a stable order."""
+    specs: list[TrialSpec] = []
+    for inp in inputs:
+        if not inp.exists():
+            raise InputNotFoundError(f"{inp}: no such file or folder")
+        if inp.is_file() and inp.suffix == ".json":
+            specs.extend(_suite_trials(inp))
+        elif inp.is_dir() and (inp / "suite.json").is_file():
+            specs.extend(_suite_trials(inp / "suite.json"))
+        elif inp.is_dir() and not (inp / "metadata.yaml").is_file():
+            logs = sorted([*inp.glob("*.mcap"), *inp.glob("*.bag"),
+                           *[d for d in inp.iterdir() if (d / "metadata.yaml").is_file()]])
+            if not logs:
+                raise InputNotFoundError(f"{inp}: no recordings (.mcap, .bag, rosbag2 folders)")
+            specs.extend(TrialSpec(_trial_id(p), p, {}) for p in logs)
+        else:
+            specs.append(TrialSpec(_trial_id(inp), inp, {}))
+    seen: set[str] = set()
+    for s in specs:
+        if s.trial in seen:
+            raise UsageError(f"two inputs have the trial id {s.trial!r}; rename one")
+        seen.add(s.trial)
+    return specs
+
+
+def _trial_id(p: Path) -> str:
+    return p.name.removesuffix(".mcap").removesuffix(".bag")
+
+
+def _suite_trials(path: Path) -> list[TrialSpec]:
+    try:
+        suite = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    trials = suite.get("trials") if isinstance(suite, dict) else None
+    if not isinstance(trials, list):
+        raise ConfigError(f"{path}: a suite index needs a 'trials' list")
+    out = []
+    for t in trials:
+        f = t.get("file") or t.get("path")
+        tid = t.get("trial") or t.get("id")
+        if not f or not tid:
+            raise ConfigError(f"{path}: every trial needs 'trial' and 'file'")
+        factors = {k: v for k, v in t.items() if k not in ("file", "path", "trial", "id")}
+        out.append(TrialSpec(str(tid), path.parent / f, factors))
+    return out
+
+
+def _run_one(args: tuple) -> dict[str, Any]:
+    spec, out_root, planner, keypoints, cfg_dict, topics, seed, rerun, strict, kopts = args
+    from dodgelab.config import Config, apply_overrides
+
+    cfg = apply_overrides(Config(), cfg_dict)
+    out_dir = out_root / spec.trial if planner is None else out_root / spec.trial
+    try:
+        return replay_to_dir(spec.log, out_dir, planner=planner, keypoints=keypoints, config=cfg,
+                             topics=topics, seed=seed, rerun=rerun, strict=strict,
+                             keypoint_options=kopts, factors=spec.factors, trial=spec.trial)
+    except DodgelabError as exc:
+        return _failure(spec, planner, cfg, seed, f"{type(exc).__name__}: {exc}")
+    except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the batch
+        return _failure(spec, planner, cfg, seed, f"internal error {type(exc).__name__}: {exc}")
+
+
+def _failure(spec: TrialSpec, planner: str, cfg: Config, seed: int, msg: str) -> dict[str, Any]:
+    from dodgelab.sim.replay import EVENT_KEYS
+
+    return {"schema": "dodgelab.result/1", "trial": spec.trial, "log": spec.log.name,
+            "planner": planner, "seed": seed, "config_hash": cfg.hash(), "deterministic": True,
+            "d_min_m": None, "success": False, "error": msg, "events": dict.fromkeys(EVENT_KEYS),
+            "latency_ms": {}, "planner_stats": {"solves": 0, "evaluations": 0, "solve_ms": {}},
+            "scoring": {"available": False, "reason": msg}, "factors": spec.factors}
+
+
+def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str = "uad",
+                 keypoints: str = "recorded", config: Config | None = None,
+                 topics: dict[str, str] | None = None, seed: int = 0, rerun: bool = False,
+                 jobs: int = 1, strict: bool = False, keypoint_options: dict | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> Path:
+    """Replay every trial into ``out_root/<trial>/`` and write ``out_root/results.jsonl``.
+
+    Results are written in trial order whatever ``jobs`` is, so the file is identical
+    for ``--jobs 1`` and ``--jobs 2``. A trial that fails is recorded with its error.
+    """
+    cfg = config or Config()
+    out_root.mkdir(parents=True, exist_ok=True)
+    args = [(s, out_root, planner, keypoints, cfg.to_dict(), topics, seed, rerun, strict,
+             keypoint_options) for s in specs]
+    results: list[dict[str, Any]] = []
+    if jobs <= 1 or len(specs) <= 1:
+        for i, a in enumerate(args):
+            results.append(_run_one(a))
+            if progress:
+                progress(i + 1, len(args))
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+            for i, r in enumerate(ex.map(_run_one, args)):
+                results.append(r)
+                if progress:
+                    progress(i + 1, len(args))
+    lines = "".join(json.dumps(r, sort_keys=True, allow_nan=False) + "\n" for r in results)
+    atomic_write(out_root / "results.jsonl", lines)
+    return out_root / "results.jsonl"

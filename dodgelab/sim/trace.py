@@ -1,0 +1,69 @@
+"""What one replay produced, as plain data: consumed by scoring, outputs.mcap and Rerun."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dodgelab.types import Keypoints2D, ReleaseCandidate
+
+
+@dataclass
+class PlanRecord:
+    """One planner call: when it was computed, when it became active, and its path."""
+
+    t_s: float  # planning time t_p (s, trial-relative)
+    t_active_s: float  # when the UAV started following it (t_p + planning latency)
+    stamps_s: np.ndarray  # (N,) sample times of the path
+    positions: np.ndarray  # (N, 3) sampled plan
+    solve_ms: float
+    evaluations: int
+    accepted: bool  # False when the planner returned None (kept the previous plan)
+
+
+@dataclass
+class PerceptionRecord:
+    """One perception output and when it became visible to the planner."""
+
+    t_s: float  # image stamp (s, trial-relative)
+    t_visible_s: float  # t_s + latency
+    keypoints: Keypoints2D | None
+    joints: list[tuple[int, np.ndarray, np.ndarray]]  # (person, (17,3) world, (17,) valid)
+    new_candidates: list[ReleaseCandidate]
+    surviving: int  # surviving trajectories at t_visible_s
+    timings_ms: dict[str, float]
+    skipped: str | None = None
+
+
+@dataclass
+class ReplayTrace:
+    """Everything a replay of one trial with one planner produced (times in s from t0)."""
+
+    trial: str
+    planner: str
+    t0_ns: int
+    sim_t: np.ndarray  # (N,) simulation clock
+    sim_p: np.ndarray  # (N, 3) simulated UAV position
+    sim_v: np.ndarray  # (N, 3)
+    recorded_t: np.ndarray  # (M,) recorded UAV (mocap)
+    recorded_p: np.ndarray  # (M, 3)
+    projectile_t: np.ndarray  # (K,) real projectile (mocap or ground truth)
+    projectile_p: np.ndarray  # (K, 3)
+    distance_t: np.ndarray  # (J,) UAV–projectile distance samples
+    distance: np.ndarray  # (J,)
+    perception: list[PerceptionRecord] = field(default_factory=list)
+    plans: list[PlanRecord] = field(default_factory=list)
+    events: dict[str, float | None] = field(default_factory=dict)
+    ivory: tuple[float, float, float] = (0.0, 0.0, 0.0)  # alpha, beta, gamma
+    safety_radius_m: float = 0.0
+    goal: np.ndarray | None = None
+    camera_K: np.ndarray | None = None
+    camera_size: tuple[int, int] | None = None  # (width, height)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def candidates(self) -> list[ReleaseCandidate]:
+        """Every candidate produced during the replay, in order."""
+        return [c for p in self.perception for c in p.new_candidates]

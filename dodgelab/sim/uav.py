@@ -1,0 +1,68 @@
+"""A small, deterministic UAV model that tracks a planned trajectory.
+
+State: position p, velocity v and the current acceleration a (3-vectors). The
+controller asks for ``a_cmd = a_ref + k_p (p_ref − p) + k_d (v_ref − v)``, clipped to the
+acceleration limit; the vehicle responds with a first-order lag
+``ȧ = (a_cmd − a) / τ`` (attitude and thrust cannot change instantly), and speed is
+clipped to the speed limit. Fixed-step semi-implicit Euler: same inputs, same bytes.
+Defaults (``SimConfig``) are ``assumed``, each with its reason in ``config.py``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from dodgelab.config import SimConfig
+
+#: reference(t) -> (p_ref, v_ref, a_ref)
+Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+@dataclass
+class UavModel:
+    """Point-mass UAV with acceleration/speed limits and a first-order response lag."""
+
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    config: SimConfig
+
+    @property
+    def gains(self) -> tuple[float, float]:
+        """PD gains: critically damped at a bandwidth of 1/(3τ) so the lag stays stable."""
+        wn = 1.0 / (3.0 * self.config.uav_lag_s)
+        return wn * wn, 2.0 * wn
+
+    def step(self, dt: float, p_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray) -> None:
+        """Advance the state by ``dt`` seconds towards the reference."""
+        kp, kd = self.gains
+        a_cmd = a_ref + kp * (p_ref - self.p) + kd * (v_ref - self.v)
+        n = float(np.linalg.norm(a_cmd))
+        if n > self.config.uav_a_max:
+            a_cmd = a_cmd * (self.config.uav_a_max / n)
+        tau = self.config.uav_lag_s
+        alpha = dt / (tau + dt) if tau > 0 else 1.0
+        self.a = self.a + alpha * (a_cmd - self.a)
+        self.v = self.v + self.a * dt
+        s = float(np.linalg.norm(self.v))
+        if s > self.config.uav_v_max:
+            self.v = self.v * (self.config.uav_v_max / s)
+        self.p = self.p + self.v * dt
+
+    def run(self, t0: float, t1: float, reference: Reference, dt: float | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Simulate from ``t0`` to ``t1``; returns (t (N,), p (N,3), v (N,3)) after each step."""
+        dt = dt or self.config.sim_dt_s
+        n = max(0, int(round((t1 - t0) / dt)))
+        ts = t0 + dt * np.arange(1, n + 1)
+        P = np.empty((n, 3))
+        V = np.empty((n, 3))
+        for i, t in enumerate(ts):
+            pr, vr, ar = reference(float(t))
+            self.step(dt, pr, vr, ar)
+            P[i] = self.p
+            V[i] = self.v
+        return ts, P, V
