@@ -7,7 +7,8 @@ them all. Configs load from TOML (:func:`load_config`); unknown keys and wrong
 types are rejected with one clear line.
 
 Sections are owned by the stage that reads them: ``log``, ``perception``,
-``threat``, ``planning``, ``sim``, ``scoring``, ``synth``.
+``threat``, ``planning``, ``sim``, ``scoring``, ``synth``,
+``baseline``.
 """
 
 from __future__ import annotations
@@ -121,7 +122,7 @@ class ThreatConfig:
     safety_radius_m: float = param(
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
     risk_check_dt_s: float = param(
-        0.02, ASSUMED, "sampling step of the planned trajectory in the risk test")
+        0.005, ASSUMED, "risk-test sampling step: a 6 m/s ball moves 3 cm between samples")
     gravity: float = param(9.81, PAPER, "g in eq. 2, the ballistic model of every candidate")
 
 
@@ -145,14 +146,17 @@ class PlanningConfig:
     smoothing_mu: float = param(1e-2, ASSUMED, "GCOPTER SmoothingEps for the smoothed L1")
     lbfgs_memory: int = param(16, ASSUMED, "enough curvature pairs for ~20 variables")
     lbfgs_max_iterations: int = param(
-        40, ASSUMED, "cold solve cap: ~60 evaluations, within 30 ms; later replans refine")
+        30, ASSUMED, "cold solve cap (~70 evaluations); more only if the plan fails the risk test")
     lbfgs_delta: float = param(1e-5, ASSUMED, "GCOPTER RelCostTol")
     lbfgs_past: int = param(3, ASSUMED, "GCOPTER past")
     lbfgs_warm_max_iterations: int = param(
-        10, ASSUMED, "warm replan cap: refines the current plan in ~20 evaluations (10 ms)")
+        8, ASSUMED, "warm replan cap: refines the current plan in ~20 evaluations")
+    lbfgs_extra_iterations: int = param(
+        200, ASSUMED, "more iterations only when a capped solve still cuts an envelope")
     chi_f: float = param(1e4, ASSUMED, "penalty scale inside J_f (and J_c): GCOPTER chi = 1e4")
     chi_o: float = param(1e4, ASSUMED, "penalty scale inside J_o: GCOPTER chi = 1e4")
-    chi_d: float = param(1e5, ASSUMED, "penalty scale inside J_d: makes eq. 8 outweigh jerk")
+    chi_d: float = param(
+        1e6, ASSUMED, "penalty scale inside J_d: eq. 8 overlap of ~1 cm outweighs a hard dodge")
     clearance_margin_m: float = param(
         0.05, ASSUMED, "added to R_s inside J_d: absorbs the soft penalty's residual overlap")
     chi_v: float = param(1.0, ASSUMED, "penalty scale inside J_v: eq. 10 as written")
@@ -232,6 +236,92 @@ class SynthConfig:
 
 
 @dataclass
+class BaselineConfig:
+    """The Lu et al. 2022 baseline: ball perception and the ``lu2022`` planner.
+
+    Reimplemented from the published description; detector replaced by a
+    colour-and-shape detector (``shared/reference/baseline-and-peers.md``). "Public
+    code" = arclab-hku/fast-dodging (``sort_ros``, ``yolo_fastest_ros``). The UAV limits,
+    smoothness/time/feasibility weights and optimiser settings are shared with UAD
+    (``[planning]``), so the two planners differ only in their threat model.
+    """
+
+    ball_model: str = param(
+        "", ASSUMED, "ONNX ball detector (--ball-model); empty = the colour-and-shape detector")
+    ball_diameter_m: float = param(0.067, ASSUMED, "ITF tennis ball, 65.4-68.6 mm")
+    hsv_h_lo: int = param(
+        22, ASSUMED, "OpenCV hue (0-180) of optic yellow ~70 deg is ~35; margin for white balance")
+    hsv_h_hi: int = param(48, ASSUMED, "upper hue of tennis-ball yellow-green with margin")
+    hsv_s_min: int = param(
+        100, ASSUMED, "seed saturation: felt is S ~ 200 up close, ~100 at 5 m after JPEG chroma blur")
+    hsv_s_weak: int = param(
+        55, ASSUMED, "grow a seeded blob down to this S (its blurred rim); olive shirts grow huge")
+    hsv_v_min: int = param(45, ASSUMED, "keeps the shaded half of the ball in dim light")
+    min_radius_px: float = param(
+        1.2, ASSUMED, "a 67 mm ball at 10 m with fx=380 is 1.3 px in radius: below that, no shape")
+    max_radius_px: float = param(150.0, ASSUMED, "the ball 8.5 cm from the lens; larger is not it")
+    min_fill: float = param(
+        0.45, ASSUMED, "blob area / enclosing circle area: a disc gives ~0.8, limbs and edges less")
+    max_aspect: float = param(2.0, ASSUMED, "bounding-box aspect of a (partly shaded) disc")
+    size_ratio_max: float = param(
+        2.0, ASSUMED, "blob radius within x2 of fx*r/Z at the box depth (rejects shirts, walls)")
+    colour_min_score: float = param(
+        0.5, ASSUMED, "confidence of the colour detector (fill and roundness) to report a box")
+    det_conf: float = param(
+        0.89, PAPER, "Lu et al. 2022 public code: Yolo-FastestV2 confThresh (ONNX path)")
+    det_nms_iou: float = param(0.25, PAPER, "Lu et al. 2022 public code: nmsThresh")
+    det_input_size: int = param(
+        672, PAPER, "Lu et al. 2022 public code: detector input_size (ONNX letterbox)")
+    det_class: int = param(0, PAPER, "Lu et al. 2022 public code: one class, sports_ball")
+    depth_min_m: float = param(0.0, PAPER, "Lu et al. 2022 public code: depth 0 < d < 1e4 mm")
+    depth_max_m: float = param(10.0, PAPER, "Lu et al. 2022 public code: depth 0 < d < 1e4 mm")
+    depth_box_fraction: float = param(
+        0.5, PAPER, "Lu et al. 2022 public code: min depth over the central 50 % of the box")
+    pose_dt_s: float = param(
+        0.0, ASSUMED, "age of frame.T_world_cam vs the detection stamp for -v*dt; the reader "
+        "interpolates the pose at the image stamp, so 0")
+    kf_dt_s: float = param(1.0 / 30.0, PAPER, "Lu et al. 2022 public code: fixed KF dt")
+    kf_q: float = param(10.0, PAPER, "Lu et al. 2022 public code: processNoiseCov = 10 I")
+    kf_r: float = param(1.0, PAPER, "Lu et al. 2022 public code: measurementNoiseCov = 1 I")
+    kf_p0: float = param(5000.0, PAPER, "Lu et al. 2022 public code: errorCovPost = 5000 I")
+    kf_length_unit_m: float = param(
+        0.001, PAPER, "Lu et al. 2022 public code: positions in mm, so Q, R, P0 are in mm^2")
+    w_iou: float = param(0.9, PAPER, "Lu et al. 2022 public code: cost 0.9 (1 - IoU) + ...")
+    w_hist: float = param(0.2, PAPER, "Lu et al. 2022 public code: ... + 0.2 HSV Bhattacharyya")
+    hist_h_bins: int = param(50, PAPER, "Lu et al. 2022 public code: 50 hue bins")
+    hist_s_bins: int = param(60, PAPER, "Lu et al. 2022 public code: 60 saturation bins")
+    match_threshold: float = param(
+        0.15, PAPER, "Lu et al. 2022 public code: a match needs 1 - cost >= 0.15")
+    max_age: int = param(2, PAPER, "Lu et al. 2022 public code: maxAge")
+    min_hits: int = param(3, PAPER, "Lu et al. 2022 public code: minHits (hit streak)")
+    track_empty_frames: bool = param(
+        False, PAPER, "Lu et al. 2022 public code: the tracker only runs on frames with boxes")
+    prediction: str = param(
+        "as_coded", ASSUMED, "'as_coded' (public code, v not updated) or 'idealised' (ballistic "
+        "LSQ); the seed paper reproduced the public code")
+    predict_steps: int = param(15, PAPER, "Lu et al. 2022 public code: 15 prediction steps")
+    predict_dt_s: float = param(0.2, PAPER, "Lu et al. 2022 public code: 0.2 s per step")
+    fit_min_points: int = param(3, ASSUMED, "idealised fit: 6 unknowns need >= 3 3D points")
+    fit_max_points: int = param(30, ASSUMED, "idealised fit over at most 1 s of track history")
+    gravity: float = param(9.81, ASSUMED, "fixed g of the idealised fit (FAST-Dynamic-Vision)")
+    clearance_m: float = param(
+        0.5, ASSUMED, "the 0.4 m collision distance (paper) plus 0.1 m; FAPP gives no number")
+    k_sigma: float = param(
+        3.0, ASSUMED, "C = clearance + k sigma (FAPP inflates by the filter uncertainty; 3 sigma)")
+    plan_margin_m: float = param(
+        0.08, ASSUMED, "the cubic penalty's optimum sits inside its band; plan against C + 8 cm")
+    w_c: float = param(
+        1e7, ASSUMED, "weight of w max(0, C - d)^3: 1 cm inside the band costs like the jerk")
+    risk_dt_s: float = param(0.02, ASSUMED, "sampling step of the risk test")
+    threat_hold_s: float = param(
+        0.5, ASSUMED, "a lost track's last prediction is planned against this long")
+    fallback_extra_m: float = param(
+        0.15, ASSUMED, "repulsion target: this far beyond C from the closest predicted point")
+    horizon_s: float = param(
+        3.0, PAPER, "Lu et al. 2022 public code: 15 x 0.2 s prediction horizon")
+
+
+@dataclass
 class Config:
     """The whole configuration; one section per stage."""
 
@@ -242,6 +332,7 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (JSON/TOML-able)."""

@@ -141,8 +141,9 @@ class MsgFactory:
                     layout: str = "coco17") -> Any:
         T = self.T
         persons = [T["dodgelab_msgs/msg/Person2D"](
-            track_id=int(p.track_id), u=np.asarray(p.uv[:, 0], np.float32),
-            v=np.asarray(p.uv[:, 1], np.float32), score=np.asarray(p.score, np.float32))
+            track_id=int(p.track_id), u=np.ascontiguousarray(p.uv[:, 0], np.float32),
+            v=np.ascontiguousarray(p.uv[:, 1], np.float32),
+            score=np.ascontiguousarray(p.score, np.float32))
             for p in kp.persons]
         return T[KEYPOINTS_2D](header=self.header(kp.stamp_ns, frame_id), layout=layout,
                                inference_ms=float(kp.latency_ms), persons=persons)

@@ -1,0 +1,201 @@
+"""Sensor models (pure array functions): D455-like depth and colour, detector, mocap."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from dodgelab.types import COCO17
+
+#: Left/right COCO-17 pairs (for detector swaps).
+LR_PAIRS = [(1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16)]
+
+
+@dataclass(frozen=True)
+class DepthModel:
+    """D455 depth: ``sigma_z = Z^2 s / (f B)`` from disparity noise ``s`` (px)."""
+
+    f: float
+    baseline: float = 0.095
+    subpixel: float = 0.08
+    steps: int = 32
+    cell: int = 16
+    z_min: float = 0.52
+    z_max: float = 10.0
+
+    def sigma_z(self, z: np.ndarray) -> np.ndarray:
+        """Standard deviation of depth (m) at depth ``z`` (m), before quantisation."""
+        return z**2 * self.subpixel / (self.f * self.baseline)
+
+
+def correlated_field(rng: np.random.Generator, h: int, w: int, cell: int) -> np.ndarray:
+    """Unit-variance (on average) Gaussian field correlated over ``cell`` pixels.
+
+    A coarse grid of iid normals (one per ``cell`` x ``cell`` block), bilinearly
+    upsampled. Bilinear weights reduce the variance by (2/3)^2 on average over a cell,
+    so the field is scaled by 3/2.
+    """
+    gh, gw = max(h // cell, 1), max(w // cell, 1)
+    g = rng.standard_normal((gh, gw)).astype(np.float32)
+    return cv2.resize(g, (w, h), interpolation=cv2.INTER_LINEAR) * np.float32(1.5)
+
+
+def depth_sensor(z: np.ndarray, ids: np.ndarray, dark: np.ndarray, m: DepthModel,
+                 rng: np.random.Generator, noise: bool = True) -> np.ndarray:
+    """True depth ``z`` (H,W, m, inf = nothing) -> recorded 16UC1 depth in mm (0 = invalid).
+
+    Noise is added in disparity ``d = f B / Z``: stereo matching noise is correlated over
+    the matching window (and the ASIC's spatial filter), so it is a smooth field of
+    std ``s`` px correlated over ``m.cell`` px, not white per pixel; then disparity is
+    quantised to 1/``m.steps`` px and depth to 1 mm. Holes: beyond range and below
+    min-Z, the left invalid band (``u < f B / Z``), occlusion shadows (points the right
+    imager cannot see), speckle at depth edges, dropouts on dark surfaces.
+    ``noise=False`` gives the exact depth rounded to mm with the same range limits.
+    """
+    H, W = z.shape
+    fB = np.float32(m.f * m.baseline)
+    finite = np.isfinite(z)
+    zc = np.where(finite, z, np.float32(1e6)).astype(np.float32)
+    valid = finite & (zc >= m.z_min) & (zc <= m.z_max)
+    if not noise:
+        out = np.where(valid, np.round(zc * 1000.0), 0)
+        return out.astype(np.uint16)
+    d = fB / zc
+    dn = d + correlated_field(rng, H, W, m.cell) * np.float32(m.subpixel)
+    dq = np.round(dn * m.steps) / np.float32(m.steps)
+    dq = np.maximum(dq, np.float32(1e-3))
+    zn = fB / dq
+    u = np.arange(W, dtype=np.float32)[None, :]
+    # left band: the right imager does not see these columns at this depth
+    valid &= u >= d
+    # occlusion shadow: a point is hidden from the right imager if some point to its right
+    # projects at or left of it there (x_right = u - d)
+    xr = np.where(finite, u - d, u).astype(np.float32)
+    run = np.minimum.accumulate(xr[:, ::-1], axis=1)[:, ::-1]
+    right_min = np.concatenate([run[:, 1:], np.full((H, 1), np.inf, np.float32)], 1)
+    valid &= ~(right_min < xr - 0.5)
+    # edge speckle: pixels next to a depth jump drop out or take the other side's depth
+    jump = np.zeros((H, W), bool)
+    dz = np.abs(np.diff(zc, axis=1)) > 0.08 * zc[:, 1:]
+    jump[:, 1:] |= dz
+    jump[:, :-1] |= dz
+    dzv = np.abs(np.diff(zc, axis=0)) > 0.08 * zc[1:, :]
+    jump[1:, :] |= dzv
+    jump[:-1, :] |= dzv
+    idx = np.flatnonzero(jump & valid)
+    if len(idx):
+        r = rng.random(len(idx))
+        drop = idx[r < 0.35]
+        fly = idx[(r >= 0.35) & (r < 0.55)]
+        flat = valid.reshape(-1)
+        flat[drop] = False
+        zf = zn.reshape(-1)
+        nb = np.minimum(fly + 1, H * W - 1)
+        zf[fly] = 0.5 * (zf[fly] + zf[nb])  # flying pixels between fore- and background
+    # dropouts: blobs on dark / low-texture surfaces, and rare ones anywhere
+    blob = correlated_field(rng, H, W, 24)
+    valid &= ~((dark & (blob > 0.3)) | (blob > 3.2))
+    out = np.where(valid, np.round(zn * 1000.0), 0)
+    out = np.clip(out, 0, 65535)
+    return out.astype(np.uint16)
+
+
+class NoiseBank:
+    """Sensor noise drawn once per trial; frames take random crops of it.
+
+    Drawing 0.9 M normals per frame costs ~10 ms; shifted crops of one larger field
+    look independent frame to frame at a fraction of the cost. The noise is stored as
+    its positive and negative parts in uint8 so a frame needs two saturating adds.
+    ``sigma`` (DN) is read noise plus shot noise at a mid-grey level.
+    """
+
+    def __init__(self, rng: np.random.Generator, h: int, w: int, sigma: float, pad: int = 64):
+        self.h, self.w, self.pad = h, w, pad
+        self.rng = rng
+        n = rng.standard_normal((h + pad, w + pad, 3), dtype=np.float32) * np.float32(sigma)
+        n = np.round(n)
+        self.pos = np.clip(n, 0, 255).astype(np.uint8)
+        self.neg = np.clip(-n, 0, 255).astype(np.uint8)
+
+    def sample(self) -> tuple[np.ndarray, np.ndarray]:
+        oy, ox = self.rng.integers(0, self.pad, 2)
+        sl = (slice(oy, oy + self.h), slice(ox, ox + self.w))
+        return self.pos[sl], self.neg[sl]
+
+
+def colour_sensor(dn: np.ndarray, bank: NoiseBank, noise: bool = True) -> np.ndarray:
+    """Noise-free rgb8 ``dn`` -> recorded rgb8 with sensor noise (saturating)."""
+    if not noise:
+        return dn
+    pos, neg = bank.sample()
+    return cv2.subtract(cv2.add(dn, np.ascontiguousarray(pos)), np.ascontiguousarray(neg))
+
+
+@dataclass(frozen=True)
+class DetectorModel:
+    """What an onboard 2D pose estimator reports (see ``SynthConfig.keypoint_*``)."""
+
+    jitter_px: float = 1.0
+    jitter_px_per_m: float = 0.3
+    miss_rate: float = 0.01
+    swap_rate: float = 0.004
+    latency_ms: float = 20.0
+    latency_sd_ms: float = 3.0
+
+
+#: Visibility tolerance per joint (m): the joint centre lies this far inside the surface.
+JOINT_TOL = np.array([0.04] * 5 + [0.12, 0.12, 0.09, 0.09, 0.08, 0.08, 0.16, 0.16, 0.11, 0.11,
+                                   0.09, 0.09])
+assert len(JOINT_TOL) == len(COCO17)
+
+
+def visibility(Pc: np.ndarray, uv: np.ndarray, zbuf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(in_image, visible) per joint from the z-buffer (occlusion by body, obstacles, border)."""
+    H, W = zbuf.shape
+    inside = (Pc[:, 2] > 0.1) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    vis = np.zeros(len(Pc), bool)
+    if inside.any():
+        ui = np.clip(uv[inside, 0].astype(int), 0, W - 1)
+        vi = np.clip(uv[inside, 1].astype(int), 0, H - 1)
+        vis[inside] = zbuf[vi, ui] >= Pc[inside, 2] - JOINT_TOL[inside]
+    return inside, vis
+
+
+def detect(Pc: np.ndarray, uv: np.ndarray, zbuf: np.ndarray, m: DetectorModel,
+           rng: np.random.Generator, quality: float = 1.0, clipped: float = 0.0,
+           size: tuple[int, int] = (640, 480)) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+    """Detector output for one person: (uv (17,2), score (17,), detected, swapped).
+
+    Jitter ``(jitter_px + jitter_px_per_m Z) / quality`` px for visible joints, three
+    times that for occluded ones (the network guesses), border joints clamped with low
+    score. The person is missed with ``miss_rate`` (more when the image is clipped by
+    overexposure) or when fewer than 4 joints are visible.
+    """
+    inside, vis = visibility(Pc, uv, zbuf)
+    z = np.maximum(Pc[:, 2], 0.1)
+    sig = (m.jitter_px + m.jitter_px_per_m * z) / quality * (1.0 + 2.0 * clipped)
+    sig = np.where(vis, sig, 3.0 * sig)
+    e = rng.standard_normal((17, 2)) * sig[:, None]
+    out = uv + e
+    W, H = size
+    out[:, 0] = np.clip(out[:, 0], 0, W - 1)
+    out[:, 1] = np.clip(out[:, 1], 0, H - 1)
+    base = np.clip(0.95 - 0.015 * z, 0.55, 0.97) * quality * (1.0 - 0.6 * clipped)
+    score = np.where(vis, base - 0.05 * rng.random(17),
+                     np.where(inside, 0.1 + 0.25 * rng.random(17), 0.1 * rng.random(17)))
+    p_miss = m.miss_rate + 0.8 * clipped**2 + (0.03 if quality < 0.8 else 0.0)
+    detected = bool(vis.sum() >= 4 and rng.random() >= p_miss)
+    swapped = bool(rng.random() < m.swap_rate)
+    if swapped:
+        for a, b in LR_PAIRS:
+            out[[a, b]] = out[[b, a]]
+            score[[a, b]] = score[[b, a]]
+    return out.astype(np.float32), np.clip(score, 0, 1).astype(np.float32), detected, swapped
+
+
+def latency_ms(m: DetectorModel, rng: np.random.Generator) -> float:
+    """Per-frame inference latency (ms), clipped to a plausible range."""
+    return float(np.clip(rng.normal(m.latency_ms, m.latency_sd_ms),
+                         0.6 * m.latency_ms, 2.5 * m.latency_ms))

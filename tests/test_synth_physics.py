@@ -1,0 +1,102 @@
+"""Synthetic world physics against independent computations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from dodgelab.synth import ballistics as bal
+from dodgelab.synth.scenario import Scenario
+from dodgelab.synth.suites import expand_suite, load_suite, synth_config
+from dodgelab.synth.world import miss_distance, plan_trial
+
+
+def test_drag_free_equals_closed_form() -> None:
+    p0, v0 = np.array([0.0, 0.0, 1.8]), np.array([6.0, 1.0, 3.0])
+    ts, P, V = bal.integrate(p0, v0, 0.0, 1.2)
+    Pc, Vc = bal.closed_form(p0, v0, ts)
+    assert np.abs(P - Pc).max() < 1e-9 and np.abs(V - Vc).max() < 1e-9
+    # and the interpolation between grid points
+    t = np.array([0.0123, 0.5555, 1.1999])
+    p, v = bal.hermite(ts, P, V, t)
+    pc, vc = bal.closed_form(p0, v0, t)
+    assert np.abs(p - pc).max() < 1e-9 and np.abs(v - vc).max() < 1e-6
+
+
+def test_tennis_ball_drag_constant() -> None:
+    tb = bal.PROJECTILES["tennis_ball"]
+    assert (tb.mass_kg, tb.diameter_m, tb.cd) == (0.057, 0.067, 0.55)
+    k = 1.204 * 0.55 * np.pi * 0.0335**2 / (2 * 0.057)
+    assert tb.k == pytest.approx(k)
+
+
+def test_drag_shortens_range_as_the_ode_says() -> None:
+    k = bal.PROJECTILES["tennis_ball"].k
+    p0, v0 = np.array([0.0, 0.0, 1.8]), np.array([12.0, 0.0, 4.0])
+
+    def f(_t: float, y: np.ndarray) -> np.ndarray:
+        v = y[3:]
+        return np.concatenate([v, [0, 0, -9.81] - k * np.linalg.norm(v) * v])
+
+    def ground(_t: float, y: np.ndarray) -> float:
+        return y[2]
+
+    ground.terminal = True  # type: ignore[attr-defined]
+    sol = solve_ivp(f, (0, 5), np.concatenate([p0, v0]), rtol=1e-11, atol=1e-12,
+                    events=ground, dense_output=True)
+    t_hit = sol.t_events[0][0]
+    range_ode = sol.y_events[0][0][0]
+    ts, P, V = bal.integrate(p0, v0, k, 3.0)
+    t_land = bal.floor_time(ts, P, 0.0)
+    p_land, _ = bal.hermite(ts, P, V, np.array([t_land]))
+    assert t_land == pytest.approx(t_hit, abs=1e-4)
+    assert p_land[0, 0] == pytest.approx(range_ode, abs=1e-3)
+    te = np.array([0.3, 0.9, 1.5])
+    ref = solve_ivp(f, (0, 1.6), np.concatenate([p0, v0]), rtol=1e-11, atol=1e-12, t_eval=te)
+    p, _ = bal.hermite(ts, P, V, te)
+    assert np.abs(p - ref.y[:3].T).max() < 1e-6
+    # drag-free range is longer
+    T0 = (v0[2] + np.sqrt(v0[2] ** 2 + 2 * 9.81 * p0[2])) / 9.81
+    assert range_ode < v0[0] * T0 - 1.0
+
+
+def test_shoot_hits_target_with_drag_and_wind() -> None:
+    k = bal.PROJECTILES["plush_toy"].k
+    p0, target = np.array([5.0, 0.3, 1.9]), np.array([0.0, 0.0, 1.5])
+    wind = np.array([1.0, -0.5, 0.0])
+    v0 = bal.shoot(p0, target, 0.8, k, wind)
+    ts, P, _ = bal.integrate(p0, v0, k, 0.8, 1e-3, wind)
+    assert np.linalg.norm(P[-1] - target) < 1e-3
+
+
+def test_release_speed_mode_reaches_target_at_that_speed() -> None:
+    k = bal.PROJECTILES["tennis_ball"].k
+    p0, target = np.array([4.0, 0.0, 1.9]), np.array([0.0, 0.0, 1.5])
+    T = bal.time_for_speed(p0, target, 9.0, k)
+    assert np.linalg.norm(bal.shoot(p0, target, T, k)) == pytest.approx(9.0, rel=2e-3)
+    with pytest.raises(ValueError):
+        bal.time_for_speed(p0, target, 3.0, k)
+
+
+@pytest.mark.parametrize("suite", ["smoke", "ablation30"])
+def test_no_dodge_hit_rate(suite: str) -> None:
+    s = load_suite(suite)
+    cfg = synth_config(s)
+    md = np.array([m for sc in expand_suite(s, 1) for m in miss_distance(plan_trial(sc, cfg))])
+    assert (md < 0.4).mean() >= 0.9, md
+
+
+def test_throw_is_honest() -> None:
+    """Ball faster than the wrist (gain), release near the hand, phases in range."""
+    for motion in ("overhand", "underhand", "sidearm_rl", "sidearm_lr"):
+        for kind in ("hover", "flight"):
+            p = plan_trial(Scenario(kind=kind, motion=motion, distance_m=5.0, speed_band="high"))
+            f = p.flights[0]
+            th = p.actors[0].throw
+            gain = np.linalg.norm(f.v0) / np.linalg.norm(f.wrist_v)
+            assert 1.05 < gain < 1.45, (motion, kind, gain)
+            assert 0.07 <= th.t_accel <= 0.3 and 0.3 <= th.t_windup <= 1.1
+            hand = p.actors[0].points(np.array([f.t_release]))["hand_right"][0]
+            assert np.linalg.norm(hand - f.p0) < 1e-9
+            assert miss_distance(p)[0] < 0.4
