@@ -136,7 +136,8 @@ class PlanningConfig:
     w_t: float = param(0.5, PAPER, "omega_t, eq. 6")
     w_d: float = param(20.0, PAPER, "omega_d, eq. 6")
     w_v: float = param(5.8, PAPER, "omega_v, eq. 6")
-    horizon_s: float = param(4.0, PAPER, "T = 4.0 in eq. 6; caps how long a plan must outlast the threats")
+    horizon_s: float = param(
+        4.0, PAPER, "T = 4.0 in eq. 6: the plan's duration bound (J_c, see planning/uad.py)")
     pieces: int = param(5, ASSUMED, "M: enough freedom for a lateral dodge and return")
     samples_per_piece: int = param(16, ASSUMED, "K: GCOPTER's IntegralIntervs default")
     v_max: float = param(3.0, ASSUMED, "speed limit of a 1.35 kg racer-class quadrotor")
@@ -146,19 +147,23 @@ class PlanningConfig:
     smoothing_mu: float = param(1e-2, ASSUMED, "GCOPTER SmoothingEps for the smoothed L1")
     lbfgs_memory: int = param(16, ASSUMED, "enough curvature pairs for ~20 variables")
     lbfgs_max_iterations: int = param(
-        30, ASSUMED, "cold solve cap (~70 evaluations); more only if the plan fails the risk test")
+        20, ASSUMED, "cold solve cap (~40 evaluations); more only if the plan fails the risk test")
     lbfgs_delta: float = param(1e-5, ASSUMED, "GCOPTER RelCostTol")
     lbfgs_past: int = param(3, ASSUMED, "GCOPTER past")
     lbfgs_warm_max_iterations: int = param(
-        8, ASSUMED, "warm replan cap: refines the current plan in ~20 evaluations")
+        6, ASSUMED, "warm replan cap (~15 evaluations): each replan refines the last one")
     lbfgs_extra_iterations: int = param(
-        200, ASSUMED, "more iterations only when a capped solve still cuts an envelope")
+        60, ASSUMED, "more iterations only when a capped solve still cuts an envelope")
+    lbfgs_interpolate: bool = param(
+        True, ASSUMED, "line search: safeguarded quadratic step in the bracket, not its middle")
     chi_f: float = param(1e4, ASSUMED, "penalty scale inside J_f (and J_c): GCOPTER chi = 1e4")
     chi_o: float = param(1e4, ASSUMED, "penalty scale inside J_o: GCOPTER chi = 1e4")
     chi_d: float = param(
         1e6, ASSUMED, "penalty scale inside J_d: eq. 8 overlap of ~1 cm outweighs a hard dodge")
     clearance_margin_m: float = param(
         0.05, ASSUMED, "added to R_s inside J_d: absorbs the soft penalty's residual overlap")
+    sample_gap_factor: float = param(
+        0.5, ASSUMED, "J_d grows R by half the separation change between samples (0: eq. 8)")
     chi_v: float = param(1.0, ASSUMED, "penalty scale inside J_v: eq. 10 as written")
     escape_margin: float = param(
         0.1, ASSUMED, "cold start: escape to 0.1 m beyond every grown envelope")
@@ -257,12 +262,16 @@ class BaselineConfig:
     hsv_s_weak: int = param(
         55, ASSUMED, "grow a seeded blob down to this S (its blurred rim); olive shirts grow huge")
     hsv_v_min: int = param(45, ASSUMED, "keeps the shaded half of the ball in dim light")
+    hsv_v_seed: int = param(
+        90, ASSUMED, "a seed is on the lit side; dark pixels have noisy, high S (S ~ noise / V)")
     min_radius_px: float = param(
         1.2, ASSUMED, "a 67 mm ball at 10 m with fx=380 is 1.3 px in radius: below that, no shape")
     max_radius_px: float = param(150.0, ASSUMED, "the ball 8.5 cm from the lens; larger is not it")
     min_fill: float = param(
         0.45, ASSUMED, "blob area / enclosing circle area: a disc gives ~0.8, limbs and edges less")
     max_aspect: float = param(2.0, ASSUMED, "bounding-box aspect of a (partly shaded) disc")
+    min_s_contrast: float = param(
+        35.0, ASSUMED, "blob mean S over its surround's median S: a far ball ~50, shirt noise ~15")
     size_ratio_max: float = param(
         2.0, ASSUMED, "blob radius within x2 of fx*r/Z at the box depth (rejects shirts, walls)")
     colour_min_score: float = param(
@@ -311,8 +320,11 @@ class BaselineConfig:
     plan_margin_m: float = param(
         0.08, ASSUMED, "the cubic penalty's optimum sits inside its band; plan against C + 8 cm")
     w_c: float = param(
-        1e7, ASSUMED, "weight of w max(0, C - d)^3: 1 cm inside the band costs like the jerk")
+        1e8, ASSUMED, "weight of w max(0, C - d)^3: the optimum then sits ~3 cm inside the "
+        "C + 8 cm band (hover test), outside C")
     risk_dt_s: float = param(0.02, ASSUMED, "sampling step of the risk test")
+    max_iterations: int = param(
+        100, ASSUMED, "L-BFGS cap of one lu2022 solve (memory, delta, past shared with UAD)")
     threat_hold_s: float = param(
         0.5, ASSUMED, "a lost track's last prediction is planned against this long")
     fallback_extra_m: float = param(

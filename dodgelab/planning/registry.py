@@ -1,0 +1,111 @@
+"""Planners by name: built-ins, the ``dodgelab.planners`` entry-point group, or
+``package.module:Class`` strings.
+
+A planner is any object with ``name``, ``reset()`` and
+``plan(t, uav_state, threats, goal) -> Trajectory | None`` (``None`` keeps the current
+plan). A plugin is a class (or factory) called as ``Cls.from_config(config)`` when it
+has that classmethod, else ``Cls(config)``, with the whole :class:`~dodgelab.config.Config`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from importlib.metadata import entry_points
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from dodgelab.config import Config
+from dodgelab.errors import UsageError
+from dodgelab.planning.trajectory import Trajectory
+from dodgelab.planning.uad import UadNoSpatialPlanner, UadNoTemporalPlanner, UadPlanner
+from dodgelab.types import ReleaseCandidate, UavState
+
+ENTRY_POINT_GROUP = "dodgelab.planners"
+
+
+class UnknownPlannerError(UsageError):
+    """No planner of that name (built-in, entry point or module:Class)."""
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """The narrow planner interface every replay and report uses."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Forget any state (start of a trial)."""
+
+    def plan(self, t: float, uav_state: UavState, threats: list[ReleaseCandidate],
+             goal: np.ndarray) -> Trajectory | None:
+        """A new trajectory starting at ``t``, or ``None`` to keep the current plan."""
+
+
+class HoverPlanner:
+    """``hover`` — never dodges: always returns ``None``, so the UAV keeps its recorded
+    path (or hovers). The floor every success-rate report is compared with."""
+
+    name = "hover"
+
+    def __init__(self, config: Config | None = None) -> None:
+        self.config = config or Config()
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def plan(self, t: float, uav_state: UavState, threats: list[ReleaseCandidate],
+             goal: np.ndarray) -> Trajectory | None:
+        """Always ``None``."""
+        return None
+
+
+BUILTIN: dict[str, Any] = {
+    "uad": UadPlanner,
+    "uad-notemporal": UadNoTemporalPlanner,
+    "uad-nospatial": UadNoSpatialPlanner,
+    "hover": HoverPlanner,
+    "lu2022": "dodgelab.planning.lu2022:Lu2022Planner",  # imported on first use
+}
+
+
+def _entry_points() -> dict[str, Callable[[], Any]]:
+    """name -> loader of the installed ``dodgelab.planners`` entry points."""
+    return {ep.name: ep.load for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def available() -> list[str]:
+    """Names of the built-in and installed planners."""
+    return sorted(set(BUILTIN) | set(_entry_points()))
+
+
+def _load(name: str) -> Any:
+    if name in BUILTIN:
+        obj = BUILTIN[name]
+        return _load(obj) if isinstance(obj, str) else obj
+    eps = _entry_points()
+    if name in eps:
+        return eps[name]()
+    if ":" in name:
+        mod, _, attr = name.partition(":")
+        try:
+            obj: Any = importlib.import_module(mod)
+            for part in attr.split("."):
+                obj = getattr(obj, part)
+        except (ImportError, AttributeError) as exc:
+            raise UnknownPlannerError(
+                f"planner {name!r}: cannot import it ({exc}); check the module:Class path"
+            ) from None
+        return obj
+    raise UnknownPlannerError(
+        f"unknown planner {name!r}; choose one of {', '.join(available())} "
+        "or give package.module:Class")
+
+
+def get_planner(name: str, config: Config | None = None) -> Planner:
+    """Build the planner ``name`` with ``config`` (defaults if None)."""
+    cls = _load(name)
+    config = config or Config()
+    make = getattr(cls, "from_config", None)
+    return make(config) if callable(make) else cls(config)

@@ -1,0 +1,427 @@
+"""UAD: uncertainty-aware dodging by MINCO spatial–temporal optimisation (§III-B-2, eq. 6).
+
+The planner minimises, over interior waypoints q and unconstrained times τ (T = T(τ),
+GCOPTER's map), the cost of eq. 6
+
+    ω_s J_s + ω_o χ_o J_o + ω_t J_t + ω_f χ_f (J_f + J_c) + ω_d χ_d J_d + ω_v χ_v J_v
+
+with the paper's ω and penalty scales χ (``PlanningConfig``; GCOPTER keeps the same
+kind of constant inside its penalties — with the paper's ω alone, the jerk energy of
+a dodge outweighs eq. 8 by orders of magnitude). The trajectory starts at the UAV
+state at the planning time t_p and ends at rest at the goal.
+
+Choices the paper leaves open (each a ``PlanningConfig`` parameter, provenance
+``assumed``):
+
+- J_c bounds the total duration: at least until the last surviving candidate lands
+  (capped at the horizon T = 4 s), since the end state is held afterwards and a plan
+  that ends early could park the UAV in the projectile's path; at most
+  max(T, 2‖goal − p‖/v_max).
+- J_d plans against R(θ) + R_s + ``clearance_margin_m`` (eq. 8 is a soft penalty: its
+  optimum overlaps the envelope a little) plus ``sample_gap_factor``·(‖v_pro‖ +
+  v_max)·T_i/K, so the plan cannot slip a fast ball between two cost samples.
+- J_d and J_v sum over the candidates still in flight at each sample (θ ≤ T_s);
+  J_v fades out over the last 0.1 s of flight so the cost stays continuous.
+- The solve is capped (cold ``lbfgs_max_iterations``, warm
+  ``lbfgs_warm_max_iterations``); only when the result still fails the risk test does
+  it continue (``lbfgs_extra_iterations``), and a warm start that still fails is
+  compared with a cold one and the safer plan kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from dodgelab.config import Config, PlanningConfig, ThreatConfig
+from dodgelab.errors import ConfigError
+from dodgelab.planning import costs
+from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsMemory, LbfgsParams, minimize
+from dodgelab.planning.minco import Minco, T_to_tau, dT_dtau, eval_pieces, tau_to_T
+from dodgelab.planning.trajectory import Trajectory
+from dodgelab.threat.ivory import Risk, ThreatSet, assess_risk, is_finite_candidate, risk_of
+from dodgelab.types import ReleaseCandidate, UavState
+
+_T_MIN = 0.02  # s: shortest piece of an initial guess
+
+
+def obstacles_from_config(items: Sequence[dict]) -> list[costs.Obstacle]:
+    """``[{type="sphere", center=[x,y,z], radius=r} | {type="box", lo=[..], hi=[..]}]``
+    (``planning.obstacles``); a malformed entry raises :class:`ConfigError`."""
+    out: list[costs.Obstacle] = []
+    for i, it in enumerate(items):
+        try:
+            kind = str(it.get("type", "")).lower()
+            if kind == "sphere":
+                ob: costs.Obstacle = costs.Sphere(np.asarray(it["center"], float).reshape(3),
+                                                  float(it["radius"]))
+            elif kind == "box":
+                ob = costs.Box(np.asarray(it["lo"], float).reshape(3),
+                               np.asarray(it["hi"], float).reshape(3))
+            else:
+                raise ValueError(f"type must be 'sphere' or 'box', not {kind!r}")
+        except (AttributeError, KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(
+                f"config planning.obstacles[{i}]: {exc}; expected {{type=\"sphere\", "
+                "center=[x, y, z], radius=r} or {type=\"box\", lo=[..], hi=[..]}") from None
+        out.append(ob)
+    return out
+
+
+@dataclass
+class PlanResult:
+    """One solve: the trajectory (None if nothing finite was found), its cost, the
+    number of cost evaluations and iterations, and the optimiser's status."""
+
+    trajectory: Trajectory | None
+    cost: float
+    n_evals: int
+    n_iter: int
+    status: str
+    memory: LbfgsMemory | None = None
+
+
+class UadObjective:
+    """Cost of eq. 6 over x = [q (M-1)×3 row-major, τ (M)], with its gradient."""
+
+    def __init__(self, head: np.ndarray, tail: np.ndarray, M: int, threats: ThreatSet,
+                 planning: PlanningConfig, obstacles: Sequence[costs.Obstacle],
+                 T_cover: float, T_max: float) -> None:
+        self.minco = Minco(head, tail)
+        self.M = M
+        self.threats = threats
+        self.cfg = planning
+        self.obstacles = list(obstacles)
+        self.T_cover = T_cover
+        self.T_max = T_max
+        self.n_evals = 0
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q (M-1, 3), T (M,)) from the optimisation vector."""
+        n = 3 * (self.M - 1)
+        return x[:n].reshape(self.M - 1, 3), tau_to_T(x[n:])
+
+    def join(self, q: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """The optimisation vector for waypoints ``q`` and durations ``T``."""
+        return np.concatenate([np.asarray(q, float).ravel(), T_to_tau(T)])
+
+    def terms(self, x: np.ndarray) -> dict[str, float]:
+        """Each weighted term of the cost at ``x`` (for reports and debugging)."""
+        c = self.cfg
+        q, T = self.split(x)
+        self.minco.set(q, T)
+        co, K = self.minco.coeffs, c.samples_per_piece
+        out = {"J_s": c.w_s * costs.cost_s(co, T)[0], "J_t": c.w_t * float(np.sum(T)),
+               "J_f": c.w_f * c.chi_f * costs.cost_f(co, T, K, c.v_max, c.a_max,
+                                                     c.smoothing_mu)[0],
+               "J_c": c.w_f * c.chi_f * costs.cost_cover(co, T, self.T_cover, self.T_max,
+                                                         c.smoothing_mu)[0],
+               "J_o": c.w_o * c.chi_o * costs.cost_o(co, T, K, self.obstacles,
+                                                     c.obstacle_clearance_m,
+                                                     c.smoothing_mu)[0] if self.obstacles
+               else 0.0,
+               "J_d": c.w_d * c.chi_d * costs.cost_d(co, T, K, self.threats,
+                                                     c.sample_gap_factor, c.v_max)[0],
+               "J_v": c.w_v * c.chi_v * costs.cost_v(co, T, K, self.threats, c.epsilon)[0]}
+        return out
+
+    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        self.n_evals += 1
+        c = self.cfg
+        n = 3 * (self.M - 1)
+        if not np.all(np.isfinite(x)):
+            return float("inf"), np.zeros_like(x)
+        q, T = self.split(x)
+        m = self.minco
+        m.set(q, T)
+        E, dc, dT = costs.cost_s(m.coeffs, T)  # J_s
+        wf = c.w_f * c.chi_f
+        smp = costs.sample(m.coeffs, T, c.samples_per_piece)
+        itg = costs.feasibility_integrand(smp, c.v_max, c.a_max, c.smoothing_mu, wf)  # J_f
+        if self.obstacles:  # J_o
+            itg = itg + costs.obstacle_integrand(smp, self.obstacles, c.obstacle_clearance_m,
+                                                 c.smoothing_mu, c.w_o * c.chi_o)
+        if self.threats.L:  # J_d (eq. 8) and J_v (eq. 10)
+            itg = itg + costs.threat_integrand(smp, self.threats, c.w_d * c.chi_d,
+                                               c.w_v * c.chi_v, c.epsilon,
+                                               gap=c.sample_gap_factor, v_max=c.v_max)
+        Jp, dcp, dTp = costs.integrate(smp, itg)
+        Jc, _, dTc = costs.cost_cover(m.coeffs, T, self.T_cover, self.T_max, c.smoothing_mu)
+        Tu = float(np.sum(T))
+        J = c.w_s * E + c.w_t * Tu + Jp + wf * Jc  # eq. 6
+        dc *= c.w_s
+        dc += dcp
+        dT *= c.w_s
+        dT += dTp + wf * dTc + c.w_t
+        dq, dTt = m.propagate(dc, dT)
+        g = np.empty_like(x)
+        g[:n] = dq.ravel()
+        g[n:] = dTt * dT_dtau(x[n:])
+        return float(J), g
+
+
+class UadPlanner:
+    """``uad`` — the paper's planner: every surviving trajectory and the ivory radius.
+
+    On each call it keeps the candidates surviving at ``t`` (eq. 7), tests the risk
+    (the current plan, or the UAV position when there is none, against every envelope
+    grown by R_s) and, only when at risk, re-optimises eq. 6 warm-started from the
+    current plan and the optimiser memory that made it (cold: a straight escape across
+    the most dangerous candidate's path, a hold, then back to the goal). Returns the
+    new trajectory, or ``None`` to keep the current plan (no surviving threat, no risk,
+    non-finite input, or no finite solution). Non-finite candidates are ignored. A
+    start state beyond the limits is accepted as it is (the head state is fixed; J_f
+    brings the rest of the plan back within them). Construct from config sections;
+    call :meth:`reset` per trial. ``last`` holds the last :class:`PlanResult`.
+    """
+
+    name = "uad"
+    spatial = True  # R(t) from the ivory model (False: R ≡ 0)
+
+    def __init__(self, planning: PlanningConfig | None = None,
+                 threat: ThreatConfig | None = None,
+                 obstacles: Sequence[costs.Obstacle] | None = None) -> None:
+        self.planning = planning or PlanningConfig()
+        self.threat = threat or ThreatConfig()
+        self.obstacles = list(obstacles) if obstacles is not None else obstacles_from_config(
+            self.planning.obstacles)
+        self.current: Trajectory | None = None
+        self.last: PlanResult | None = None
+        self._memory: LbfgsMemory | None = None  # L-BFGS pairs of the solve behind current
+
+    @classmethod
+    def from_config(cls, config: Config | None = None) -> UadPlanner:
+        """Build from a whole :class:`~dodgelab.config.Config` (defaults if None)."""
+        config = config or Config()
+        return cls(config.planning, config.threat)
+
+    def reset(self, plan: Trajectory | None = None) -> None:
+        """Forget the current plan (new trial), or set it."""
+        self.current = plan
+        self.last = None
+        self._memory = None
+
+    # --- which threats this variant believes in ------------------------------------
+    def select(self, candidates: Sequence[ReleaseCandidate]) -> list[ReleaseCandidate]:
+        """The candidates this variant plans against (all of them for ``uad``)."""
+        return list(candidates)
+
+    def threat_set(self, t: float, candidates: Sequence[ReleaseCandidate]) -> ThreatSet:
+        """Surviving selected candidates at ``t`` with this variant's radius."""
+        return ThreatSet.build(self.select(candidates), t, self.threat, spatial=self.spatial)
+
+    # --- the planner interface -----------------------------------------------------
+    def plan(self, t: float, uav_state: UavState, threats: list[ReleaseCandidate],
+             goal: np.ndarray) -> Trajectory | None:
+        """Replan when at risk; ``None`` keeps the current plan (see class docstring)."""
+        p, v, a = (np.asarray(x, float).reshape(3) for x in (uav_state.p, uav_state.v,
+                                                              uav_state.a))
+        goal = np.asarray(goal, float).reshape(3)
+        if not (np.isfinite(t) and np.all(np.isfinite(np.concatenate([p, v, a, goal])))):
+            return None
+        sel = [c for c in self.select(threats) if is_finite_candidate(c)]
+        ts = ThreatSet.build(sel, t, self.threat, spatial=self.spatial)
+        if ts.L == 0:
+            return None
+        cur = self.current if self.current is not None and self.current.t_end > t else None
+        # Without a plan of its own, the UAV's "planned trajectory" (§III-B-1) is its current
+        # motion: test the position and the constant-velocity extrapolation of the state.
+        def current_motion(ts: np.ndarray) -> np.ndarray:
+            return p[None, :] + v[None, :] * (np.asarray(ts, float) - t)[:, None]
+
+        risk = assess_risk(t, sel, self.threat, position=None if cur else p,
+                           plan=cur.evaluate if cur else current_motion, spatial=self.spatial)
+        if not risk.at_risk:
+            return None
+        res = self.solve(t, UavState(t, p, v, a), ts, goal, warm=cur,
+                         memory=self._memory if cur is not None else None)
+        self.last = res
+        if res.trajectory is None:
+            return None
+        self.current = res.trajectory
+        self._memory = res.memory
+        return res.trajectory
+
+    def solve(self, t: float, uav_state: UavState, threats: ThreatSet, goal: np.ndarray,
+              warm: Trajectory | None = None, memory: LbfgsMemory | None = None
+              ) -> PlanResult:
+        """Optimise eq. 6 from ``uav_state`` at ``t`` to rest at ``goal`` against
+        ``threats`` (built at ``t``); warm-start from the plan ``warm`` (and the
+        optimiser ``memory`` of the solve that made it) when given."""
+        c = self.planning
+        M = max(1, int(c.pieces))
+        head = np.stack([uav_state.p, uav_state.v, uav_state.a]).astype(float)
+        goal = np.asarray(goal, float).reshape(3)
+        tail = np.stack([goal, np.zeros(3), np.zeros(3)])
+        T_cover = float(min(c.horizon_s, np.max(threats.Ts - threats.dt))) if threats.L \
+            else 0.0
+        T_max = max(c.horizon_s, 2.0 * float(np.linalg.norm(goal - head[0])) / c.v_max,
+                    T_cover)
+        inflated = dataclasses.replace(threats, R_s=threats.R_s + c.clearance_margin_m)
+        obj = UadObjective(head, tail, M, inflated, c, self.obstacles, T_cover, T_max)
+        guesses = []
+        is_warm = warm is not None and warm.t_end - t > 0.1
+        if is_warm:
+            guesses.append(self._warm_guess(t, warm, M, T_cover))
+        else:
+            memory = None
+        if not guesses:
+            guesses = self._escape_guesses(head[0], goal, threats, M, T_cover, T_max)
+        best_x, best_f = None, float("inf")
+        for q, T in guesses:
+            x = obj.join(q, T)
+            f, _ = obj(x)
+            if f < best_f:
+                best_x, best_f = x, f
+        if best_x is None:
+            return PlanResult(None, float("inf"), obj.n_evals, 0, NOT_FINITE)
+        params = LbfgsParams(mem_size=c.lbfgs_memory, past=c.lbfgs_past, delta=c.lbfgs_delta,
+                             max_iterations=c.lbfgs_warm_max_iterations if is_warm
+                             else c.lbfgs_max_iterations, interpolate=c.lbfgs_interpolate)
+        res = minimize(obj, best_x, params, memory)
+        if np.isfinite(res.f) and c.lbfgs_extra_iterations > 0 and self._at_risk(
+                obj, res.x, threats):
+            # the capped solve still fails the risk test: keep iterating
+            more = minimize(obj, res.x, dataclasses.replace(
+                params, max_iterations=c.lbfgs_extra_iterations), res.memory)
+            if more.f <= res.f:
+                more.n_iter += res.n_iter
+                res = more
+        x = res.x if np.isfinite(res.f) else best_x
+        q, T = obj.split(x)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(T))):
+            return PlanResult(None, float("inf"), obj.n_evals, res.n_iter, NOT_FINITE)
+        obj.minco.set(q, T)
+        traj = Trajectory(float(t), T.copy(), obj.minco.coeffs.copy())
+        out = PlanResult(traj, float(min(res.f, best_f)), obj.n_evals, res.n_iter, res.status,
+                         res.memory)
+        if is_warm and self._risk(traj, threats).at_risk:
+            # the warm start sits in a basin that cuts an envelope: try a cold start and
+            # keep the safer plan
+            cold = self.solve(t, uav_state, threats, goal)
+            n = out.n_evals + cold.n_evals
+            if cold.trajectory is not None and (
+                    self._risk(cold.trajectory, threats).margin_m
+                    > self._risk(traj, threats).margin_m):
+                out = cold
+            out.n_evals = n
+        return out
+
+    def _risk(self, traj: Trajectory, threats: ThreatSet) -> Risk:
+        """The risk test (§III-B-1) of ``traj`` against ``threats``."""
+        return risk_of(threats, self.threat.risk_check_dt_s, plan=traj.evaluate)
+
+    def _at_risk(self, obj: UadObjective, x: np.ndarray, threats: ThreatSet) -> bool:
+        """Does the plan at ``x`` fail the risk test (§III-B-1) against ``threats``?"""
+        q, T = obj.split(x)
+        obj.minco.set(q, T)
+        co = obj.minco.coeffs.copy()
+        return risk_of(threats, self.threat.risk_check_dt_s,
+                       plan=lambda t: eval_pieces(co, T, t - threats.t_p)).at_risk
+
+    # --- initial guesses -----------------------------------------------------------
+    def _warm_guess(self, t: float, warm: Trajectory, M: int,
+                    T_cover: float) -> tuple[np.ndarray, np.ndarray]:
+        """The rest of the previous plan from ``t``: its remaining pieces (the current one
+        shortened), the longest split in half until there are M, merged beyond M."""
+        ends = warm.t0 + np.cumsum(warm.T)
+        keep = ends > t + 1e-6
+        T = list(np.diff(np.concatenate(([t], ends[keep]))))
+        q = list(warm.evaluate(ends[keep][:-1]))
+        while len(T) < M:  # split the longest piece at its middle
+            i = int(np.argmax(T))
+            t_mid = t + float(np.sum(T[:i])) + 0.5 * T[i]
+            T[i:i + 1] = [0.5 * T[i], 0.5 * T[i]]
+            q.insert(i, warm.evaluate(t_mid))
+        while len(T) > M:  # merge the shortest adjacent pair
+            i = int(np.argmin(np.add(T[:-1], T[1:])))
+            T[i:i + 2] = [T[i] + T[i + 1]]
+            del q[i]
+        Ta = np.maximum(np.array(T), _T_MIN)
+        if Ta.sum() < T_cover:  # stretch to outlast the threats
+            Ta *= T_cover / Ta.sum()
+        return np.array(q).reshape(M - 1, 3), Ta
+
+    def _escape_guesses(self, p0: np.ndarray, goal: np.ndarray, ts: ThreatSet, M: int,
+                        T_cover: float, T_max: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Straight escapes: out to the nearest clear point in one of eight directions
+        across the most dangerous candidate's path, hold until the threats have landed,
+        then straight back to the goal. The best two (least escape distance) are kept."""
+        c = self.planning
+        if ts.L == 0:
+            Tu = max(float(np.linalg.norm(goal - p0)) / (0.5 * c.v_max), M * _T_MIN, 0.5)
+            s = np.arange(1, M) / M
+            return [(p0 + s[:, None] * (goal - p0), np.full(M, Tu / M))]
+        n = 24
+        theta = np.linspace(0.0, 1.0, n)[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
+        pp, vp = ts.state(theta)  # (3, n, L)
+        rad = ts.radius(theta) + ts.R_s
+        d = p0[:, None, None] - pp
+        margin = np.sqrt(np.sum(d * d, 0)) - rad
+        i, l = np.unravel_index(int(np.argmin(margin)), margin.shape)
+        t_arr = float(theta[i, l] - ts.dt[l])
+        vhat = vp[:, i, l] / max(float(np.linalg.norm(vp[:, i, l])), 1e-9)
+        side = np.cross(np.array([0.0, 0.0, 1.0]), vhat)
+        if np.linalg.norm(side) < 1e-6:
+            side = np.array([1.0, 0.0, 0.0])
+        side /= np.linalg.norm(side)
+        up = np.cross(vhat, side)
+        ang = np.arange(8) * (np.pi / 4)
+        dirs = np.cos(ang)[:, None] * side + np.sin(ang)[:, None] * up  # (8, 3)
+        D = np.linspace(0.25, 3.0, 12)
+        pts = p0 + dirs[:, None, :] * D[None, :, None]  # (8, 12, 3)
+        # ‖d + D n‖² = ‖d‖² + 2D n·d + D² for every direction n, distance D, time, threat
+        nd = np.einsum("ak,knl->anl", dirs, d)  # (8, n, L)
+        dist2 = (np.sum(d * d, 0)[None, None] + 2.0 * D[None, :, None, None] * nd[:, None]
+                 + (D * D)[None, :, None, None])
+        marg = (np.sqrt(np.maximum(dist2, 0.0)) - rad).min(axis=(2, 3))  # (8, 12)
+        marg[pts[..., 2] < c.min_height_m] = -np.inf  # do not dodge into the floor
+        clear = marg >= c.escape_margin
+        first = np.where(clear.any(1), clear.argmax(1), len(D) - 1)
+        order = np.lexsort((-marg[np.arange(8), first], np.where(clear.any(1), first, 99)))
+        out = []
+        Tu = max(T_max, T_cover)
+        for k in order[:2]:
+            e = pts[k, first[k]]
+            if M == 1:
+                out.append((np.zeros((0, 3)), np.array([Tu])))
+                continue
+            t_out = min(max(t_arr, 0.2), 0.5 * Tu)
+            hold = min(max(T_cover, t_out + 0.2), 0.8 * Tu)
+            if M == 2:
+                q, T = e[None, :], np.array([hold, Tu - hold])
+            else:
+                nb = M - 2
+                w = (np.arange(1, nb) / nb)[:, None]
+                q = np.vstack([e, e, e + w * (goal - e)])
+                T = np.concatenate([[t_out, hold - t_out], np.full(nb, (Tu - hold) / nb)])
+            out.append((q, np.maximum(T, _T_MIN)))
+        return out
+
+
+class UadNoTemporalPlanner(UadPlanner):
+    """``uad-notemporal`` (Ours-NoTemporal): only the trajectory predicted at the current
+    step — the candidates whose ``created_s`` equals the latest ``created_s`` in the list
+    — with the ivory radius. Everything else as ``uad``."""
+
+    name = "uad-notemporal"
+
+    def select(self, candidates: Sequence[ReleaseCandidate]) -> list[ReleaseCandidate]:
+        """Candidates of the latest perception step only."""
+        fin = [c for c in candidates if is_finite_candidate(c)]
+        if not fin:
+            return []
+        latest = max(c.created_s for c in fin)
+        return [c for c in fin if c.created_s == latest]
+
+
+class UadNoSpatialPlanner(UadPlanner):
+    """``uad-nospatial`` (Ours-NoSpatial): every surviving trajectory but R(t) ≡ 0 — the
+    predictions are taken as exact; only the safety radius R_s remains. Everything
+    else as ``uad``."""
+
+    name = "uad-nospatial"
+    spatial = False

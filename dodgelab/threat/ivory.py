@@ -1,0 +1,164 @@
+"""Ivory-shaped uncertainty, surviving trajectories and the risk test (§III-B-1, eqs. 2–4, 7).
+
+A release candidate released at t_l flies the ballistic path of eq. 2; at θ seconds
+after release its possible positions are the ball of radius R(θ) = αθ² + βθ + γ
+(eq. 3–4), for θ ∈ [0, T_s]. It *survives* at planning time t_p when
+t_l < t_p < t_l + T_s (eq. 7). The UAV is at risk when it, or its planned trajectory,
+comes within R(θ) + R_s of a surviving candidate at the matched time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from dodgelab.config import ThreatConfig
+from dodgelab.types import ReleaseCandidate
+
+
+def ivory_radius(theta: np.ndarray, cfg: ThreatConfig) -> np.ndarray:
+    """R(θ) = αθ² + βθ + γ (eq. 3); θ is time since release (s)."""
+    theta = np.asarray(theta, dtype=float)
+    return (cfg.alpha * theta + cfg.beta) * theta + cfg.gamma
+
+
+def ivory_radius_rate(theta: np.ndarray, cfg: ThreatConfig) -> np.ndarray:
+    """dR/dθ = 2αθ + β."""
+    return 2.0 * cfg.alpha * np.asarray(theta, dtype=float) + cfg.beta
+
+
+def is_finite_candidate(c: ReleaseCandidate) -> bool:
+    """True when every number of the candidate is finite and T_s > 0."""
+    try:
+        vals = np.concatenate([np.asarray(c.p0, float).reshape(3), np.asarray(c.v0, float)
+                               .reshape(3), [c.t_release_s, c.survival_s, c.created_s]])
+    except (TypeError, ValueError):
+        return False
+    return bool(np.all(np.isfinite(vals))) and c.survival_s > 0.0
+
+
+def surviving(candidates: Sequence[ReleaseCandidate], t_p: float) -> list[ReleaseCandidate]:
+    """Candidates with t_l < t_p < t_l + T_s (eq. 7); non-finite ones are dropped."""
+    return [c for c in candidates
+            if is_finite_candidate(c) and c.t_release_s < t_p < c.t_release_s + c.survival_s]
+
+
+@dataclass(frozen=True)
+class ThreatSet:
+    """Surviving candidates at planning time ``t_p`` as arrays (L = number of threats).
+
+    ``dt`` is Δt_{p,l} = t_p − t_l (eq. 8); ``p0``/``v0`` (L, 3) the release state;
+    ``Ts`` (L,) the survival durations; ``alpha, beta, gamma`` the ivory coefficients
+    actually used (zero for Ours-NoSpatial) and ``R_s`` the safety radius.
+    """
+
+    t_p: float
+    dt: np.ndarray
+    p0: np.ndarray
+    v0: np.ndarray
+    Ts: np.ndarray
+    alpha: float
+    beta: float
+    gamma: float
+    R_s: float
+    gravity: float
+
+    @property
+    def L(self) -> int:
+        """Number of threats."""
+        return int(self.dt.shape[0])
+
+    @staticmethod
+    def build(candidates: Sequence[ReleaseCandidate], t_p: float, cfg: ThreatConfig,
+              spatial: bool = True) -> ThreatSet:
+        """Keep the candidates surviving at ``t_p`` (eq. 7); ``spatial=False`` sets R ≡ 0."""
+        live = surviving(candidates, t_p)
+        L = len(live)
+        p0 = np.array([np.asarray(c.p0, float).reshape(3) for c in live]).reshape(L, 3)
+        v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in live]).reshape(L, 3)
+        return ThreatSet(
+            t_p=float(t_p),
+            dt=np.array([t_p - c.t_release_s for c in live], dtype=float),
+            p0=p0, v0=v0,
+            Ts=np.array([c.survival_s for c in live], dtype=float),
+            alpha=cfg.alpha if spatial else 0.0,
+            beta=cfg.beta if spatial else 0.0,
+            gamma=cfg.gamma if spatial else 0.0,
+            R_s=cfg.safety_radius_m, gravity=cfg.gravity)
+
+    def radius(self, theta: np.ndarray) -> np.ndarray:
+        """R(θ) with this set's coefficients (eq. 3)."""
+        return (self.alpha * theta + self.beta) * theta + self.gamma
+
+    def radius_rate(self, theta: np.ndarray) -> np.ndarray:
+        """dR/dθ."""
+        return 2.0 * self.alpha * theta + self.beta
+
+    def state(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted position and velocity at θ (..., L) after release (eq. 2), each (3, ..., L)."""
+        theta = np.asarray(theta, dtype=float)
+        p = self.p0.T.reshape((3,) + (1,) * (theta.ndim - 1) + (self.L,)) + \
+            self.v0.T.reshape((3,) + (1,) * (theta.ndim - 1) + (self.L,)) * theta
+        v = np.broadcast_to(self.v0.T.reshape((3,) + (1,) * (theta.ndim - 1) + (self.L,)),
+                            (3,) + theta.shape).copy()
+        p[2] -= 0.5 * self.gravity * theta * theta
+        v[2] -= self.gravity * theta
+        return p, v
+
+
+@dataclass(frozen=True)
+class Risk:
+    """Outcome of the risk test: ``margin_m`` = min over threats and times of
+    ‖p_uav − p_pro‖ − (R + R_s) (negative = inside a grown envelope)."""
+
+    at_risk: bool
+    margin_m: float
+    threat: int | None  # index into the surviving list of the worst threat
+    t_abs: float | None  # trial time of the worst sample
+
+
+def assess_risk(t_p: float, candidates: Sequence[ReleaseCandidate], cfg: ThreatConfig,
+                position: np.ndarray | None = None,
+                plan: Callable[[np.ndarray], np.ndarray] | None = None,
+                spatial: bool = True) -> Risk:
+    """Does the UAV position, or the planned trajectory, meet a grown envelope? (§III-B-1)
+
+    ``position`` is tested as if the UAV stayed there for the remaining flight of every
+    surviving candidate; ``plan`` (a function of trial time returning (n, 3) positions,
+    e.g. ``Trajectory.evaluate``) is tested at matched times. Both are sampled every
+    ``cfg.risk_check_dt_s`` from ``t_p`` to the last landing, plus the end points.
+    """
+    ts = ThreatSet.build(candidates, t_p, cfg, spatial=spatial)
+    return risk_of(ts, cfg.risk_check_dt_s, position=position, plan=plan)
+
+
+def risk_of(ts: ThreatSet, dt: float, position: np.ndarray | None = None,
+            plan: Callable[[np.ndarray], np.ndarray] | None = None) -> Risk:
+    """The risk test of :func:`assess_risk` on an already built :class:`ThreatSet`."""
+    t_p = ts.t_p
+    if ts.L == 0 or (position is None and plan is None):
+        return Risk(False, float("inf"), None, None)
+    horizon = float(np.max(ts.Ts - ts.dt))
+    n = max(2, int(np.ceil(horizon / dt)) + 1)
+    rel = np.linspace(0.0, horizon, n)  # time after t_p
+    theta = rel[:, None] + ts.dt[None, :]  # (n, L)
+    alive = theta <= ts.Ts[None, :]
+    pp, _ = ts.state(theta)  # (3, n, L)
+    rad = ts.radius(theta) + ts.R_s
+    best: tuple[float, int | None, float | None] = (float("inf"), None, None)
+    tracks = []
+    if position is not None:
+        pos = np.asarray(position, float).reshape(3)
+        if np.all(np.isfinite(pos)):
+            tracks.append(np.broadcast_to(pos, (n, 3)))
+    if plan is not None:
+        tracks.append(np.asarray(plan(t_p + rel), float).reshape(n, 3))
+    for pu in tracks:
+        d = pu.T[:, :, None] - pp
+        margin = np.where(alive, np.sqrt(np.sum(d * d, axis=0)) - rad, np.inf)
+        i, l = np.unravel_index(int(np.argmin(margin)), margin.shape)
+        if margin[i, l] < best[0]:
+            best = (float(margin[i, l]), int(l), float(t_p + rel[i]))
+    return Risk(best[0] < 0.0, best[0], best[1], best[2])
