@@ -91,7 +91,7 @@ class PerceptionConfig:
     spline_window_n: int = param(
         10, ASSUMED, "N recent valid frames (§III-A-2): 0.33 s at 30 Hz covers the throw phase")
     spline_min_n: int = param(
-        6, ASSUMED, "fewest valid frames to fit: 4 make a cubic interpolant, 6 leave 2 dof of noise")
+        6, ASSUMED, "fewest valid frames to fit: 4 make a cubic interpolant, 6 leave 2 dof")
     track_max_gap_s: float = param(
         0.3, ASSUMED, "a joint unseen this long restarts its history (person left / re-entered)")
     spline_smoothing: float = param(
@@ -258,9 +258,9 @@ class BaselineConfig:
         22, ASSUMED, "OpenCV hue (0-180) of optic yellow ~70 deg is ~35; margin for white balance")
     hsv_h_hi: int = param(48, ASSUMED, "upper hue of tennis-ball yellow-green with margin")
     hsv_s_min: int = param(
-        100, ASSUMED, "seed saturation: felt is S ~ 200 up close, ~100 at 5 m after JPEG chroma blur")
+        100, ASSUMED, "seed saturation: felt S ~ 200 up close, ~100 at 5 m after JPEG chroma blur")
     hsv_s_weak: int = param(
-        55, ASSUMED, "grow a seeded blob down to this S (its blurred rim); olive shirts grow huge")
+        55, ASSUMED, "a seeded blob grows (<= 2 px) down to this S: the chroma-blurred rim")
     hsv_v_min: int = param(45, ASSUMED, "keeps the shaded half of the ball in dim light")
     hsv_v_seed: int = param(
         90, ASSUMED, "a seed is on the lit side; dark pixels have noisy, high S (S ~ noise / V)")

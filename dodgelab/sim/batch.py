@@ -136,10 +136,11 @@ def _suite_trials(path: Path) -> list[TrialSpec]:
     out = []
     for t in trials:
         f = t.get("file") or t.get("path")
-        tid = t.get("trial") or t.get("id")
+        tid = t.get("trial_id") or t.get("trial") or t.get("id")
         if not f or not tid:
-            raise ConfigError(f"{path}: every trial needs 'trial' and 'file'")
-        factors = {k: v for k, v in t.items() if k not in ("file", "path", "trial", "id")}
+            raise ConfigError(f"{path}: every trial needs 'trial_id' and 'file'")
+        factors = {k: v for k, v in t.items()
+                   if k not in ("file", "path", "trial", "trial_id", "id")}
         out.append(TrialSpec(str(tid), path.parent / f, factors))
     return out
 

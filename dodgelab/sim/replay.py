@@ -198,7 +198,19 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
     # ---- 2./3. closed loop ---------------------------------------------------------------
     records.sort(key=lambda r: (r.t_visible_s, r.t_s))
     t_start, t_end = float(rec_t[0]), float(rec_t[-1])
+    # One hypothesis per release instant: a candidate re-estimated at a later frame (same
+    # person, joint and t_L on the grid) replaces the older estimate (§III-B-2: one
+    # surviving trajectory per possible release time t_l).
+    by_key: dict[tuple[int, int, int], ReleaseCandidate] = {}
     candidates: list[ReleaseCandidate] = []
+
+    def add(new: list[ReleaseCandidate]) -> None:
+        if not new:
+            return
+        for c in new:
+            by_key[(c.person_id, c.joint, int(round(c.t_release_s * 1e4)))] = c
+        candidates[:] = list(by_key.values())
+
     events: dict[str, float | None] = dict.fromkeys(EVENT_KEYS)
     plans: list[PlanRecord] = []
     sim_t: list[np.ndarray] = []
@@ -215,47 +227,54 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
     planner_error: str | None = None
     spatial = bool(getattr(plan_obj, "spatial", True))
 
+    triggered = False
+    t_switch: float | None = None  # when the simulated UAV took over from the recording
+
     def advance(t_to: float) -> None:
-        """Simulate (after the trigger) from t_sim to t_to, switching plans when due."""
-        nonlocal t_sim, reference
-        while t_sim < t_to - 1e-12:
-            nxt = t_to
-            if pending and pending[0][0] <= t_to:
-                nxt = max(t_sim, pending[0][0])
-            if model is not None and nxt > t_sim:
-                ref = reference or (lambda t: recorded.state(t))
-                ts, P, V = model.run(t_sim, nxt, ref, cfg.sim.sim_dt_s)
-                if len(ts):
-                    sim_t.append(ts)
-                    sim_p.append(P)
-                    sim_v.append(V)
-                    t_sim = float(ts[-1])
-                if nxt - t_sim < cfg.sim.sim_dt_s * 0.5:
-                    t_sim = nxt
-            else:
-                t_sim = nxt
+        """Simulate from t_sim to t_to, switching plans when they become active.
+
+        Until the first plan is active the UAV is its recording (a planner that never
+        returns a plan, like ``hover``, flies exactly the recorded path).
+        """
+        nonlocal t_sim, reference, model, t_switch
+        if model is None:
+            if not pending or pending[0][0] > t_to:
+                return
+            t_switch = t_sim = pending[0][0]
+            p, v, a = recorded.state(t_switch)
+            model = UavModel(p.copy(), v.copy(), a.copy(), cfg.sim)
+        while True:
             while pending and pending[0][0] <= t_sim + 1e-12:
                 reference = _plan_reference(pending.pop(0)[1])
                 if events["plan_start"] is None:
                     events["plan_start"] = t_sim
+            if t_sim >= t_to - 1e-12:
+                return
+            nxt = min(t_to, pending[0][0]) if pending else t_to
+            ref = reference or recorded.state
+            ts, P, V = model.run(t_sim, nxt, ref, cfg.sim.sim_dt_s)
+            if len(ts):
+                sim_t.append(ts)
+                sim_p.append(P)
+                sim_v.append(V)
+            t_sim = nxt
 
     for r in records:
         tv = r.t_visible_s
         if tv > t_end:
             break
         if tv < t_start:
-            candidates.extend(r.new_candidates)
+            add(r.new_candidates)
             continue
-        if model is not None:
-            advance(tv)
-        candidates.extend(r.new_candidates)
+        advance(tv)
+        add(r.new_candidates)
         if events["first_keypoint"] is None and any(v.any() for _i, _j, v in r.joints):
             events["first_keypoint"] = tv
         if events["throw_detected"] is None and r.new_candidates:
             events["throw_detected"] = tv
         sel = _select(plan_obj, candidates)
         r.surviving = len(surviving(sel, tv))
-        if model is None:  # still on the recorded path: risk test (§III-B-1)
+        if not triggered:  # still on the recorded path: risk test (§III-B-1)
             p_now = recorded.position(np.array([tv]))[0]
             look = cfg.sim.recorded_lookahead_s
 
@@ -266,11 +285,12 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
                                spatial=spatial)
             if not risk.at_risk:
                 continue
+            triggered = True
             events["risk_detected"] = tv
-            p, v, a = recorded.state(tv)
-            model = UavModel(p.copy(), v.copy(), a.copy(), cfg.sim)
-            t_sim = tv
-        state = UavState(tv, model.p.copy(), model.v.copy(), model.a.copy())
+        if model is not None:
+            state = UavState(tv, model.p.copy(), model.v.copy(), model.a.copy())
+        else:
+            state = UavState(tv, *(x.copy() for x in recorded.state(tv)))
         w0 = time.perf_counter()
         try:
             traj = plan_obj.plan(tv, state, list(candidates), goal.copy())
@@ -280,7 +300,7 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
         wall_ms = (time.perf_counter() - w0) * 1e3
         last = getattr(plan_obj, "last", None)
         n_ev = int(getattr(last, "n_evals", 0)) if last is not None else 0
-        if last is not None and hasattr(plan_obj, "last"):
+        if last is not None:
             plan_obj.last = None  # count each solve once
             calls += 1
             evals.append(n_ev)
@@ -296,18 +316,16 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
         pending.sort(key=lambda x: x[0])
         st, sp = _sample_plan(traj)
         plans.append(PlanRecord(tv, t_act, st, sp, lat_ms, n_ev, True))
-    if model is not None and planner_error is None:
+    if planner_error is None:
         advance(t_end)
 
     # ---- 4. the flown trajectory and the score --------------------------------------------
-    if sim_t:
-        st = np.concatenate(sim_t)
-        t_trig = float(events["risk_detected"])  # type: ignore[arg-type]
-        keep = rec_t < t_trig
-        p_trig = recorded.position(np.array([t_trig]))
-        flown_t = np.concatenate([rec_t[keep], [t_trig], st])
-        flown_p = np.concatenate([rec_p[keep], p_trig, np.concatenate(sim_p)])
-        flown_v = np.concatenate([recorded.v[keep], recorded.state(t_trig)[1][None],
+    if t_switch is not None and sim_t:
+        keep = rec_t < t_switch
+        flown_t = np.concatenate([rec_t[keep], [t_switch], np.concatenate(sim_t)])
+        flown_p = np.concatenate([rec_p[keep], recorded.position(np.array([t_switch])),
+                                  np.concatenate(sim_p)])
+        flown_v = np.concatenate([recorded.v[keep], recorded.state(t_switch)[1][None],
                                   np.concatenate(sim_v)])
     else:
         flown_t, flown_p, flown_v = rec_t.copy(), rec_p.copy(), recorded.v.copy()
@@ -325,7 +343,7 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
         safety_radius_m=cfg.threat.safety_radius_m, goal=goal,
         camera_K=data.camera.K if data.camera is not None else None,
         camera_size=(data.camera.width, data.camera.height) if data.camera else None,
-        extra={"keypoints": keypoints, "seed": seed})
+        extra={"keypoints": keypoints, "seed": seed, "gravity": cfg.perception.gravity})
     stage_model = {"keypoints": cfg.sim.latency_keypoints_ms, "papt": cfg.sim.latency_papt_ms}
     c_t = [c.t_release_s for c in trace.candidates]
     success = sc.success if planner_error is None else False
@@ -395,9 +413,11 @@ def _truth_events(events: dict[str, float | None], data: RecordingData, t0_ns: i
     gt = data.gt
     if gt.releases:
         events["release"] = (min(r["t_ns"] for r in gt.releases) - t0_ns) * 1e-9
-    if len(gt.projectile_t_ns) and gt.projectile_in_view.any():
-        events["projectile_first_visible"] = \
-            (int(gt.projectile_t_ns[gt.projectile_in_view][0]) - t0_ns) * 1e-9
+    # the projectile "appears" when it is in flight and in view (in the hand it is part of
+    # the thrower for every detector of flying objects)
+    seen = gt.projectile_in_view & gt.projectile_in_flight
+    if len(gt.projectile_t_ns) and seen.any():
+        events["projectile_first_visible"] = (int(gt.projectile_t_ns[seen][0]) - t0_ns) * 1e-9
 
 
 def pose_at(track: Any, t_ns: int) -> np.ndarray | None:

@@ -1,0 +1,205 @@
+"""3D-SORT of the Lu et al. 2022 baseline against hand computations.
+
+Reimplemented from the published description; detector replaced by a colour-and-shape
+detector. Hand computations: the published 13-state CA filter written out entry by
+entry, one predict + update in plain matrix algebra; the association cost of a
+constructed two-track case; the fixed-gravity ballistic fit on a noiseless track.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from dodgelab.config import BaselineConfig
+from dodgelab.perception.ball import (
+    BallPerception,
+    CaKalman,
+    Sort3D,
+    ballistic_fit,
+    predict_as_coded,
+    predict_idealised,
+)
+from dodgelab.perception.ball_detector import BallBox
+from dodgelab.types import CameraModel, RgbdFrame
+
+CAM = CameraModel(640, 480, np.array([[380.0, 0, 320.0], [0, 380.0, 240.0], [0, 0, 1]]))
+
+
+def published_F(dt: float) -> np.ndarray:
+    """sort_ros Tracker.cpp transitionMatrix, row by row (state p3, area, aspect, v3,
+    v_area, v_aspect, a3)."""
+    F = np.eye(13)
+    for i in range(3):
+        F[i, 5 + i] = dt
+        F[i, 10 + i] = 0.5 * dt * dt
+        F[5 + i, 10 + i] = dt
+    F[3, 8] = dt
+    F[4, 9] = dt
+    return F
+
+
+def test_one_predict_update_step_by_hand():
+    dt, q, r, p0 = 1 / 30, 10.0, 1.0, 5000.0
+    z0 = np.array([1000.0, -200.0, 1500.0, 64.0, 1.0])
+    z1 = np.array([980.0, -195.0, 1497.0, 70.0, 1.1])
+    kf = CaKalman(z0, dt, q, r, p0)
+    kf.predict()
+    kf.update(z1)
+    F = published_F(dt)
+    H = np.hstack([np.eye(5), np.zeros((5, 8))])
+    x = np.concatenate([z0, np.zeros(8)])
+    P = p0 * np.eye(13)
+    x1 = F @ x
+    P1 = F @ P @ F.T + q * np.eye(13)
+    S = H @ P1 @ H.T + r * np.eye(5)
+    K = P1 @ H.T @ np.linalg.inv(S)
+    x2 = x1 + K @ (z1 - H @ x1)
+    P2 = (np.eye(13) - K @ H) @ P1
+    np.testing.assert_allclose(kf.x, x2, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(kf.P, P2, rtol=1e-12, atol=1e-9)
+    # scalar spot checks: predicted position variance and its gain
+    pp = p0 * (1 + dt**2 + (0.5 * dt * dt) ** 2) + q
+    assert P1[0, 0] == pytest.approx(pp)
+    k = pp / (pp + r)
+    assert kf.x[0] == pytest.approx(1000.0 + k * (980.0 - 1000.0))
+    assert kf.P[0, 0] == pytest.approx((1 - k) * pp)
+
+
+def test_prediction_sigma_grows_with_time():
+    kf = CaKalman(np.array([0, 0, 3000.0, 50.0, 1.0]), 1 / 30, 10.0, 1.0, 5000.0)
+    for i in range(20):
+        kf.predict()
+        kf.update(np.array([10.0 * i, 0.0, 3000.0 - 200 * i, 50.0, 1.0]))
+    s = kf.position_sigma(np.array([0, 6, 30, 90]))
+    assert np.all(np.diff(s) > 0)
+    assert s[0] == pytest.approx(np.sqrt(np.linalg.eigvalsh(kf.P[:3, :3])[-1]))
+
+
+def _box(u: float, v: float, w: float = 20.0) -> BallBox:
+    return BallBox(u - w / 2, v - w / 2, u + w / 2, v + w / 2, 1.0)
+
+
+def _lift(b: BallBox, Z: float) -> np.ndarray:
+    u, v = b.center
+    return np.array([(u - 320.0) * Z / 380.0, (v - 240.0) * Z / 380.0, Z])
+
+
+def _image(boxes: list[BallBox]) -> np.ndarray:
+    img = np.full((480, 640, 3), 100, np.uint8)
+    for b in boxes:
+        img[int(b.y1):int(b.y2), int(b.x1):int(b.x2)] = (204, 230, 51)
+    return cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
+
+
+def test_association_two_tracks_by_hand():
+    cfg = BaselineConfig()
+    sort = Sort3D(cfg)
+    A, B = _box(200, 240), _box(440, 240)
+    assert sort.update([(A, _lift(A, 3.0)), (B, _lift(B, 3.0))], 0.0, _image([A, B]), CAM,
+                       np.eye(4)) == []  # the first call only creates tracks
+    assert [t.track_id for t in sort.trackers] == [1, 2]
+    A2, B2, far = _box(202, 240), _box(438, 240), _box(320, 60)
+    dets = [(B2, _lift(B2, 3.0)), (far, _lift(far, 3.0)), (A2, _lift(A2, 3.0))]
+    hsv = _image([A2, B2, far])
+    # hand cost: the predicted boxes equal A and B (zero velocity, same area/aspect)
+    iou = (18 * 20) / (2 * 400 - 18 * 20)
+
+    def hist(b: BallBox, pad: int) -> np.ndarray:
+        x1, y1 = int(b.x1), int(b.y1)
+        roi = hsv[y1:y1 + int(b.height) + pad, x1:x1 + int(b.width) + pad]
+        return cv2.calcHist([np.ascontiguousarray(roi)], [0, 1], None, [50, 60],
+                            [0, 180, 0, 256])
+
+    d_B = cv2.compareHist(hist(A, 1), hist(A2, 0), cv2.HISTCMP_BHATTACHARYYA)
+    for tr in sort.trackers:
+        tr.predict()
+    C = sort.cost_matrix([A, B], [B2, far, A2], hsv)
+    assert C[0, 2] == pytest.approx(0.9 * (1 - iou) + 0.2 * d_B)
+    assert C[0, 0] > 0.85 and C[1, 1] > 0.85  # no overlap: cannot match
+    # undo the manual predict and run the real call
+    sort2 = Sort3D(cfg)
+    sort2.update([(A, _lift(A, 3.0)), (B, _lift(B, 3.0))], 0.0, _image([A, B]), CAM, np.eye(4))
+    sort2.update(dets, 1 / 30, hsv, CAM, np.eye(4))
+    by_id = {t.track_id: t for t in sort2.trackers}
+    assert set(by_id) == {1, 2, 3}  # the far box starts track 3
+    np.testing.assert_allclose(by_id[1].hist_p[-1], _lift(A2, 3.0))
+    np.testing.assert_allclose(by_id[2].hist_p[-1], _lift(B2, 3.0))
+    assert by_id[1].hits == by_id[2].hits == 1 and by_id[3].hits == 0
+    # confirmation: reported from the third consecutive hit (minHits = 3) on
+    out = []
+    for k in range(3):
+        a, b = _box(204 + 2 * k, 240), _box(436 - 2 * k, 240)
+        out = sort2.update([(a, _lift(a, 3.0)), (b, _lift(b, 3.0))], (2 + k) / 30,
+                           _image([a, b]), CAM, np.eye(4))
+        assert len(out) == (0 if k == 0 else 2)  # hit streak 2, 3, 4
+    assert sorted(t.track_id for t in out) == [1, 2]
+    assert 3 not in {t.track_id for t in sort2.trackers}  # unmatched > maxAge: deleted
+
+
+def test_idealised_fit_recovers_p0_v0():
+    g = 9.81
+    p0, v0 = np.array([4.5, 0.3, 1.7]), np.array([-6.0, -0.4, 2.1])
+    t = 0.8 + np.arange(12) / 30
+    t_ref = t[-1]
+    s = t - t_ref
+    p = p0 + v0 * s[:, None] + 0.5 * np.array([0, 0, -g]) * s[:, None] ** 2
+    P0, V0 = ballistic_fit(t, p, t_ref, g)
+    np.testing.assert_allclose(P0, p0, atol=1e-6)
+    np.testing.assert_allclose(V0, v0, atol=1e-6)
+    Pp, Vp = predict_idealised(P0, V0, np.array([0.0, 0.2]), g)
+    np.testing.assert_allclose(Pp[1], p0 + 0.2 * v0 + [0, 0, -0.5 * g * 0.04], atol=1e-6)
+    np.testing.assert_allclose(Vp[1], v0 + [0, 0, -g * 0.2], atol=1e-6)
+
+
+def test_as_coded_prediction_keeps_velocity():
+    p, v, a = np.array([1.0, 2.0, 3.0]), np.array([-5.0, 0.0, 1.0]), np.array([0, 0, -9.0])
+    P, V = predict_as_coded(p, v, a, 0.2, 15)
+    x = p.copy()
+    for i in range(1, 16):  # the public code's loop
+        x = x + v * 0.2 + 0.5 * a * 0.04
+        np.testing.assert_allclose(P[i], x)
+    np.testing.assert_allclose(V, np.broadcast_to(v, (16, 3)))
+
+
+def test_perception_without_colour_depth_or_pose_reports_no_detection():
+    bp = BallPerception(BaselineConfig(), 0)
+    rgb = np.full((480, 640, 3), 128, np.uint8)
+    depth = np.full((480, 640), 3.0, np.float32)
+    for f, why in [(RgbdFrame(1, None, depth, CAM, np.eye(4)), "no_rgb"),
+                   (RgbdFrame(2, rgb, None, CAM, np.eye(4)), "no_depth"),
+                   (RgbdFrame(3, rgb, depth, CAM, None), "no_pose"),
+                   (RgbdFrame(4, rgb, depth, None, np.eye(4)), "no_camera")]:
+        out = bp.step(f, None)
+        assert out.skipped == why and not out.tracks and not out.threats
+    out = bp.step(RgbdFrame(5, rgb, depth, CAM, np.eye(4)), np.zeros(3))
+    assert out.skipped is None and out.detections == [] and out.threats == []
+
+
+def test_perception_tracks_a_rendered_ball_and_predicts():
+    """A ball flying towards the camera (identity pose), drawn as a disc with exact depth:
+    confirmed on its fourth detection; both prediction modes give 16 samples."""
+    for mode in ("as_coded", "idealised"):
+        cfg = BaselineConfig(prediction=mode)
+        bp = BallPerception(cfg, 0)
+        threats = []
+        for k in range(8):
+            t = k / 30
+            p = np.array([0.1, -0.2 + 0.5 * t, 4.0 - 6.0 * t])  # camera frame = world
+            u, v = 320 + 380 * p[0] / p[2], 240 + 380 * p[1] / p[2]
+            r = 380 * 0.0335 / p[2]
+            rgb = np.full((480, 640, 3), 110, np.uint8)
+            cv2.circle(rgb, (int(round(u)), int(round(v))), int(round(r)), (204, 230, 51), -1)
+            depth = np.full((480, 640), 8.0, np.float32)
+            cv2.circle(depth, (int(round(u)), int(round(v))), int(round(r)), float(p[2]), -1)
+            out = bp.step(RgbdFrame(int(t * 1e9), rgb, depth, CAM, np.eye(4)), np.zeros(3))
+            assert len(out.lifted) == 1
+            threats += out.threats
+            if k < 3:
+                assert not out.tracks
+        assert threats and threats[0].created_s == pytest.approx(3 / 30)
+        th = threats[-1]
+        assert th.t_s.shape == (16,) and th.p.shape == (16, 3) and th.mode == mode
+        assert np.all(np.diff(th.sigma_m) > 0)
+        assert th.v[0, 2] < -3.0  # approaching

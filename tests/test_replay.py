@@ -1,0 +1,171 @@
+"""Closed-loop replay on the committed smoke logs: scoring, events, determinism, outputs."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dodgelab.config import Config
+from dodgelab.log.mcapio import ScanState, scan_mcap
+from dodgelab.log.writer import McapBagWriter
+from dodgelab.sim.batch import collect_trials, replay_batch, replay_to_dir, validate_result
+from dodgelab.sim.replay import run_replay
+
+SMOKE = Path(__file__).resolve().parents[1] / "sample_logs" / "smoke"
+LOGS = sorted(SMOKE.glob("*.mcap"))
+PLANNERS = ("hover", "uad", "uad-notemporal", "uad-nospatial")
+
+pytestmark = pytest.mark.skipif(not LOGS, reason="sample logs missing")
+
+
+@pytest.fixture(scope="module")
+def results():
+    return {(log.stem, pl): run_replay(log, planner=pl) for log in LOGS for pl in PLANNERS}
+
+
+def test_hover_fails_every_trial_aimed_at_the_uav(results):
+    for log in LOGS:
+        r = results[(log.stem, "hover")].result
+        assert r["scoring"]["available"] and r["success"] is False, (log.stem, r["d_min_m"])
+        assert r["d_min_m"] < Config().scoring.collision_distance_m
+
+
+def test_uad_at_least_as_good_as_each_ablation(results):
+    wins = {pl: sum(bool(results[(lg.stem, pl)].result["success"]) for lg in LOGS)
+            for pl in PLANNERS}
+    assert wins["uad"] >= wins["uad-notemporal"]
+    assert wins["uad"] >= wins["uad-nospatial"]
+    assert wins["uad"] > wins["hover"]
+
+
+def test_events_ordered_as_physics_demands(results):
+    for log in LOGS:
+        r = results[(log.stem, "uad")].result
+        ev = r["events"]
+        validate_result(r)
+        assert ev["risk_detected"] is not None and ev["closest_approach"] is not None
+        assert ev["risk_detected"] < ev["closest_approach"]
+        assert ev["first_keypoint"] <= ev["throw_detected"] <= ev["risk_detected"]
+        if ev["plan_start"] is not None:
+            assert ev["plan_start"] >= ev["risk_detected"]
+        c = r["candidates"]
+        assert c["t_release_min_s"] <= ev["release"] <= c["t_release_max_s"]
+        assert ev["projectile_first_visible"] >= ev["release"] - 1e-3
+
+
+def test_flown_path_equals_recorded_until_the_trigger(results):
+    for log in LOGS:
+        tr = results[(log.stem, "uad")].trace
+        t_trig = tr.events["plan_start"] or tr.events["risk_detected"]
+        before = tr.sim_t < t_trig
+        np.testing.assert_array_equal(tr.sim_p[before], tr.recorded_p[tr.recorded_t < t_trig])
+        hov = results[(log.stem, "hover")].trace
+        np.testing.assert_allclose(hov.sim_p[:len(hov.recorded_p)], hov.recorded_p)
+
+
+def _digest(p: Path) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def test_replay_is_byte_identical_and_jobs_do_not_matter(tmp_path):
+    specs = collect_trials([SMOKE])
+    a = replay_batch(specs, tmp_path / "a", planner="uad", jobs=1, rerun=False)
+    b = replay_batch(specs, tmp_path / "b", planner="uad", jobs=2, rerun=False)
+    assert a.read_bytes() == b.read_bytes()
+    for s in specs:
+        for name in ("result.json", "outputs.mcap"):
+            assert _digest(tmp_path / "a" / s.trial / name) == _digest(tmp_path / "b" / s.trial /
+                                                                       name)
+    lines = [json.loads(x) for x in a.read_text().splitlines()]
+    assert [x["trial"] for x in lines] == [s.trial for s in specs]
+    assert all(x["deterministic"] for x in lines)
+
+
+def test_outputs_read_back_and_rrd_verifies(tmp_path):
+    res = replay_to_dir(LOGS[0], tmp_path / "one", planner="uad", rerun=True)
+    assert (tmp_path / "one" / "result.json").is_file()
+    assert json.loads((tmp_path / "one" / "result.json").read_text()) == res
+    st = ScanState()
+    topics = {ch.topic for ch, _ in scan_mcap(tmp_path / "one" / "outputs.mcap", st)}
+    assert {"/dodgelab/plan", "/dodgelab/sim/uav/pose", "/dodgelab/events",
+            "/dodgelab/candidates"} <= topics
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([tmp_path / "one" / "outputs.mcap"]) as ar:
+        n = sum(1 for c, _t, raw in ar.messages() if ar.deserialize(raw, c.msgtype))
+    assert n > 10
+    rrd = tmp_path / "one" / "replay.rrd"
+    from rerun.chunk import RrdReader
+
+    paths = {str(ch.entity_path) for ch in RrdReader(str(rrd)).stream()}
+    assert any(p.startswith("/world/uav/sim") for p in paths)
+    assert any(p.startswith("/world/camera/image") for p in paths)
+    rerun = shutil.which("rerun")
+    if rerun:
+        env = {"XDG_CONFIG_HOME": str(tmp_path / "cfg"), "PATH": "/usr/bin:/bin"}
+        r = subprocess.run([rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True,
+                           env=env, check=False)
+        assert r.returncode == 0, r.stderr
+
+
+def _copy_without(src: Path, dst: Path, drop: set[str]) -> Path:
+    st = ScanState()
+    msgs = list(scan_mcap(src, st))
+    with McapBagWriter(dst) as w:
+        for ch, m in msgs:
+            if ch.topic in drop or any(ch.topic.startswith(d) for d in drop):
+                continue
+            w.write_raw(ch.topic, st.schemas[ch.schema_id].name, m.data, m.log_time)
+    return dst
+
+
+def test_log_without_projectile_truth_is_scored_unavailable(tmp_path):
+    log = _copy_without(LOGS[0], tmp_path / "noball.mcap",
+                        {"/vrpn_mocap/ball/pose", "/dodgelab/gt/projectile"})
+    r = run_replay(log, planner="uad").result
+    assert r["scoring"]["available"] is False and r["success"] is None
+    assert r["d_min_m"] is None and "projectile" in r["scoring"]["reason"]
+
+
+class RaisingPlanner:
+    """A plugin planner that always fails (for the batch test)."""
+
+    name = "raising"
+
+    def __init__(self, config=None):
+        pass
+
+    def reset(self):
+        pass
+
+    def plan(self, t, uav_state, threats, goal):
+        raise RuntimeError("boom")
+
+
+def test_planner_that_raises_is_recorded_and_batch_continues(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))
+    specs = collect_trials([SMOKE])
+    path = replay_batch(specs, tmp_path / "x", planner="test_replay:RaisingPlanner", rerun=False)
+    lines = [json.loads(x) for x in path.read_text().splitlines()]
+    assert len(lines) == len(specs)
+    for r in lines:
+        assert r["success"] is False
+        assert "RaisingPlanner" in r["error"] and "boom" in r["error"]
+
+
+def test_cli_replay_single_and_folder(tmp_path):
+    run = [sys.executable, "-m", "dodgelab.cli", "replay"]
+    r = subprocess.run(run + [str(LOGS[0]), "--out", str(tmp_path / "one"), "--no-rerun"],
+                       capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "one" / "result.json").read_text())["planner"] == "uad"
+    r = subprocess.run(run + [str(tmp_path / "missing.mcap")], capture_output=True, text=True,
+                       check=False)
+    assert r.returncode == 3 and "Traceback" not in r.stderr
