@@ -152,6 +152,257 @@ def synth(
     out.print(f"wrote {index}")
 
 
+@app.command(epilog="Example: dodgelab replay sample_logs/smoke --planner uad --out out/smoke")
+def replay(
+    logs: Annotated[list[Path], typer.Argument(
+        help="Recordings: .mcap files, rosbag2 folders, ROS 1 .bag files, folders of them or "
+             "a suite.json.")],
+    planner: Annotated[str | None, typer.Option(
+        "--planner", help="uad, uad-notemporal, uad-nospatial, hover, lu2022, or "
+                          "module:Class [default: the system's planner].")] = None,
+    system: Annotated[str, typer.Option(
+        "--system", help="papt-uad (keypoints + PAPT + UAD) or lu2022 (the baseline: "
+                         "ball detection + 3D-SORT + its planner, reimplemented).")
+    ] = "papt-uad",
+    keypoints: Annotated[str, typer.Option(
+        "--keypoints", help="Keypoint source: recorded (the log's topic) or rtmpose.")
+    ] = "recorded",
+    pose_model: Annotated[Path | None, typer.Option(
+        "--pose-model", help="RTMPose ONNX file (with --keypoints rtmpose).")] = None,
+    det_model: Annotated[Path | None, typer.Option(
+        "--det-model", help="Optional YOLOX/RTMDet person detector ONNX file.")] = None,
+    ball_model: Annotated[Path | None, typer.Option(
+        "--ball-model", help="ONNX ball detector for --system lu2022 (see README).")] = None,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("out/replay"),
+    rerun: Annotated[bool, typer.Option(
+        "--rerun/--no-rerun", help="Also write replay.rrd (Rerun).")] = True,
+    seed: Annotated[int, typer.Option("--seed", help="Seed recorded with the run.")] = 0,
+    topic: TopicOpt = None,
+    jobs: Annotated[int, typer.Option("--jobs", help="Trials replayed in parallel.")] = 1,
+    latency: Annotated[str | None, typer.Option(
+        "--latency", help="model (deterministic, default) or measured.")] = None,
+    strict: Annotated[bool, typer.Option(
+        "--strict", help="Fail on any damage in a recording.")] = False,
+) -> None:
+    """Replay recordings closed-loop with a planner and score the dodge against mocap.
+
+    Writes DIR/result.json, DIR/outputs.mcap and DIR/replay.rrd for one log; for several
+    logs, a folder or a suite, one folder per trial plus DIR/results.jsonl.
+    """
+    from dodgelab.sim.batch import collect_trials, replay_batch, replay_to_dir
+
+    extra = list(sets or [])
+    if latency:
+        extra.append(f'sim.latency="{latency}"')
+    if ball_model is not None:
+        if system != "lu2022":
+            raise UsageError("--ball-model only applies with --system lu2022")
+        if not ball_model.is_file():
+            from dodgelab.errors import InputNotFoundError
+
+            raise InputNotFoundError(f"--ball-model {ball_model}: no such file")
+        extra.append(f'baseline.ball_model="{ball_model}"')
+    cfg = _config(config, extra)
+    kopts = _keypoint_options(keypoints, pose_model, det_model)
+    specs = collect_trials(list(logs))
+    if len(specs) == 1 and len(logs) == 1 and not logs[0].is_dir() \
+            and logs[0].suffix != ".json":
+        res = replay_to_dir(specs[0].log, out_dir, planner=planner, keypoints=keypoints,
+                            config=cfg, topics=_topics(topic), seed=seed, rerun=rerun,
+                            strict=strict, keypoint_options=kopts, trial=specs[0].trial,
+                            system=system)
+        _print_results([res])
+        out.print(f"results in {out_dir}/ (result.json, outputs.mcap"
+                  f"{', replay.rrd' if rerun else ''}); view: rerun {out_dir}/replay.rrd")
+        return
+    from rich.progress import BarColumn, Progress, TimeRemainingColumn
+
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  "{task.completed}/{task.total}", TimeRemainingColumn(), console=err,
+                  transient=True) as prog:
+        task = prog.add_task(f"replay {planner or system}", total=len(specs))
+        path = replay_batch(specs, out_dir, planner=planner, keypoints=keypoints, config=cfg,
+                            topics=_topics(topic), seed=seed, rerun=rerun, jobs=jobs,
+                            strict=strict, keypoint_options=kopts, system=system,
+                            progress=lambda d, t: prog.update(task, completed=d, total=t))
+    results = [json.loads(line) for line in path.read_text().splitlines()]
+    _print_results(results)
+    out.print(f"results in {path} and {out_dir}/<trial>/")
+    failed = [r for r in results if r.get("error")]
+    if failed:
+        from dodgelab.errors import TrialsFailedError
+
+        raise TrialsFailedError(f"{len(failed)} of {len(results)} trial(s) failed to replay; "
+                                f"first: {failed[0]['trial']}: {failed[0]['error']}")
+
+
+def _keypoint_options(keypoints: str, pose_model: Path | None, det_model: Path | None) -> dict:
+    if keypoints == "rtmpose":
+        if pose_model is None:
+            raise UsageError("--keypoints rtmpose needs --pose-model FILE.onnx (nothing is "
+                             "downloaded)")
+        return {"pose_model": pose_model, "det_model": det_model}
+    if pose_model is not None or det_model is not None:
+        raise UsageError("--pose-model/--det-model only apply with --keypoints rtmpose")
+    return {}
+
+
+def _print_results(results: list[dict]) -> None:
+    t = Table(show_edge=False)
+    for c in ("trial", "planner", "d_min m", "success", "risk s", "release s", "note"):
+        t.add_column(c)
+    for r in results:
+        ev = r.get("events", {})
+        d = r.get("d_min_m")
+        note = r.get("error") or (r.get("scoring", {}).get("reason") or "")
+        t.add_row(r["trial"], r["planner"], "-" if d is None else f"{d:.3f}",
+                  {True: "yes", False: "no", None: "n/a"}[r.get("success")],
+                  _fmt(ev.get("risk_detected")), _fmt(ev.get("release")), note[:60])
+    out.print(t)
+    scored = [r for r in results if r.get("success") is not None and not r.get("error")]
+    if len(results) > 1 and scored:
+        n = sum(1 for r in scored if r["success"])
+        out.print(f"success {n}/{len(scored)} ({n / len(scored):.1%})")
+
+
+def _perceive(log: Path, keypoints: str, pose_model: Path | None, det_model: Path | None,
+              cfg, topic: list[str] | None, strict: bool):
+    """Read ``log`` and attach keypoints from the chosen source to every frame."""
+    from dodgelab.log import open_recording
+    from dodgelab.perception.keypoints.registry import get_keypoint_source
+
+    rec = open_recording(log, topics=_topics(topic), config=cfg.log, strict=strict)
+    rec.require(["depth", "camera_info", "uav", "tf_static"])
+    if keypoints == "recorded":
+        rec.require(["keypoints"])
+    source = get_keypoint_source(keypoints, **_keypoint_options(keypoints, pose_model,
+                                                                 det_model))
+    source.reset()
+    data = rec.read(decode_rgb=keypoints != "recorded")
+    for f in data.frames:
+        f.keypoints = source(f)
+        f.rgb = None
+    return rec, data
+
+
+@app.command(epilog="Example: dodgelab metrics sample_logs/tracking.mcap --json metrics.json")
+def metrics(
+    log: Annotated[Path, typer.Argument(help="A recording with the wrist mocap marker.")],
+    keypoints: Annotated[str, typer.Option(
+        "--keypoints", help="Keypoint source: recorded or rtmpose.")] = "recorded",
+    pose_model: Annotated[Path | None, typer.Option(
+        "--pose-model", help="RTMPose ONNX file (with --keypoints rtmpose).")] = None,
+    det_model: Annotated[Path | None, typer.Option(
+        "--det-model", help="Optional person detector ONNX file.")] = None,
+    joint: Annotated[str, typer.Option(
+        "--joint", help="COCO-17 joint scored against the wrist marker.")] = "right_wrist",
+    json_path: Annotated[Path | None, typer.Option(
+        "--json", help="Also write the figures as JSON to this file.")] = None,
+    t_max_diff: Annotated[float, typer.Option(
+        "--t-max-diff", help="Association tolerance, s (evo's --t_max_diff).")] = 0.01,
+    t_offset: Annotated[float, typer.Option(
+        "--t-offset", help="Added to estimate stamps, s (evo's --t_offset).")] = 0.0,
+    align: Annotated[str, typer.Option(
+        "--align", help="none, or se3 (Umeyama over all pairs, evo's -a).")] = "none",
+    topic: TopicOpt = None,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+    strict: Annotated[bool, typer.Option("--strict", help="Fail on any damage.")] = False,
+) -> None:
+    """Score PAPT's 3D wrist tracking against mocap as §IV-B does (RMSE, MaxE, velocity)."""
+    from dodgelab.metrics.report_tracking import run_tracking_metrics
+
+    if align not in ("none", "se3"):
+        raise UsageError(f"--align {align!r}: use none or se3")
+    cfg = _config(config, sets)
+    rec, data = _perceive(log, keypoints, pose_model, det_model, cfg, topic, strict)
+    rec.require(["wrist"])
+    t_rel = None
+    if data.gt.releases:
+        t_rel = (min(r["t_ns"] for r in data.gt.releases) - (rec.t0_ns or 0)) * 1e-9
+    res = run_tracking_metrics(data.frames, data.tracks, cfg, joint=joint, t_max_diff=t_max_diff,
+                               t_offset=t_offset, align=align, t0_ns=rec.t0_ns,
+                               t_release_s=t_rel)
+    res = {"log": log.name, "keypoints": keypoints, "config_hash": cfg.hash(), **res}
+    if json_path is not None:
+        from dodgelab.sim.batch import atomic_write
+
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(json_path, json.dumps(res, indent=2, sort_keys=True, default=_jsonable)
+                     + "\n")
+    _print_metrics(res)
+
+
+def _jsonable(o: object) -> object:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    return str(o)
+
+
+def _print_metrics(res: dict) -> None:
+    pos, vel = res.get("position"), res.get("velocity")
+    t = Table(show_edge=False, title=f"{res['log']}: {res['joint']} vs mocap "
+                                     f"({res.get('pairs', 0)} pairs)")
+    for c in ("metric", "value"):
+        t.add_column(c)
+    if pos:
+        t.add_row("position RMSE m", _fmt(pos.get("rmse_m")))
+        t.add_row("position MaxE m", _fmt(pos.get("max_m")))
+        t.add_row("mean error x,y,z m", ", ".join(_fmt(x) for x in pos.get("mean_xyz_m", [])))
+    if vel:
+        t.add_row("velocity RMSE m/s", _fmt(vel.get("rmse_mps")))
+        t.add_row("velocity MaxE m/s", _fmt(vel.get("max_mps")))
+    det = res.get("detection") or {}
+    t.add_row("detection range m", _fmt(det.get("range_m")))
+    for k in ("release_time", "prediction"):
+        if res.get(k) is not None:
+            t.add_row(k, json.dumps(res[k], default=_jsonable)[:70])
+    for stage, v in (res.get("latency_ms") or {}).items():
+        t.add_row(f"latency {stage} p50/p95 ms", f"{_fmt(v.get('p50'))} / {_fmt(v.get('p95'))}")
+    s = res.get("settings", {})
+    t.add_row("settings", f"t_max_diff={s.get('t_max_diff')} t_offset={s.get('t_offset')} "
+                          f"align={s.get('align')}")
+    out.print(t)
+
+
+export_app = typer.Typer(help="Export recordings' estimates for other tools.",
+                         no_args_is_help=True)
+app.add_typer(export_app, name="export")
+
+
+@export_app.command("tum", epilog="Example: dodgelab export tum sample_logs/tracking.mcap "
+                                  "--out out/tum && evo_ape tum out/tum/reference.tum "
+                                  "out/tum/estimate.tum")
+def export_tum(
+    log: Annotated[Path, typer.Argument(help="A recording with the wrist mocap marker.")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    keypoints: Annotated[str, typer.Option(
+        "--keypoints", help="Keypoint source: recorded or rtmpose.")] = "recorded",
+    pose_model: Annotated[Path | None, typer.Option(
+        "--pose-model", help="RTMPose ONNX file (with --keypoints rtmpose).")] = None,
+    joint: Annotated[str, typer.Option("--joint", help="COCO-17 joint.")] = "right_wrist",
+    topic: TopicOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """Write estimate.tum (tracked joint) and reference.tum (mocap marker) for evo."""
+    from dodgelab.export.tum import export_tracking
+    from dodgelab.metrics.report_tracking import joint_track, run_papt
+
+    cfg = _config(config, None)
+    rec, data = _perceive(log, keypoints, pose_model, None, cfg, topic, False)
+    rec.require(["wrist"])
+    est = joint_track(run_papt(data.frames, cfg, rec.t0_ns), joint)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    e, r = export_tracking(out_dir, est.t_ns, est.p, data.tracks["wrist"])
+    out.print(f"wrote {e} ({len(est)} poses) and {r} ({len(data.tracks['wrist'])} poses)")
+
+
 @app.command(epilog="Example: dodgelab bench --only read --json")
 def bench(
     only: Annotated[list[str] | None, typer.Option(
@@ -190,6 +441,8 @@ def bench(
 
 
 def _fmt(v: object) -> str:
+    if v is None:
+        return "-"
     if isinstance(v, float):
         return f"{v:.4g}"
     return str(v)

@@ -183,6 +183,8 @@ class SimConfig:
     latency_keypoints_ms: float = param(
         20.0, ASSUMED, "RTMPose share of the paper's 26.4 ms perception (§IV-B-2)")
     latency_papt_ms: float = param(6.4, ASSUMED, "the rest of the 26.4 ms perception latency")
+    latency_ball_ms: float = param(
+        29.0, PAPER, "baseline time cost per frame, Lu et al. GPU (Table II; 320 on CPU)")
     latency_plan_ms: float = param(
         2.0, ASSUMED, "fixed part of a replan (setup, sampling) in the latency model")
     latency_plan_per_eval_ms: float = param(

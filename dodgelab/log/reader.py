@@ -394,13 +394,15 @@ class Recording:
                 f"present: {present or '(none)'}; map one with --topic "
                 f"{missing[0]}=TOPIC")
 
-    def iter_frames(self, images: bool = True, sink: RecordingData | None = None
-                    ) -> Iterator[RgbdFrame]:
+    def iter_frames(self, images: bool = True, sink: RecordingData | None = None,
+                    decode_rgb: bool = True) -> Iterator[RgbdFrame]:
         """One time-ordered pass: yield paired RGB-D frames with pose and keypoints.
 
         Poses, keypoints and ground truth seen during the pass are accumulated into
         ``sink`` (see :meth:`read`). Frames are buffered only until the UAV track and
         keypoints covering their stamp have arrived, so memory stays bounded.
+        ``decode_rgb=False`` pairs colour with depth but leaves ``frame.rgb`` None (when
+        nothing downstream looks at the pixels, e.g. recorded keypoints without Rerun).
         """
         cfg = self.config
         tol = int(cfg.pair_tolerance_ms * 1e6)
@@ -411,7 +413,7 @@ class Recording:
         if not images:
             wanted -= {TopicRef.parse(self.roles[r]).topic for r in IMAGE_ROLES
                        if r in self.roles}
-        sink = sink if sink is not None else _empty_data()
+        sink = sink if sink is not None else empty_data()
         st = sink.stats
         st.setdefault("decoded", {})
         st.setdefault("failed", {})
@@ -446,12 +448,16 @@ class Recording:
         def emit(stamp: int, rgb_msg: Any, depth_msg: Any) -> RgbdFrame:
             nonlocal index
             rgb = decode.color_image(rgb_msg, self.roles.get("rgb", "")) \
-                if rgb_msg is not None else None
+                if rgb_msg is not None and decode_rgb else None
             depth = decode.depth_image(depth_msg, self.roles.get("depth", "")) \
                 if depth_msg is not None else None
-            if rgb is not None and depth is not None and rgb.shape[:2] != depth.shape:
+            if rgb is None and rgb_msg is not None and hasattr(rgb_msg, "height"):
+                shape = (int(rgb_msg.height), int(rgb_msg.width))
+            else:
+                shape = rgb.shape[:2] if rgb is not None else None
+            if shape is not None and depth is not None and shape != depth.shape:
                 raise EncodingError(
-                    f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth {depth.shape[1]}x"
+                    f"colour {shape[1]}x{shape[0]} and depth {depth.shape[1]}x"
                     f"{depth.shape[0]} differ: depth must be aligned to colour "
                     "(align_depth.enable:=true); map the aligned topic with --topic depth=...")
             T_wc = None
@@ -571,10 +577,10 @@ class Recording:
         elif role.startswith(GT_PREFIX):
             gt.absorb(role, msg)
 
-    def read(self, images: bool = True) -> RecordingData:
+    def read(self, images: bool = True, decode_rgb: bool = True) -> RecordingData:
         """Read the whole recording in one pass (see :meth:`iter_frames`)."""
-        data = _empty_data()
-        data.frames = list(self.iter_frames(images=images, sink=data))
+        data = empty_data()
+        data.frames = list(self.iter_frames(images=images, sink=data, decode_rgb=decode_rgb))
         return data
 
     @property
@@ -602,7 +608,8 @@ def _uav_cam(edges: dict[str, tuple[str, np.ndarray]], cam_frame: str | None
     return None
 
 
-def _empty_data() -> RecordingData:
+def empty_data() -> RecordingData:
+    """An empty :class:`RecordingData` for :meth:`Recording.iter_frames` to fill."""
     return RecordingData(frames=[], tracks={}, keypoints=[], gt=GroundTruth(), camera=None,
                          T_uav_cam=None, stats={})
 

@@ -55,12 +55,13 @@ def recording_id(trial: str, planner: str, seed: int, config_hash: str) -> str:
     return f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}"
 
 
-def replay_to_dir(log: Path, out_dir: Path, planner: str = "uad", keypoints: str = "recorded",
+def replay_to_dir(log: Path, out_dir: Path, planner: str | None = None,
+                  keypoints: str = "recorded",
                   config: Config | None = None, topics: dict[str, str] | None = None,
                   seed: int = 0, rerun: bool = True, strict: bool = False,
                   keypoint_options: dict[str, Any] | None = None,
-                  factors: dict[str, Any] | None = None, trial: str | None = None
-                  ) -> dict[str, Any]:
+                  factors: dict[str, Any] | None = None, trial: str | None = None,
+                  system: str = "papt-uad") -> dict[str, Any]:
     """Replay ``log`` and write its outputs into ``out_dir``; returns the result dict."""
     from dodgelab.export.outputs_mcap import write_outputs_mcap
     from dodgelab.sim.replay import run_replay
@@ -69,7 +70,7 @@ def replay_to_dir(log: Path, out_dir: Path, planner: str = "uad", keypoints: str
     out_dir.mkdir(parents=True, exist_ok=True)
     outcome = run_replay(log, planner=planner, keypoints=keypoints, config=cfg, topics=topics,
                          seed=seed, keep_frames=rerun, strict=strict,
-                         keypoint_options=keypoint_options, trial=trial)
+                         keypoint_options=keypoint_options, trial=trial, system=system)
     result = outcome.result
     if factors:
         result["factors"] = factors
@@ -79,7 +80,8 @@ def replay_to_dir(log: Path, out_dir: Path, planner: str = "uad", keypoints: str
         from dodgelab.export.rerun import write_rrd
 
         write_rrd(outcome.trace, outcome.frames, out_dir / "replay.rrd",
-                  recording_id=recording_id(result["trial"], planner, seed, result["config_hash"]))
+                  recording_id=recording_id(result["trial"], result["planner"], seed,
+                                            result["config_hash"]))
     atomic_write(out_dir / "timing.json", json.dumps(outcome.timing, indent=2, sort_keys=True,
                                                      default=float) + "\n")
     atomic_write(out_dir / "result.json", dumps(result))
@@ -146,36 +148,42 @@ def _suite_trials(path: Path) -> list[TrialSpec]:
 
 
 def _run_one(args: tuple) -> dict[str, Any]:
-    spec, out_root, planner, keypoints, cfg_dict, topics, seed, rerun, strict, kopts = args
+    (spec, out_root, planner, keypoints, cfg_dict, topics, seed, rerun, strict, kopts,
+     system) = args
     from dodgelab.config import Config, apply_overrides
 
     cfg = apply_overrides(Config(), cfg_dict)
-    out_dir = out_root / spec.trial if planner is None else out_root / spec.trial
+    out_dir = out_root / spec.trial
     try:
         return replay_to_dir(spec.log, out_dir, planner=planner, keypoints=keypoints, config=cfg,
                              topics=topics, seed=seed, rerun=rerun, strict=strict,
-                             keypoint_options=kopts, factors=spec.factors, trial=spec.trial)
+                             keypoint_options=kopts, factors=spec.factors, trial=spec.trial,
+                             system=system)
     except DodgelabError as exc:
-        return _failure(spec, planner, cfg, seed, f"{type(exc).__name__}: {exc}")
+        return _failure(spec, planner, system, cfg, seed, f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the batch
-        return _failure(spec, planner, cfg, seed, f"internal error {type(exc).__name__}: {exc}")
+        return _failure(spec, planner, system, cfg, seed,
+                        f"internal error {type(exc).__name__}: {exc}")
 
 
-def _failure(spec: TrialSpec, planner: str, cfg: Config, seed: int, msg: str) -> dict[str, Any]:
-    from dodgelab.sim.replay import EVENT_KEYS
+def _failure(spec: TrialSpec, planner: str | None, system: str, cfg: Config, seed: int,
+             msg: str) -> dict[str, Any]:
+    from dodgelab.sim.replay import EVENT_KEYS, SYSTEMS
 
     return {"schema": "dodgelab.result/1", "trial": spec.trial, "log": spec.log.name,
-            "planner": planner, "seed": seed, "config_hash": cfg.hash(), "deterministic": True,
+            "planner": planner or SYSTEMS.get(system, "?"), "system": system, "seed": seed,
+            "config_hash": cfg.hash(), "deterministic": True,
             "d_min_m": None, "success": False, "error": msg, "events": dict.fromkeys(EVENT_KEYS),
             "latency_ms": {}, "planner_stats": {"solves": 0, "evaluations": 0, "solve_ms": {}},
             "scoring": {"available": False, "reason": msg}, "factors": spec.factors}
 
 
-def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str = "uad",
+def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str | None = None,
                  keypoints: str = "recorded", config: Config | None = None,
                  topics: dict[str, str] | None = None, seed: int = 0, rerun: bool = False,
                  jobs: int = 1, strict: bool = False, keypoint_options: dict | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> Path:
+                 progress: Callable[[int, int], None] | None = None,
+                 system: str = "papt-uad") -> Path:
     """Replay every trial into ``out_root/<trial>/`` and write ``out_root/results.jsonl``.
 
     Results are written in trial order whatever ``jobs`` is, so the file is identical
@@ -184,7 +192,7 @@ def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str = "uad",
     cfg = config or Config()
     out_root.mkdir(parents=True, exist_ok=True)
     args = [(s, out_root, planner, keypoints, cfg.to_dict(), topics, seed, rerun, strict,
-             keypoint_options) for s in specs]
+             keypoint_options, system) for s in specs]
     results: list[dict[str, Any]] = []
     if jobs <= 1 or len(specs) <= 1:
         for i, a in enumerate(args):

@@ -118,29 +118,44 @@ def _select(planner: Any, candidates: list[ReleaseCandidate]) -> list[ReleaseCan
     return list(sel(candidates)) if callable(sel) else list(candidates)
 
 
-def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded",
+SYSTEMS = {"papt-uad": "uad", "lu2022": "lu2022"}
+BASELINE_LABEL = ("reimplemented from the published description; detector replaced by a "
+                  "colour-and-shape detector")
+
+
+def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "recorded",
                config: Config | None = None, topics: dict[str, str] | None = None,
                seed: int = 0, keep_frames: bool = False, strict: bool = False,
                keypoint_options: dict[str, Any] | None = None,
-               trial: str | None = None) -> ReplayOutcome:
+               trial: str | None = None, system: str = "papt-uad") -> ReplayOutcome:
     """Replay ``log`` closed-loop with ``planner`` and score the dodge.
 
-    ``seed`` seeds every random choice of the run (none of the built-in stages draws
-    random numbers; it is recorded and passed to plugins that take one).
+    ``system`` picks the perception: ``papt-uad`` (keypoints + PAPT, threats are release
+    candidates) or ``lu2022`` (the baseline: ball detection + 3D-SORT, threats are
+    predicted ball tracks); ``planner`` defaults to the system's own (``uad`` /
+    ``lu2022``). ``seed`` is recorded and passed on; no built-in stage draws random
+    numbers.
     """
+    from dodgelab.perception.ball import BallPerception
     from dodgelab.perception.keypoints.registry import get_keypoint_source
     from dodgelab.perception.papt import Papt
     from dodgelab.planning.registry import get_planner
     from dodgelab.threat.ivory import assess_risk, surviving
 
+    if system not in SYSTEMS:
+        raise UsageError(f"unknown system {system!r}; use one of {', '.join(SYSTEMS)}")
+    baseline = system == "lu2022"
+    planner = planner or SYSTEMS[system]
     cfg = config or Config()
     wall0 = time.perf_counter()
     rec = open_recording(log, topics=topics, config=cfg.log, strict=strict)
     rec.require(["uav", "depth", "camera_info", "tf_static"])
-    if keypoints == "recorded":
+    if keypoints == "recorded" and not baseline:
         rec.require(["keypoints"])
-    source = get_keypoint_source(keypoints, **(keypoint_options or {}))
-    source.reset()
+    source = None if baseline else get_keypoint_source(keypoints, **(keypoint_options or {}))
+    if source is not None:
+        source.reset()
+    ball: BallPerception | None = None
     plan_obj = get_planner(planner, cfg)
     if hasattr(plan_obj, "reset"):
         plan_obj.reset()
@@ -154,14 +169,31 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
     papt: Papt | None = None
     records: list[PerceptionRecord] = []
     frames_kept: list[RgbdFrame] = []
-    need_rgb = keep_frames or keypoints != "recorded"
+    need_rgb = keep_frames or keypoints != "recorded" or baseline
     wall_perc: list[float] = []
     kp_ms: list[float] = []
     for frame in rec.iter_frames(sink=data, decode_rgb=need_rgb):
+        if baseline:
+            if ball is None:
+                ball = BallPerception(cfg.baseline, rec.t0_ns or frame.stamp_ns)
+            k0 = time.perf_counter()
+            bo = ball.step(frame, None)
+            wall_perc.append((time.perf_counter() - k0) * 1e3)
+            lat = wall_perc[-1] if measured else cfg.sim.latency_ball_ms
+            records.append(PerceptionRecord(
+                t_s=bo.t, t_visible_s=bo.t + lat * 1e-3, keypoints=None, joints=[],
+                new_candidates=[], surviving=0, timings_ms=dict(bo.timings_ms),
+                skipped=bo.skipped, threats=list(bo.threats), tracks=len(bo.tracks),
+                lifted=len(bo.lifted)))
+            if keep_frames:
+                frames_kept.append(frame)
+            else:
+                frame.rgb = frame.depth_m = None
+            continue
         if papt is None:
             papt = Papt(cfg.perception, rec.t0_ns or frame.stamp_ns)
         k0 = time.perf_counter()
-        kp = source(frame)
+        kp = source(frame)  # type: ignore[misc]
         k1 = time.perf_counter()
         out = papt.step(frame, kp)
         k2 = time.perf_counter()
@@ -227,6 +259,7 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
     planner_error: str | None = None
     spatial = bool(getattr(plan_obj, "spatial", True))
 
+    ball_threats: list[Any] = []
     triggered = False
     t_switch: float | None = None  # when the simulated UAV took over from the recording
 
@@ -265,9 +298,13 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
             break
         if tv < t_start:
             add(r.new_candidates)
+            ball_threats.extend(r.threats)
             continue
         advance(tv)
         add(r.new_candidates)
+        ball_threats.extend(r.threats)
+        if events["projectile_first_detected"] is None and r.tracks:
+            events["projectile_first_detected"] = tv
         if events["first_keypoint"] is None and any(v.any() for _i, _j, v in r.joints):
             events["first_keypoint"] = tv
         if events["throw_detected"] is None and r.new_candidates:
@@ -281,9 +318,12 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
             def ahead(ts: np.ndarray, tv: float = tv, look: float = look) -> np.ndarray:
                 return recorded.position(np.clip(ts, tv, tv + look))
 
-            risk = assess_risk(tv, sel, cfg.threat, position=p_now, plan=ahead,
-                               spatial=spatial)
-            if not risk.at_risk:
+            if baseline:
+                at_risk = bool(plan_obj.risk(tv, p_now, ahead, ball_threats))
+            else:
+                at_risk = assess_risk(tv, sel, cfg.threat, position=p_now, plan=ahead,
+                                      spatial=spatial).at_risk
+            if not at_risk:
                 continue
             triggered = True
             events["risk_detected"] = tv
@@ -293,7 +333,8 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
             state = UavState(tv, *(x.copy() for x in recorded.state(tv)))
         w0 = time.perf_counter()
         try:
-            traj = plan_obj.plan(tv, state, list(candidates), goal.copy())
+            threats = list(ball_threats) if baseline else list(candidates)
+            traj = plan_obj.plan(tv, state, threats, goal.copy())
         except Exception as exc:  # noqa: BLE001 - a plugin planner may raise anything
             planner_error = f"planner {planner!r} raised {type(exc).__name__}: {exc}"
             break
@@ -339,12 +380,14 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
         trial=trial, planner=planner, t0_ns=t0_ns, sim_t=flown_t, sim_p=flown_p, sim_v=flown_v,
         recorded_t=rec_t, recorded_p=rec_p, projectile_t=proj_t, projectile_p=proj_p,
         distance_t=dist_t, distance=dist, perception=records, plans=plans, events=events,
-        ivory=(cfg.threat.alpha, cfg.threat.beta, cfg.threat.gamma) if spatial else (0, 0, 0),
+        ivory=(cfg.threat.alpha, cfg.threat.beta, cfg.threat.gamma)
+        if spatial and not baseline else (0, 0, 0),
         safety_radius_m=cfg.threat.safety_radius_m, goal=goal,
         camera_K=data.camera.K if data.camera is not None else None,
         camera_size=(data.camera.width, data.camera.height) if data.camera else None,
         extra={"keypoints": keypoints, "seed": seed, "gravity": cfg.perception.gravity})
-    stage_model = {"keypoints": cfg.sim.latency_keypoints_ms, "papt": cfg.sim.latency_papt_ms}
+    stage_model = {"ball": cfg.sim.latency_ball_ms} if baseline else {
+        "keypoints": cfg.sim.latency_keypoints_ms, "papt": cfg.sim.latency_papt_ms}
     c_t = [c.t_release_s for c in trace.candidates]
     success = sc.success if planner_error is None else False
     result: dict[str, Any] = {
@@ -352,7 +395,9 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
         "trial": trial,
         "log": Path(log).name,
         "planner": planner,
-        "keypoints": keypoints,
+        "system": system,
+        "label": BASELINE_LABEL if baseline else None,
+        "keypoints": None if baseline else keypoints,
         "seed": seed,
         "config_hash": cfg.hash(),
         "deterministic": not measured,
@@ -380,7 +425,11 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
         },
         "perception": {"frames": len(records),
                        "skipped": int(sum(1 for r in records if r.skipped)),
-                       "skip_reasons": dict(sorted(papt.skip_counts.items())) if papt else {}},
+                       "skip_reasons": _skip_reasons(records),
+                       "ball_detections_3d": int(sum(r.lifted for r in records))
+                       if baseline else None,
+                       "detected": bool(events["projectile_first_detected"] is not None)
+                       if baseline else bool(trace.candidates)},
         "recording": {"frames": len(records), "damage": data.stats.get("damage") or None,
                       "duration_s": _r(t_end - t_start)},
     }
@@ -388,6 +437,14 @@ def run_replay(log: str | Path, planner: str = "uad", keypoints: str = "recorded
               "wall_s": time.perf_counter() - wall0, "read_and_perceive_s": wall_read,
               "perception_ms": _percentiles(wall_perc), "solve_ms": _percentiles(solve_wall)}
     return ReplayOutcome(trace, result, timing, frames_kept)
+
+
+def _skip_reasons(records: list[PerceptionRecord]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for r in records:
+        if r.skipped:
+            out[r.skipped] = out.get(r.skipped, 0) + 1
+    return dict(sorted(out.items()))
 
 
 def _sample_plan(traj: Any, dt: float = 0.02) -> tuple[np.ndarray, np.ndarray]:

@@ -35,6 +35,9 @@ class PerceptionRecord:
     surviving: int  # surviving trajectories at t_visible_s
     timings_ms: dict[str, float]
     skipped: str | None = None
+    threats: list[Any] = field(default_factory=list)  # baseline: BallThreat objects
+    tracks: int = 0  # baseline: confirmed ball tracks after this frame
+    lifted: int = 0  # baseline: detections lifted to 3D in this frame
 
 
 @dataclass

@@ -115,9 +115,14 @@ def _jpeg(ts: Any, f: MsgFactory, t_ns: int, rgb: np.ndarray, quality: int) -> A
 
 
 def _cdepth(f: MsgFactory, t_ns: int, depth_mm: np.ndarray, level: int) -> Any:
-    # zlib RLE strategy: on terraced stereo depth it is both faster and smaller than the default
+    # zlib RLE strategy: on terraced stereo depth it is both faster and smaller than the
+    # default. Row filters: libpng's "fast" set (none/sub/up, chosen per row) instead of
+    # all five: ~30 % less encode time for ~3-5 % more bytes (Paeth/average rarely win on
+    # terraced depth and cost the most to evaluate). Lossless either way. (The order
+    # matters: IMWRITE_PNG_COMPRESSION resets the strategy, so it comes first.)
     ok, buf = cv2.imencode(".png", depth_mm, [cv2.IMWRITE_PNG_COMPRESSION, int(level),
-                                              cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE])  # noqa: E501
+                                              cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,  # noqa: E501
+                                              cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FAST_FILTERS])  # noqa: E501
     assert ok
     data = np.concatenate([np.zeros(12, np.uint8), np.frombuffer(buf.tobytes(), np.uint8)])
     return f.T[M.COMPRESSED_IMAGE](header=f.header(t_ns, CAM_FRAME),
@@ -200,13 +205,14 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
                     continue
                 st = ns(t + off)
                 q.push(st, topic, M.POSE_STAMPED, f.pose_stamped(st, "world", P[j] + noise_p[j], Q[j]))  # noqa: E501
-        # camera frames
+        # camera frames (poses and skeletons for all frames in one vectorised batch)
+        renderer.precompute(t_cam)
         for t in t_cam:
             st = ns(t)
             g = renderer.geometry(float(t))
             dn = renderer.colour(g)
             rgb = S.colour_sensor(dn, bank, noise)
-            dark = renderer.dark_lut[np.maximum(g.ids, 0)] & (g.ids >= 0)
+            dark = renderer.dark_mask(g)
             depth = S.depth_sensor(g.z, g.ids, dark, dm, rng_img, noise)
             # detector on every person
             Rwc, o = g.T_world_cam[:3, :3], g.T_world_cam[:3, 3]

@@ -5,15 +5,25 @@ Rays are cast through pixel centres in the optical frame with direction
 primitive is intersected only inside its projected bounding box; planes cover the
 whole image. Outputs: depth Z (``inf`` where nothing is hit), primitive id and the
 camera-frame normal per pixel; :func:`shade` turns them into linear RGB.
+
+Speed (synth is ~1,000 trials x 90 frames): inside a box the ray directions are the
+outer "sum" of a column vector ``x'`` and a row vector ``y'``, so every ray-primitive
+term is a broadcast of two 1-D vectors (no (h, w, 3) direction gathers or matmuls);
+the intersection itself is float32 (depth error ~1e-7 relative, far below the 1 mm
+quantisation). Normals are computed only for the pixels that win the z-test, not for
+the whole box.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 NEAR = 0.05
+F32 = np.float32
 
 
 @dataclass
@@ -34,10 +44,16 @@ class Raster:
         self.fx, self.fy, self.cx, self.cy = fx, fy, cx, cy
         u = (np.arange(self.w, dtype=np.float32) + 0.0 - cx) / fx
         v = (np.arange(self.h, dtype=np.float32) + 0.0 - cy) / fy
+        self.xu, self.yv = u, v  # x', y' per column / row (float32)
         self.xr = np.broadcast_to(u[None, :], (self.h, self.w))
         self.yr = np.broadcast_to(v[:, None], (self.h, self.w))
         self.D = np.stack([self.xr, self.yr, np.ones((self.h, self.w), np.float32)], -1)
         self.D2 = np.sum(self.D * self.D, -1)
+        # plane pass scratch (reused across frames: planes are full-image)
+        self._buf = np.empty((self.h, self.w), np.float32)
+        self._m = np.empty((self.h, self.w), bool)
+        self._uf = np.arange(self.w, dtype=np.float32) - np.float32(cx)
+        self._vf = np.arange(self.h, dtype=np.float32) - np.float32(cy)
 
     def project(self, P: np.ndarray) -> np.ndarray:
         """Camera-frame points (..., 3) -> pixel coordinates (..., 2)."""
@@ -46,17 +62,22 @@ class Raster:
 
     def bbox(self, lo: np.ndarray, hi: np.ndarray) -> tuple[int, int, int, int] | None:
         """Pixel box (v0, v1, u0, u1) of the camera-frame AABB [lo, hi]; None if not visible."""
-        if hi[2] <= NEAR:
+        # plain floats: this runs ~20 times a frame on 2-vectors, where numpy's per-call
+        # overhead dominates
+        lx, ly, lz = float(lo[0]), float(lo[1]), float(lo[2])
+        hx, hy, hz = float(hi[0]), float(hi[1]), float(hi[2])
+        if hz <= NEAR:
             return None
-        if lo[2] <= NEAR:
+        if lz <= NEAR:
             return 0, self.h, 0, self.w
-        xs = np.array([lo[0], hi[0]])
-        ys = np.array([lo[1], hi[1]])
-        zs = np.array([lo[2], hi[2]])
-        us = self.fx * xs[:, None] / zs[None, :] + self.cx
-        vs = self.fy * ys[:, None] / zs[None, :] + self.cy
-        u0, u1 = int(np.floor(us.min())), int(np.ceil(us.max())) + 1
-        v0, v1 = int(np.floor(vs.min())), int(np.ceil(vs.max())) + 1
+        # x/z over z in [lz, hz] is extreme at an end: min over {lx, hx} x {1/lz, 1/hz}
+        il, ih = 1.0 / lz, 1.0 / hz
+        xs = (lx * il, lx * ih, hx * il, hx * ih)
+        ys = (ly * il, ly * ih, hy * il, hy * ih)
+        u0 = math.floor(self.fx * min(xs) + self.cx)
+        u1 = math.ceil(self.fx * max(xs) + self.cx) + 1
+        v0 = math.floor(self.fy * min(ys) + self.cy)
+        v1 = math.ceil(self.fy * max(ys) + self.cy) + 1
         u0, u1 = max(u0, 0), min(u1, self.w)
         v0, v1 = max(v0, 0), min(v1, self.h)
         if u0 >= u1 or v0 >= v1:
@@ -64,139 +85,178 @@ class Raster:
         return v0, v1, u0, u1
 
 
-def _update(zb: np.ndarray, ib: np.ndarray, nb: np.ndarray, sl: tuple[slice, slice],
-            t: np.ndarray, n: np.ndarray, pid: int) -> None:
-    zs = zb[sl]
+def _commit(r: Raster, zb: np.ndarray, ib: np.ndarray, nb: np.ndarray,
+            bb: tuple[int, int, int, int], t: np.ndarray, pid: int):
+    """z-test ``t`` (box ``bb``) into the buffers; return the winners' camera points (n, 3)
+    and their flat pixel indices, or None if nothing won."""
+    v0, v1, u0, u1 = bb
+    zs = zb[v0:v1, u0:u1]
     m = t < zs
-    if not m.any():
-        return
-    zs[m] = t[m]
-    ib[sl][m] = pid
-    nb[sl][m] = n[m]
+    rr, cc = np.nonzero(m)
+    if not len(rr):
+        return None
+    np.copyto(zs, t, where=m)
+    np.copyto(ib[v0:v1, u0:u1], pid, where=m)
+    tm = t[rr, cc]
+    rr += v0
+    cc += u0
+    P = np.empty((len(tm), 3), np.float32)
+    np.multiply(r.xu[cc], tm, out=P[:, 0])
+    np.multiply(r.yv[rr], tm, out=P[:, 1])
+    P[:, 2] = tm
+    return P, rr, cc
+
+
+def _sphere_t(x: np.ndarray, y: np.ndarray, D2: np.ndarray, c: np.ndarray,
+              rad: float) -> np.ndarray:
+    """Nearest hit Z of rays ``(x, y, 1)`` with sphere (c, rad); nan/<=NEAR where none."""
+    b = x * F32(c[0]) + y * F32(c[1])
+    b += F32(c[2])
+    h = b * b
+    h -= D2 * F32(float(c @ c) - rad * rad)
+    np.sqrt(h, out=h)  # nan where the ray misses
+    b -= h
+    b /= D2
+    return b
 
 
 def render(r: Raster, prims: Prims) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Depth Z (H,W) float32 (``inf`` = no hit), ids (H,W) int16 (-1), normals (H,W,3)."""
     H, W = r.h, r.w
     nb = np.empty((H, W, 3), np.float32)  # only meaningful where an object was hit
-    D = r.D
-    u = np.arange(W, dtype=np.float32)
-    v = np.arange(H, dtype=np.float32)
     zb = np.full((H, W), np.inf, np.float32)
     ib = np.full((H, W), -1, np.int16)
+    buf, m = r._buf, r._m
+    first = True
     for n, d, pid in prims.planes:
         # a plane's inverse depth is affine in the pixel: 1/Z = -(n . (x', y', 1)) / d
         if abs(d) < 1e-9:
             continue
-        au = ((-n[0] / (r.fx * d)) * (u - r.cx) - n[2] / d).astype(np.float32)
-        av = ((-n[1] / (r.fy * d)) * (v - r.cy)).astype(np.float32)
-        inv = av[:, None] + au[None, :]
-        inv = np.maximum(inv, np.float32(1e-4))  # behind the camera / horizon -> 10 km
-        t = np.reciprocal(inv)
-        m = t < zb
-        np.copyto(zb, t, where=m)
-        ib[m] = pid
-    zb[zb > 1e3] = np.inf
-    for c, rad, pid in prims.spheres:
-        bb = r.bbox(c - rad, c + rad)
-        if bb is None:
+        au = ((-n[0] / (r.fx * d)) * r._uf - n[2] / d).astype(np.float32)
+        av = ((-n[1] / (r.fy * d)) * r._vf).astype(np.float32)
+        np.add(av[:, None], au[None, :], out=buf)
+        # (cv2's max/divide/masked copy are 3-4x faster than numpy's here: no NaN
+        # bookkeeping; all values are finite and positive after the clamp)
+        cv2.max(buf, 1e-4, dst=buf)  # behind the camera / horizon -> 10 km
+        cv2.divide(1.0, buf, dst=buf)
+        if first:  # every pixel beats inf: no test needed
+            zb[...] = buf
+            ib[...] = pid
+            first = False
             continue
-        sl = (slice(bb[0], bb[1]), slice(bb[2], bb[3]))
-        Ds = D[sl]
-        a = r.D2[sl]
-        b = Ds @ c.astype(np.float32)
-        cc = float(c @ c - rad * rad)
-        h = b * b - a * cc
-        hit = h >= 0
-        t = np.full(a.shape, np.inf, np.float32)
-        t[hit] = (b[hit] - np.sqrt(h[hit])) / a[hit]
-        t[t <= NEAR] = np.inf
-        with np.errstate(invalid="ignore"):
-            nrm = (Ds * t[..., None] - c) / rad
-        _update(zb, ib, nb, sl, t, nrm.astype(np.float32), pid)
-    for pa, pb, rad, pid in prims.capsules:
-        lo = np.minimum(pa, pb) - rad
-        hi = np.maximum(pa, pb) + rad
-        bb = r.bbox(lo, hi)
-        if bb is None:
-            continue
-        sl = (slice(bb[0], bb[1]), slice(bb[2], bb[3]))
-        t, nrm = _capsule(D[sl], r.D2[sl], pa, pb, rad)
-        _update(zb, ib, nb, sl, t, nrm, pid)
-    for c, half, Rb, pid in prims.boxes:
-        corners = c + (np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * half) @ Rb.T  # noqa: E501
-        bb = r.bbox(corners.min(0), corners.max(0))
-        if bb is None:
-            continue
-        sl = (slice(bb[0], bb[1]), slice(bb[2], bb[3]))
-        t, nrm = _box(D[sl], c, half, Rb)
-        _update(zb, ib, nb, sl, t, nrm, pid)
+        np.less(buf, zb, out=m)
+        mu = m.view(np.uint8)
+        cv2.copyTo(buf, mu, zb)
+        np.copyto(ib, pid, where=m)
+    np.greater(zb, np.float32(1e3), out=m)
+    np.copyto(zb, np.inf, where=m)
+    inf = np.float32(np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for c, rad, pid in prims.spheres:
+            bb = r.bbox(c - rad, c + rad)
+            if bb is None:
+                continue
+            v0, v1, u0, u1 = bb
+            t = _sphere_t(r.xu[None, u0:u1], r.yv[v0:v1, None], r.D2[v0:v1, u0:u1], c, rad)
+            t[~(t > NEAR)] = inf  # misses (nan) and hits behind the near plane
+            won = _commit(r, zb, ib, nb, bb, t, pid)
+            if won is not None:
+                P, rr, cc = won
+                nb[rr, cc] = (P - c.astype(np.float32)) * np.float32(1.0 / rad)
+        for pa, pb, rad, pid in prims.capsules:
+            bb = r.bbox(np.minimum(pa, pb) - rad, np.maximum(pa, pb) + rad)
+            if bb is None:
+                continue
+            v0, v1, u0, u1 = bb
+            t = _capsule_t(r.xu[None, u0:u1], r.yv[v0:v1, None], r.D2[v0:v1, u0:u1], pa, pb, rad)
+            won = _commit(r, zb, ib, nb, bb, t, pid)
+            if won is not None:
+                P, rr, cc = won
+                # normal: from the closest axis point
+                ba = (pb - pa).astype(np.float32)
+                pa32 = pa.astype(np.float32)
+                s = np.clip(((P - pa32) @ ba) / np.float32(ba @ ba), 0.0, 1.0)
+                nb[rr, cc] = (P - pa32 - s[:, None] * ba) * np.float32(1.0 / rad)
+        for c, half, Rb, pid in prims.boxes:
+            corners = c + (np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * half) @ Rb.T  # noqa: E501
+            bb = r.bbox(corners.min(0), corners.max(0))
+            if bb is None:
+                continue
+            v0, v1, u0, u1 = bb
+            t = _box_t(r.xu[None, u0:u1], r.yv[v0:v1, None], c, half, Rb)
+            won = _commit(r, zb, ib, nb, bb, t, pid)
+            if won is not None:
+                P, rr, cc = won
+                # the face hit is the box axis where the point sits at its half size
+                q = (P - c.astype(np.float32)) @ Rb.astype(np.float32)
+                ax = np.argmax(np.abs(q) / half.astype(np.float32), -1)
+                nl = np.zeros(q.shape, np.float32)
+                k = np.arange(len(q))
+                nl[k, ax] = np.sign(q[k, ax])
+                nb[rr, cc] = nl @ Rb.astype(np.float32).T
     return zb, ib, nb
 
 
-def _capsule(D: np.ndarray, D2: np.ndarray, pa: np.ndarray, pb: np.ndarray,
-             rad: float) -> tuple[np.ndarray, np.ndarray]:
+def _capsule_t(x: np.ndarray, y: np.ndarray, D2: np.ndarray, pa: np.ndarray, pb: np.ndarray,
+               rad: float) -> np.ndarray:
+    """Nearest hit Z of rays ``(x, y, 1)`` (x a row, y a column) with a capsule; inf if none.
+
+    Infinite cylinder first (iq's capsule intersection); where its hit lies beyond an
+    end of the segment, the sphere of that end.
+    """
     ba = (pb - pa).astype(np.float32)
     oa = (-pa).astype(np.float32)
     baba = float(ba @ ba)
-    bard = D @ ba
     baoa = float(ba @ oa)
-    rdoa = D @ oa
     oaoa = float(oa @ oa)
-    a = baba * D2 - bard * bard
-    b = baba * rdoa - baoa * bard
-    c = baba * oaoa - baoa * baoa - rad * rad * baba
-    h = b * b - a * c
-    t = np.full(D2.shape, np.inf, np.float32)
-    hit = h >= 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tb = (-b - np.sqrt(np.where(hit, h, 0))) / a
-        y = baoa + tb * bard
-        body = hit & (y > 0) & (y < baba) & (a > 1e-12)
-        t[body] = tb[body]
-        # caps: the sphere on the side where the cylinder hit fell outside
-        cap_hit = hit & ~body
-        out_n = np.zeros((*D2.shape, 3), np.float32)
-        for end, sel in ((pa, cap_hit & (y <= 0)), (pb, cap_hit & (y >= baba))):
-            if not sel.any():
-                continue
-            e = end.astype(np.float32)
-            bs = D[sel] @ e
-            cs = float(e @ e - rad * rad)
-            hs = bs * bs - D2[sel] * cs
-            ok = hs >= 0
-            ts = np.full(bs.shape, np.inf, np.float32)
-            ts[ok] = (bs[ok] - np.sqrt(hs[ok])) / D2[sel][ok]
-            t[sel] = ts
-        t[t <= NEAR] = np.inf
-        P = D * t[..., None]
-        # normal: from the closest axis point
-        s = np.clip(((P + oa) @ ba) / baba, 0.0, 1.0)
-        axis = pa.astype(np.float32) + s[..., None] * ba
-        out_n = (P - axis) / rad
-    return t, out_n.astype(np.float32)
+    bard = x * ba[0] + y * ba[1]
+    bard += ba[2]
+    rdoa = x * oa[0] + y * oa[1]
+    rdoa += oa[2]
+    a = F32(baba) * D2 - bard * bard
+    b = F32(baba) * rdoa
+    b -= F32(baoa) * bard
+    c = F32(baba * oaoa - baoa * baoa - rad * rad * baba)
+    h = b * b
+    h -= a * c
+    np.sqrt(h, out=h)  # nan where the infinite cylinder is missed (then so is the capsule)
+    tb = -b
+    tb -= h
+    tb /= a
+    yy = bard * tb
+    yy += F32(baoa)
+    body = (yy > 0) & (yy < F32(baba)) & (a > 1e-12)
+    hit = ~np.isnan(h)
+    t = np.where(body, tb, np.float32(np.inf))
+    capa = hit & ~body & (yy <= 0)
+    capb = hit & ~body & (yy >= F32(baba))
+    if capa.any():
+        np.copyto(t, _sphere_t(x, y, D2, pa, rad), where=capa)
+    if capb.any():
+        np.copyto(t, _sphere_t(x, y, D2, pb, rad), where=capb)
+    t[~(t > NEAR)] = np.inf  # nan (cap missed) and behind the near plane
+    return t
 
 
-def _box(D: np.ndarray, c: np.ndarray, half: np.ndarray,
-         Rb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    Rb32 = Rb.astype(np.float32)
+def _box_t(x: np.ndarray, y: np.ndarray, c: np.ndarray, half: np.ndarray,
+           Rb: np.ndarray) -> np.ndarray:
+    """Nearest hit Z of rays ``(x, y, 1)`` with an oriented box (slab test); inf if none."""
     o = (-c @ Rb).astype(np.float32)  # ray origin in the box frame
-    d = D @ Rb32  # directions in the box frame
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / d
-        t1 = (-half.astype(np.float32) - o) * inv
-        t2 = (half.astype(np.float32) - o) * inv
-    tmin3 = np.minimum(t1, t2)
-    tmax3 = np.maximum(t1, t2)
-    tmin = np.nanmax(tmin3, -1)
-    tmax = np.nanmin(tmax3, -1)
-    hit = (tmax >= tmin) & (tmax > NEAR)
-    t = np.where(hit, np.where(tmin > NEAR, tmin, np.inf), np.inf).astype(np.float32)
-    ax = np.argmax(np.nan_to_num(tmin3, nan=-np.inf), -1)
-    sgn = -np.sign(np.take_along_axis(d, ax[..., None], -1)[..., 0])
-    nl = np.zeros(d.shape, np.float32)
-    np.put_along_axis(nl, ax[..., None], sgn[..., None].astype(np.float32), -1)
-    return t, nl @ Rb32.T
+    Rb32 = Rb.astype(np.float32)
+    hf = half.astype(np.float32)
+    tmin = tmax = None
+    for k in range(3):
+        dk = x * Rb32[0, k] + y * Rb32[1, k]
+        dk += Rb32[2, k]
+        inv = np.reciprocal(dk, out=dk)
+        t1 = (-hf[k] - o[k]) * inv
+        t2 = (hf[k] - o[k]) * inv
+        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+        # fmax/fmin skip the nan of 0 * inf (a ray in the slab's plane), like nanmax
+        tmin = lo if tmin is None else np.fmax(tmin, lo)
+        tmax = hi if tmax is None else np.fmin(tmax, hi)
+    hit = (tmax >= tmin) & (tmax > NEAR) & (tmin > NEAR)
+    return np.where(hit, tmin, np.float32(np.inf)).astype(np.float32, copy=False)
 
 
 def shade(albedo: np.ndarray, normals: np.ndarray, l_cam: np.ndarray, ambient: float,

@@ -46,6 +46,16 @@ class FrameGeometry:
     normals: np.ndarray
     joints_world: list[np.ndarray]  # per actor (17, 3)
     ball_world: list[np.ndarray]  # per flight (3,)
+    n_planes: int = 0  # ids below this are planes
+    covered: bool = False  # a plane was cast: every pixel has an id (none is -1)
+    _obj: np.ndarray | None = None
+
+    @property
+    def obj_idx(self) -> np.ndarray:
+        """Flat indices of the pixels showing an object (not a plane), computed once."""
+        if self._obj is None:
+            self._obj = np.flatnonzero(self.ids.reshape(-1) >= self.n_planes)
+        return self._obj
 
 
 class SceneRenderer:
@@ -77,11 +87,46 @@ class SceneRenderer:
         self.dark_lut = lum < 0.12
         self.dark_lut[self.ball_ids] = True  # small/thin, fast: stereo often fails on it
         self.radii = [a.radii() for a in plan.actors]
+        self._pre: dict[float, tuple[np.ndarray, list[dict[str, np.ndarray]]]] = {}
+
+    def precompute(self, times: np.ndarray) -> None:
+        """Evaluate camera poses and every actor's skeleton at all ``times`` in one batch.
+
+        The kinematics are vectorised over time, so one call for a trial's 90 frames
+        costs about what one frame did; :meth:`geometry` then looks its time up here.
+        """
+        times = np.asarray(times, float)
+        if not len(times):
+            return
+        p, R = self.plan.uav_pose(times)
+        from dodgelab.synth.world import T_UAV_CAM
+        pts = [a.points(times) for a in self.plan.actors]
+        for i, t in enumerate(times):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R[i], p[i]
+            self._pre[float(t)] = (T @ T_UAV_CAM,
+                                   [{k: v[i:i + 1] for k, v in pa.items()} for pa in pts])
+
+    def dark_mask(self, g: FrameGeometry) -> np.ndarray:
+        """Pixels on dark / thin surfaces (stereo dropouts), from the ids of frame ``g``."""
+        ids = g.ids
+        dark = np.zeros(ids.shape, bool)
+        for i in range(g.n_planes):
+            if self.dark_lut[i]:
+                dark |= ids == i
+        idx = g.obj_idx
+        if len(idx):
+            sel = idx[self.dark_lut[ids.reshape(-1)[idx]]]
+            dark.reshape(-1)[sel] = True
+        if not g.covered:
+            dark &= ids >= 0
+        return dark
 
     def geometry(self, t: float) -> FrameGeometry:
         """Cast the scene at trial time ``t``."""
         plan = self.plan
-        T = plan.T_world_cam(t)
+        pre = self._pre.get(float(t))
+        T = pre[0] if pre is not None else plan.T_world_cam(t)
         Rwc, o = T[:3, :3], T[:3, 3]
         Rcw = Rwc.T
 
@@ -93,8 +138,9 @@ class SceneRenderer:
         capsules: list = []
         joints_w = []
         tt = np.array([t])
-        for ai, a in enumerate(plan.actors):
-            pts = {k: v[0] for k, v in a.points(tt).items()}
+        apts = pre[1] if pre is not None else [a.points(tt) for a in plan.actors]
+        for ai in range(len(plan.actors)):
+            pts = {k: v[0] for k, v in apts[ai].items()}
             joints_w.append(pts["joints"])
             rad = self.radii[ai]
             for k, (_, pa, pb, rk, _) in enumerate(BODY_PRIMS):
@@ -108,7 +154,7 @@ class SceneRenderer:
         balls = []
         for fi, f in enumerate(plan.flights):
             a = plan.actors[f.actor]
-            hand = a.points(tt)[f"hand_{a.hand}"]
+            hand = apts[f.actor][f"hand_{a.hand}"]
             p, _, _ = f.state(tt, hand_pos=hand)
             balls.append(p[0])
             spheres.append((cam(p[0]), f.projectile.radius_m, self.ball_ids[fi]))
@@ -118,7 +164,8 @@ class SceneRenderer:
             Rb = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
             boxes.append((cam(b.center), b.half, Rcw @ Rb, self.box_ids[bi]))
         z, ids, nrm = render(self.raster, Prims(spheres, capsules, boxes, planes))
-        return FrameGeometry(t, T, z, ids, nrm, joints_w, balls)
+        covered = any(abs(d) >= 1e-9 for _, d, _ in planes)  # render casts these everywhere
+        return FrameGeometry(t, T, z, ids, nrm, joints_w, balls, self.n_walls, covered)
 
     # -- colour ----------------------------------------------------------------
     TEX_PX_PER_M = 40.0
@@ -156,8 +203,12 @@ class SceneRenderer:
         P0 = -d * n
         return ea, eb, P0
 
-    def _warp(self, i: int, T: np.ndarray, img: np.ndarray) -> np.ndarray:
-        """Texture of plane ``i`` as seen by the camera at pose ``T`` (homography warp)."""
+    def _warp(self, i: int, T: np.ndarray, img: np.ndarray, span: tuple[int, int] | None = None,
+              dst: np.ndarray | None = None) -> np.ndarray:
+        """Texture of plane ``i`` as seen by the camera at pose ``T`` (homography warp).
+
+        ``span = (r0, r1)`` warps only image rows r0..r1-1 (into ``dst`` if given).
+        """
         n, d, _ = self.plan.walls[i]
         ea, eb, P0 = self._plane_basis(i)
         R, o = T[:3, :3], T[:3, 3]
@@ -169,8 +220,12 @@ class SceneRenderer:
         s = self.TEX_PX_PER_M
         S = np.array([[s, 0, -0.5], [0, s, -0.5], [0, 0, 1.0]])
         M = S @ Hm
-        return cv2.warpPerspective(img, M, (r.w, r.h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,  # noqa: E501
-                                   borderMode=cv2.BORDER_WRAP)
+        r0, r1 = span if span is not None else (0, r.h)
+        if r0:
+            M = M @ np.array([[1.0, 0, 0], [0, 1.0, r0], [0, 0, 1.0]])  # dst row y -> y + r0
+        kw = {} if dst is None else {"dst": dst}
+        return cv2.warpPerspective(img, M, (r.w, r1 - r0), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,  # noqa: E501
+                                   borderMode=cv2.BORDER_WRAP, **kw)
 
     def colour(self, g: FrameGeometry) -> np.ndarray:
         """Noise-free rgb8 DN image: textured planes and Lambert-shaded bodies, exposure, gamma."""
@@ -206,12 +261,23 @@ class SceneRenderer:
             out = np.clip(255.0 * np.sqrt(np.clip(img * L.exposure, 0, 1)) + 0.5, 0, 255)
             out = out.astype(np.uint8)
         else:
-            out = self._warp(0, g.T_world_cam, self.tex[0][1])
-            for i in range(1, len(plan.walls)):
-                wimg = self._warp(i, g.T_world_cam, self.tex[i][1])
-                np.copyto(out, wimg, where=(ids == i)[..., None])
+            # each plane's texture is warped only over the rows where it is visible (the
+            # floor and the back wall split the image at the horizon, so about half each)
+            out = np.zeros((H, W, 3), np.uint8)
+            for i in range(len(plan.walls)):
+                m = ids == i
+                rows = np.flatnonzero(m.any(1))
+                if not len(rows):
+                    continue
+                r0, r1 = int(rows[0]), int(rows[-1]) + 1
+                if i == 0:
+                    self._warp(0, g.T_world_cam, self.tex[0][1], (r0, r1), out[r0:r1])
+                else:
+                    wimg = self._warp(i, g.T_world_cam, self.tex[i][1], (r0, r1))
+                    # cv2's masked copy: ~100x faster than np.copyto with a broadcast mask
+                    cv2.copyTo(wimg, m[r0:r1].view(np.uint8), out[r0:r1])
         # objects: shade only their pixels
-        idx = np.flatnonzero(ids.reshape(-1) >= self.n_walls)
+        idx = g.obj_idx
         if len(idx):
             pid = ids.reshape(-1)[idx]
             alb = self.lut[pid]
@@ -228,5 +294,6 @@ class SceneRenderer:
             lin = alb * k[:, None] * L.exposure
             dn = np.clip(255.0 * np.sqrt(np.clip(lin, 0, 1)) + 0.5, 0, 255).astype(np.uint8)
             out.reshape(-1, 3)[idx] = dn
-        out[ids < 0] = 0
+        if not g.covered:
+            out[ids < 0] = 0
         return out

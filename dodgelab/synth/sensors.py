@@ -30,16 +30,35 @@ class DepthModel:
         return z**2 * self.subpixel / (self.f * self.baseline)
 
 
-def correlated_field(rng: np.random.Generator, h: int, w: int, cell: int) -> np.ndarray:
-    """Unit-variance (on average) Gaussian field correlated over ``cell`` pixels.
+def correlated_field(rng: np.random.Generator, h: int, w: int, cell: int,
+                     scale: float = 1.0) -> np.ndarray:
+    """Unit-variance (on average) Gaussian field correlated over ``cell`` pixels, times ``scale``.
 
     A coarse grid of iid normals (one per ``cell`` x ``cell`` block), bilinearly
     upsampled. Bilinear weights reduce the variance by (2/3)^2 on average over a cell,
-    so the field is scaled by 3/2.
+    so the field is scaled by 3/2. The field is smooth anyway, so it is drawn at the
+    coarse resolution and only upsampled (one cv2 pass); ``scale`` is applied on the
+    coarse grid (bilinear interpolation is linear, so this is the same field).
     """
     gh, gw = max(h // cell, 1), max(w // cell, 1)
     g = rng.standard_normal((gh, gw)).astype(np.float32)
-    return cv2.resize(g, (w, h), interpolation=cv2.INTER_LINEAR) * np.float32(1.5)
+    g *= np.float32(1.5 * scale)
+    return cv2.resize(g, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+#: Horizontal kernels for the occlusion-shadow test: min over the K pixels to the right.
+_RIGHT_KERNELS: dict[int, np.ndarray] = {}
+
+
+def _right_min(x: np.ndarray, k: int) -> np.ndarray:
+    """``min(x[:, u+1 : u+1+k])`` per pixel (``inf`` past the right edge), as one cv2 erode."""
+    ker = _RIGHT_KERNELS.get(k)
+    if ker is None:
+        ker = np.ones((1, k + 1), np.uint8)
+        ker[0, 0] = 0  # exclude the pixel itself
+        _RIGHT_KERNELS[k] = ker
+    # erode = running min; the default border is +max, so the edge never wins
+    return cv2.erode(x, ker, anchor=(0, 0))
 
 
 def depth_sensor(z: np.ndarray, ids: np.ndarray, dark: np.ndarray, m: DepthModel,
@@ -53,53 +72,67 @@ def depth_sensor(z: np.ndarray, ids: np.ndarray, dark: np.ndarray, m: DepthModel
     min-Z, the left invalid band (``u < f B / Z``), occlusion shadows (points the right
     imager cannot see), speckle at depth edges, dropouts on dark surfaces.
     ``noise=False`` gives the exact depth rounded to mm with the same range limits.
+
+    Implementation (speed, same model): everything is one float32 disparity image
+    ``d`` (0 where nothing is hit, so no inf/NaN special cases) and a handful of
+    in-place/cv2 passes; quantised disparity is kept in units of 1/steps px so depth
+    in mm is a single division ``f B steps 1000 / q``.
     """
     H, W = z.shape
     fB = np.float32(m.f * m.baseline)
-    finite = np.isfinite(z)
-    zc = np.where(finite, z, np.float32(1e6)).astype(np.float32)
-    valid = finite & (zc >= m.z_min) & (zc <= m.z_max)
     if not noise:
+        finite = np.isfinite(z)
+        zc = np.where(finite, z, np.float32(1e6)).astype(np.float32)
+        valid = finite & (zc >= m.z_min) & (zc <= m.z_max)
         out = np.where(valid, np.round(zc * 1000.0), 0)
         return out.astype(np.uint16)
-    d = fB / zc
-    dn = d + correlated_field(rng, H, W, m.cell) * np.float32(m.subpixel)
-    dq = np.round(dn * m.steps) / np.float32(m.steps)
-    dq = np.maximum(dq, np.float32(1e-3))
-    zn = fB / dq
+    z = np.ascontiguousarray(z, np.float32)
+    valid = z >= np.float32(m.z_min)
+    valid &= z <= np.float32(m.z_max)  # inf (nothing hit) fails here
+    d = cv2.divide(float(fB), z)  # true disparity (px); fB / inf = 0
+    # noisy disparity in 1/steps px, quantised: q = round(steps (d + s n)), n ~ field
+    q = cv2.scaleAdd(d, float(m.steps), correlated_field(rng, H, W, m.cell,
+                                                         m.subpixel * m.steps))
+    np.rint(q, out=q)
+    q = cv2.max(q, float(m.steps) * 1e-3)
+    zmm = cv2.divide(float(fB) * m.steps * 1000.0, q)  # noisy depth, mm (float)
     u = np.arange(W, dtype=np.float32)[None, :]
     # left band: the right imager does not see these columns at this depth
     valid &= u >= d
     # occlusion shadow: a point is hidden from the right imager if some point to its right
-    # projects at or left of it there (x_right = u - d)
-    xr = np.where(finite, u - d, u).astype(np.float32)
-    run = np.minimum.accumulate(xr[:, ::-1], axis=1)[:, ::-1]
-    right_min = np.concatenate([run[:, 1:], np.full((H, 1), np.inf, np.float32)], 1)
-    valid &= ~(right_min < xr - 0.5)
-    # edge speckle: pixels next to a depth jump drop out or take the other side's depth
+    # projects at or left of it there (x_right = u - d). Only points within max(d) px can
+    # (u' - u < d[u'] - d[u] - 0.5 <= max d), so the running min is a bounded window.
+    xr = u - d
+    k = max(1, int(np.ceil(float(d.max()) - 0.5)))
+    xr_shift = xr - np.float32(0.5)
+    valid &= ~(_right_min(xr, k) < xr_shift)
+    # edge speckle: pixels next to a depth jump drop out or take the other side's depth;
+    # |dZ| > 0.08 Z[next] is |d - d[next]| > 0.08 d in disparity (and true at hit/no-hit)
     jump = np.zeros((H, W), bool)
-    dz = np.abs(np.diff(zc, axis=1)) > 0.08 * zc[:, 1:]
+    dz = cv2.absdiff(d[:, 1:], d[:, :-1]) > np.float32(0.08) * d[:, :-1]
     jump[:, 1:] |= dz
     jump[:, :-1] |= dz
-    dzv = np.abs(np.diff(zc, axis=0)) > 0.08 * zc[1:, :]
+    dzv = cv2.absdiff(d[1:, :], d[:-1, :]) > np.float32(0.08) * d[:-1, :]
     jump[1:, :] |= dzv
     jump[:-1, :] |= dzv
-    idx = np.flatnonzero(jump & valid)
+    jump &= valid
+    idx = np.flatnonzero(jump)
     if len(idx):
         r = rng.random(len(idx))
         drop = idx[r < 0.35]
         fly = idx[(r >= 0.35) & (r < 0.55)]
         flat = valid.reshape(-1)
         flat[drop] = False
-        zf = zn.reshape(-1)
+        zf = zmm.reshape(-1)
         nb = np.minimum(fly + 1, H * W - 1)
         zf[fly] = 0.5 * (zf[fly] + zf[nb])  # flying pixels between fore- and background
     # dropouts: blobs on dark / low-texture surfaces, and rare ones anywhere
     blob = correlated_field(rng, H, W, 24)
     valid &= ~((dark & (blob > 0.3)) | (blob > 3.2))
-    out = np.where(valid, np.round(zn * 1000.0), 0)
-    out = np.clip(out, 0, 65535)
-    return out.astype(np.uint16)
+    # round to mm with saturation (half to even, as np.round) in one pass, then mask
+    out = cv2.multiply(zmm, 1.0, dtype=cv2.CV_16U)
+    np.multiply(out, valid, out=out)
+    return out
 
 
 class NoiseBank:

@@ -1,0 +1,90 @@
+"""The UAV model and d_min scoring, against closed forms and brute force."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dodgelab.config import SimConfig
+from dodgelab.metrics.dodging import closest_approach, score, uav_projectile_distance
+from dodgelab.sim.uav import UavModel
+
+
+def _model(**kw):
+    return UavModel(np.zeros(3), np.zeros(3), np.zeros(3), SimConfig(**kw))
+
+
+def test_tracks_a_constant_velocity_reference():
+    m = _model()
+
+    def ref(t):
+        return np.array([1.0 * t, 0, 0]), np.array([1.0, 0, 0]), np.zeros(3)
+
+    ts, P, V = m.run(0.0, 4.0, ref)
+    assert abs(P[-1, 0] - 4.0) < 0.02 and abs(V[-1, 0] - 1.0) < 0.01
+    assert np.all(np.abs(P[:, 1:]) < 1e-12)
+
+
+def test_respects_acceleration_and_speed_limits():
+    m = _model(uav_a_max=5.0, uav_v_max=2.0)
+
+    def ref(t):
+        return np.array([10.0, 0, 0]), np.zeros(3), np.zeros(3)  # a far step
+
+    ts, P, V = m.run(0.0, 3.0, ref)
+    acc = np.diff(V, axis=0) / np.diff(ts)[:, None]
+    assert np.linalg.norm(acc, axis=1).max() <= 5.0 + 1e-9
+    assert np.linalg.norm(V, axis=1).max() <= 2.0 + 1e-12
+
+
+def test_first_order_lag_time_constant():
+    """With the controller saturated open-loop, a follows a_cmd with time constant tau."""
+    cfg = SimConfig(uav_lag_s=0.1, sim_dt_s=0.001, uav_a_max=1.0, uav_v_max=100.0)
+    m = UavModel(np.zeros(3), np.zeros(3), np.zeros(3), cfg)
+    far = np.array([1e6, 0, 0])
+    for _ in range(100):  # 0.1 s = one time constant
+        m.step(0.001, far, np.zeros(3), np.zeros(3))
+    # discrete first-order response after n steps: 1 - (tau/(tau+dt))^n ~ 1 - e^-1
+    expected = 1 - (0.1 / 0.101) ** 100
+    assert abs(m.a[0] - expected) < 1e-9
+
+
+def test_deterministic():
+    def ref(t):
+        return np.array([np.sin(t), np.cos(t), 0.1 * t]), np.zeros(3), np.zeros(3)
+
+    a = _model().run(0, 2, ref)
+    b = _model().run(0, 2, ref)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_closest_approach_against_brute_force():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        ut = np.sort(rng.uniform(0, 2, 30))
+        up = np.cumsum(rng.normal(0, 0.1, (30, 3)), axis=0)
+        pt = np.sort(rng.uniform(0, 2, 17))
+        pp = np.cumsum(rng.normal(0, 0.2, (17, 3)), axis=0)
+        d, t = closest_approach(ut, up, pt, pp)
+        lo, hi = max(ut[0], pt[0]), min(ut[-1], pt[-1])
+        ts = np.linspace(lo, hi, 200_001)
+        a = np.stack([np.interp(ts, ut, up[:, k]) for k in range(3)], 1)
+        b = np.stack([np.interp(ts, pt, pp[:, k]) for k in range(3)], 1)
+        brute = np.linalg.norm(a - b, axis=1)
+        assert d <= brute.min() + 1e-12
+        assert brute.min() - d < 1e-4
+        assert abs(ts[np.argmin(brute)] - t) < 1e-2 or abs(brute.min() - d) < 1e-9
+
+
+def test_score_threshold_and_unavailable():
+    ut = np.array([0.0, 1.0])
+    up = np.zeros((2, 3))
+    pt = np.array([0.0, 1.0])
+    pp = np.array([[-1.0, 0.39, 0], [1.0, 0.39, 0]])
+    s = score(ut, up, pt, pp, 0.4)
+    assert s.available and abs(s.d_min_m - 0.39) < 1e-12 and s.success is False
+    pp2 = pp + [0, 0.02, 0]
+    assert score(ut, up, pt, pp2, 0.4).success is True
+    s = score(ut, up, np.zeros(0), np.zeros((0, 3)), 0.4)
+    assert not s.available and s.d_min_m is None and "no projectile" in s.reason
+    t, d = uav_projectile_distance(ut, up, pt, pp)
+    np.testing.assert_allclose(d, np.hypot(1.0, 0.39))
