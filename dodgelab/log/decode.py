@@ -114,8 +114,8 @@ def depth_image(msg: Any, topic: str = "") -> np.ndarray:
             return np.nan_to_num(raw, nan=0.0, posinf=0.0, neginf=0.0)
         raise EncodingError(f"{topic}: compressed depth has dtype {raw.dtype}")
     arr = image_array(msg, topic)
-    if msg.encoding in ("16UC1", "mono16"):
-        return arr.astype(np.float32) * np.float32(1e-3)  # RealSense: millimetres
+    if msg.encoding in ("16UC1", "mono16"):  # RealSense: millimetres (one pass, float32)
+        return np.multiply(arr, np.float32(1e-3), dtype=np.float32)
     if msg.encoding == "32FC1":
         out = np.nan_to_num(arr.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
         out[out < 0] = 0.0

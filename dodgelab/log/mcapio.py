@@ -26,7 +26,6 @@ from pathlib import Path
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema, Statistics
-from mcap.stream_reader import breakup_chunk
 
 from dodgelab.errors import DamagedRecordingError, NotARecordingError
 
@@ -105,6 +104,33 @@ _RECORDS = {
     0x0E: "summary_offset", 0x0F: "data_end",
 }
 _COMPRESSIONS = (b"zstd", b"lz4", b"")
+
+
+_MSG_HEAD = struct.Struct("<HIQQ")
+
+
+def _chunk_records(data: bytes) -> list[Schema | Channel | Message]:
+    """Split a decompressed chunk into records; message payloads are zero-copy views."""
+    out: list[Schema | Channel | Message] = []
+    view = memoryview(data)
+    pos, n = 0, len(data)
+    while pos < n:
+        if pos + 9 > n:
+            raise ValueError("chunk ends inside a record header")
+        op = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        start, end = pos + 9, pos + 9 + length
+        if end > n:
+            raise ValueError("chunk record runs past the chunk")
+        if op == 0x05:
+            cid, seq, log_time, pub = _MSG_HEAD.unpack_from(data, start)
+            out.append(Message(channel_id=cid, log_time=log_time, data=view[start + 22:end],
+                               publish_time=pub, sequence=seq))
+        elif op in (0x03, 0x04):
+            body = ReadDataStream(io.BytesIO(data[start:end]))
+            out.append(Schema.read(body) if op == 0x03 else Channel.read(body))
+        pos = end
+    return out
 
 
 def _plausible_chunk(mm: mmap.mmap, pos: int, size: int) -> bool:
@@ -219,11 +245,7 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
                     data = _decompress(rec)
                     if rec.uncompressed_crc and zlib.crc32(data) != rec.uncompressed_crc:
                         raise ValueError("CRC mismatch")
-                    inner = breakup_chunk(Chunk(compression="", data=data,
-                                                message_start_time=rec.message_start_time,
-                                                message_end_time=rec.message_end_time,
-                                                uncompressed_crc=0,
-                                                uncompressed_size=len(data)))
+                    inner = _chunk_records(data)
                 except Exception as exc:  # noqa: BLE001 - any decode failure = corrupt chunk
                     damage("corrupt_chunk", end - 9 - length, f"chunk skipped: {exc}"[:80])
                     continue

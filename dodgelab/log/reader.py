@@ -464,7 +464,11 @@ class Recording:
             if sink.T_uav_cam is None and tf_edges:
                 sink.T_uav_cam = _uav_cam(tf_edges, cam_frame)
             if has_uav and pose_t["uav"] and sink.T_uav_cam is not None:
-                tr = make_track("uav", pose_t["uav"], pose_p["uav"], pose_q["uav"])
+                # interpolate from the samples around the stamp only (O(1) per frame)
+                ts_u = pose_t["uav"]
+                k = bisect.bisect_left(ts_u, stamp + offset_ns)
+                lo, hi = max(0, k - 4), min(len(ts_u), k + 4)
+                tr = make_track("uav", ts_u[lo:hi], pose_p["uav"][lo:hi], pose_q["uav"][lo:hi])
                 p, q, ok = interpolate(tr, np.array([stamp + offset_ns]),
                                        int(cfg.pose_max_gap_ms * 1e6))
                 if ok[0]:

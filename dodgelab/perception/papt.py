@@ -269,6 +269,37 @@ class _Track:
         self.t_hist: dict[int, list[float]] = {j: [] for j in TRACKED_JOINTS}
         self.p_hist: dict[int, list[np.ndarray]] = {j: [] for j in TRACKED_JOINTS}
         self.last_seen = -math.inf
+        self.state: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}  # last (t, p, v)
+        self.n_gated: dict[int, int] = dict.fromkeys(TRACKED_JOINTS, 0)
+
+    def consistent(self, joint: int, t: float, p: np.ndarray, cfg: PerceptionConfig) -> bool:
+        """3D spatial gate, the 3D twin of the paper's temporal depth check (§III-A-1).
+
+        A lifted point must lie within ``gate_floor_m + ½·gate_accel_mps2·dt²`` of the
+        constant-velocity prediction from the joint's last spline state; this rejects a
+        left/right keypoint swap or a background depth that the depth check cannot see.
+        After ``depth_temporal_max_rejects`` rejections in a row the history restarts
+        (the joint really moved).
+        """
+        st = self.state.get(joint)
+        if st is None:
+            return True
+        t_s, p_s, v_s = st
+        dt = t - t_s
+        if dt <= 0.0 or dt > cfg.track_max_gap_s:
+            return True
+        lim = cfg.gate_floor_m + 0.5 * cfg.gate_accel_mps2 * dt * dt
+        if float(np.linalg.norm(p - (p_s + v_s * dt))) <= lim:
+            self.n_gated[joint] = 0
+            return True
+        self.n_gated[joint] += 1
+        if self.n_gated[joint] > cfg.depth_temporal_max_rejects:
+            self.n_gated[joint] = 0
+            self.t_hist[joint].clear()
+            self.p_hist[joint].clear()
+            self.state.pop(joint, None)
+            return True
+        return False
 
     def push(self, joint: int, t: float, p: np.ndarray, n_max: int, max_gap: float) -> None:
         th, ph = self.t_hist[joint], self.p_hist[joint]
@@ -355,7 +386,9 @@ class Papt:
             timings["depth"] += (time.perf_counter() - g0) * 1e3
             js = []
             for j in TRACKED_JOINTS:
-                if r.valid[j]:
+                if r.valid[j] and not tr.consistent(j, t, joints[j], cfg):
+                    out.rejected["spatial_jump"] = out.rejected.get("spatial_jump", 0) + 1
+                elif r.valid[j]:
                     js.append(j)
                 else:
                     name = REASON_NAMES[int(r.reason[j])]
@@ -400,6 +433,7 @@ class Papt:
                 pg, vg, ag = kin[:, :, 3 * k:3 * k + 3]
                 ps.wrists[j] = JointKinematics(ps.person_id, j, t, pg[-1], vg[-1], ag[-1], n,
                                                ps.joints[j])
+                tr.state[j] = (t, pg[-1].copy(), vg[-1].copy())
                 # release candidates: ||a|| > theta_a and a . v > 0 (§III-A-2)
                 hit = ((ag * ag).sum(axis=1) > cfg.theta_a**2) & ((ag * vg).sum(axis=1) > 0)
                 if not hit.any():
