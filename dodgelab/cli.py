@@ -267,8 +267,32 @@ def _print_results(results: list[dict]) -> None:
         out.print(f"success {n}/{len(scored)} ({n / len(scored):.1%})")
 
 
+def _table2_baseline(data, cfg, t0_ns: int) -> dict | None:
+    """Run the baseline ball perception over the frames: Table II's two figures."""
+    import numpy as np
+
+    from dodgelab.perception.ball import BallPerception
+    from dodgelab.sim.replay import BASELINE_LABEL
+
+    if not data.frames or data.frames[0].rgb is None:
+        return {"effective_distance_m": None, "time_cost_ms_p50": None,
+                "note": "no colour stream", "label": BASELINE_LABEL}
+    bp = BallPerception(cfg.baseline, t0_ns)
+    dist, cost = [], []
+    for f in data.frames:
+        o = bp.step(f, None)
+        cost.append(sum(o.timings_ms.values()))
+        if f.T_world_cam is not None:
+            cam = np.asarray(f.T_world_cam)[:3, 3]
+            dist.extend(float(np.linalg.norm(d.p_world - cam)) for d in o.lifted)
+    return {"effective_distance_m": max(dist) if dist else None,
+            "time_cost_ms_p50": float(np.percentile(cost, 50)),
+            "time_cost_ms_mean": float(np.mean(cost)), "detections_3d": len(dist),
+            "label": BASELINE_LABEL}
+
+
 def _perceive(log: Path, keypoints: str, pose_model: Path | None, det_model: Path | None,
-              cfg, topic: list[str] | None, strict: bool):
+              cfg, topic: list[str] | None, strict: bool, keep_rgb: bool = False):
     """Read ``log`` and attach keypoints from the chosen source to every frame."""
     from dodgelab.log import open_recording
     from dodgelab.perception.keypoints.registry import get_keypoint_source
@@ -280,10 +304,11 @@ def _perceive(log: Path, keypoints: str, pose_model: Path | None, det_model: Pat
     source = get_keypoint_source(keypoints, **_keypoint_options(keypoints, pose_model,
                                                                  det_model))
     source.reset()
-    data = rec.read(decode_rgb=keypoints != "recorded")
+    data = rec.read(decode_rgb=keypoints != "recorded" or keep_rgb)
     for f in data.frames:
         f.keypoints = source(f)
-        f.rgb = None
+        if not keep_rgb:
+            f.rgb = None
     return rec, data
 
 
@@ -310,6 +335,10 @@ def metrics(
     config: ConfigOpt = None,
     sets: SetOpt = None,
     strict: Annotated[bool, typer.Option("--strict", help="Fail on any damage.")] = False,
+    baseline: Annotated[bool, typer.Option(
+        "--baseline/--no-baseline", help="Also run the Lu 2022 ball perception for Table II "
+                                         "(detection range and time cost side by side).")
+    ] = True,
 ) -> None:
     """Score PAPT's 3D wrist tracking against mocap as §IV-B does (RMSE, MaxE, velocity)."""
     from dodgelab.metrics.report_tracking import run_tracking_metrics
@@ -317,7 +346,9 @@ def metrics(
     if align not in ("none", "se3"):
         raise UsageError(f"--align {align!r}: use none or se3")
     cfg = _config(config, sets)
-    rec, data = _perceive(log, keypoints, pose_model, det_model, cfg, topic, strict)
+    rec, data = _perceive(log, keypoints, pose_model, det_model, cfg, topic, strict,
+                          keep_rgb=baseline)
+    table2 = _table2_baseline(data, cfg, rec.t0_ns or 0) if baseline else None
     rec.require(["wrist"])
     t_rel = None
     if data.gt.releases:
@@ -326,6 +357,15 @@ def metrics(
                                t_offset=t_offset, align=align, t0_ns=rec.t0_ns,
                                t_release_s=t_rel)
     res = {"log": log.name, "keypoints": keypoints, "config_hash": cfg.hash(), **res}
+    lat = res.get("latency_ms") or {}
+    res["table2"] = {
+        "papt": {"effective_distance_m": (res.get("detection") or {}).get("range_m"),
+                 "time_cost_ms_p50": (lat.get("total") or {}).get("p50"),
+                 "note": "after the keypoint network (recorded keypoints cost 0 here; add the "
+                         "network's own time for rtmpose)" if keypoints == "recorded" else
+                         "including the keypoint network"},
+        "lu2022": table2,
+    }
     if json_path is not None:
         from dodgelab.sim.batch import atomic_write
 
@@ -365,10 +405,19 @@ def _print_metrics(res: dict) -> None:
             t.add_row(k, json.dumps(res[k], default=_jsonable)[:70])
     for stage, v in (res.get("latency_ms") or {}).items():
         t.add_row(f"latency {stage} p50/p95 ms", f"{_fmt(v.get('p50'))} / {_fmt(v.get('p95'))}")
+    t2 = res.get("table2") or {}
+    if t2.get("lu2022"):
+        b, p = t2["lu2022"], t2["papt"]
+        t.add_row("Table II effective distance m", f"PAPT {_fmt(p['effective_distance_m'])} | "
+                  f"Lu 2022* {_fmt(b['effective_distance_m'])}")
+        t.add_row("Table II time cost ms (p50)", f"PAPT {_fmt(p['time_cost_ms_p50'])} | "
+                  f"Lu 2022* {_fmt(b['time_cost_ms_p50'])}")
     s = res.get("settings", {})
     t.add_row("settings", f"t_max_diff={s.get('t_max_diff')} t_offset={s.get('t_offset')} "
                           f"align={s.get('align')}")
     out.print(t)
+    if t2.get("lu2022"):
+        out.print(f"* {t2['lu2022']['label']}")
 
 
 export_app = typer.Typer(help="Export recordings' estimates for other tools.",
@@ -470,6 +519,15 @@ def config_cmd(
         t.add_row(r["name"], str(r["value"]), r["provenance"], r["why"])
     out.print(t)
     out.print(f"config hash {cfg.hash()}")
+
+
+def _register_plugins() -> None:
+    from dodgelab.report.cli import register
+
+    register(app)
+
+
+_register_plugins()
 
 
 def main() -> None:

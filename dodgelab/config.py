@@ -96,8 +96,8 @@ class PerceptionConfig:
         0.3, ASSUMED, "a joint unseen this long restarts its history (person left / re-entered)")
     gate_floor_m: float = param(
         0.2, ASSUMED, "3D gate: ~3 sigma of a lifted wrist at 6 m (depth sigma ~6 cm) + wrist size")
-    gate_accel_mps2: float = param(
-        150.0, ASSUMED, "3D gate: peak hand acceleration of an overarm throw (~100-150 m/s^2)")
+    gate_speed_mps: float = param(
+        25.0, ASSUMED, "3D gate: no hand moves faster (elite pitchers' wrists reach ~20 m/s)")
     spline_smoothing: float = param(
         1.0, ASSUMED, "'empirically selected' (§III-A-2); scaled by N*sigma^2, see papt.py")
     spline_sigma_m: float = param(

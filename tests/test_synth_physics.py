@@ -100,3 +100,20 @@ def test_throw_is_honest() -> None:
             hand = p.actors[0].points(np.array([f.t_release]))["hand_right"][0]
             assert np.linalg.norm(hand - f.p0) < 1e-9
             assert miss_distance(p)[0] < 0.4
+
+
+def test_ball_leaves_along_the_wrist_velocity() -> None:
+    """The ball leaves with the hand: faster by the snap gain, direction off by aim error only."""
+    from dodgelab.synth.scenario import THROWERS
+    from dodgelab.synth.suites import expand_suite, load_suite
+    from dodgelab.synth.world import plan_trial
+
+    for scn in expand_suite(load_suite("ablation30"), 1)[:12]:
+        th = THROWERS[scn.thrower]
+        for fl in plan_trial(scn).flights:
+            cos = float(np.dot(fl.v0, fl.wrist_v) / np.linalg.norm(fl.v0)
+                        / np.linalg.norm(fl.wrist_v))
+            angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+            assert angle < 4 * th.aim_sigma_deg * 1.5 + 1.0, (scn.trial_id, angle)
+            g = np.linalg.norm(fl.v0) / np.linalg.norm(fl.wrist_v)
+            assert th.gain[0] * 0.95 <= g <= th.gain[1] * 1.06, (scn.trial_id, g)

@@ -269,37 +269,31 @@ class _Track:
         self.t_hist: dict[int, list[float]] = {j: [] for j in TRACKED_JOINTS}
         self.p_hist: dict[int, list[np.ndarray]] = {j: [] for j in TRACKED_JOINTS}
         self.last_seen = -math.inf
-        self.state: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}  # last (t, p, v)
+        self.last_pt: dict[int, tuple[float, np.ndarray]] = {}  # last accepted (t, p)
         self.n_gated: dict[int, int] = dict.fromkeys(TRACKED_JOINTS, 0)
 
     def consistent(self, joint: int, t: float, p: np.ndarray, cfg: PerceptionConfig) -> bool:
-        """3D spatial gate, the 3D twin of the paper's temporal depth check (§III-A-1).
+        """3D gate, the 3D twin of the paper's temporal depth check (§III-A-1).
 
-        A lifted point must lie within ``gate_floor_m + ½·gate_accel_mps2·dt²`` of the
-        constant-velocity prediction from the joint's last spline state; this rejects a
-        left/right keypoint swap or a background depth that the depth check cannot see.
-        After ``depth_temporal_max_rejects`` rejections in a row the history restarts
-        (the joint really moved).
+        A lifted point farther than ``gate_floor_m + gate_speed_mps·dt`` from the joint's
+        last accepted point cannot be the same hand (no hand is that fast): it is a
+        background depth or a wrong keypoint. The bound is on position only, so the fastest
+        throw passes. After ``depth_temporal_max_rejects`` rejections in a row the history
+        restarts (the joint really is elsewhere).
         """
-        st = self.state.get(joint)
-        if st is None:
-            return True
-        t_s, p_s, v_s = st
-        dt = t - t_s
-        if dt <= 0.0 or dt > cfg.track_max_gap_s:
-            return True
-        lim = cfg.gate_floor_m + 0.5 * cfg.gate_accel_mps2 * dt * dt
-        if float(np.linalg.norm(p - (p_s + v_s * dt))) <= lim:
-            self.n_gated[joint] = 0
-            return True
-        self.n_gated[joint] += 1
-        if self.n_gated[joint] > cfg.depth_temporal_max_rejects:
-            self.n_gated[joint] = 0
-            self.t_hist[joint].clear()
-            self.p_hist[joint].clear()
-            self.state.pop(joint, None)
-            return True
-        return False
+        last = self.last_pt.get(joint)
+        if last is not None:
+            dt = t - last[0]
+            if 0.0 < dt <= cfg.track_max_gap_s and float(np.linalg.norm(p - last[1])) > \
+                    cfg.gate_floor_m + cfg.gate_speed_mps * dt:
+                self.n_gated[joint] += 1
+                if self.n_gated[joint] <= cfg.depth_temporal_max_rejects:
+                    return False
+                self.t_hist[joint].clear()
+                self.p_hist[joint].clear()
+        self.n_gated[joint] = 0
+        self.last_pt[joint] = (t, p.copy())
+        return True
 
     def push(self, joint: int, t: float, p: np.ndarray, n_max: int, max_gap: float) -> None:
         th, ph = self.t_hist[joint], self.p_hist[joint]
@@ -310,6 +304,25 @@ class _Track:
         ph.append(p)
         if len(th) > n_max:
             del th[0], ph[0]
+
+    def unswap(self, joints: np.ndarray, valid: np.ndarray) -> str | None:
+        """Undo a left/right wrist confusion of the 2D detector (rare, but it throws the 3D
+        track ~0.5 m): with both wrists lifted, swap them when that fits their last points
+        far better (half the summed distance). (With one wrist lifted a swap cannot be told
+        from a throwing hand sweeping past the other one, so it is left alone.) Updates
+        ``joints`` in place; returns what it did, or None."""
+        lw, rw = TRACKED_JOINTS
+        if lw not in self.last_pt or rw not in self.last_pt:
+            return None
+        last = {lw: self.last_pt[lw][1], rw: self.last_pt[rw][1]}
+        if valid[lw] and valid[rw]:
+            keep = np.linalg.norm(joints[lw] - last[lw]) + np.linalg.norm(joints[rw] - last[rw])
+            swap = np.linalg.norm(joints[lw] - last[rw]) + np.linalg.norm(joints[rw] - last[lw])
+            if swap < 0.5 * keep:
+                joints[[lw, rw]] = joints[[rw, lw]]
+                return "lr_swap_fixed"
+            return None
+        return None
 
 
 class Papt:
@@ -385,6 +398,9 @@ class Papt:
             out.persons.append(ps)
             timings["depth"] += (time.perf_counter() - g0) * 1e3
             js = []
+            fix = tr.unswap(joints, r.valid)
+            if fix:
+                out.rejected[fix] = out.rejected.get(fix, 0) + 1
             for j in TRACKED_JOINTS:
                 if r.valid[j] and not tr.consistent(j, t, joints[j], cfg):
                     out.rejected["spatial_jump"] = out.rejected.get("spatial_jump", 0) + 1
@@ -433,7 +449,6 @@ class Papt:
                 pg, vg, ag = kin[:, :, 3 * k:3 * k + 3]
                 ps.wrists[j] = JointKinematics(ps.person_id, j, t, pg[-1], vg[-1], ag[-1], n,
                                                ps.joints[j])
-                tr.state[j] = (t, pg[-1].copy(), vg[-1].copy())
                 # release candidates: ||a|| > theta_a and a . v > 0 (§III-A-2)
                 hit = ((ag * ag).sum(axis=1) > cfg.theta_a**2) & ((ag * vg).sum(axis=1) > 0)
                 if not hit.any():

@@ -213,27 +213,38 @@ def _plan_throw(scn: Scenario, actor: Actor, plan: TrialPlan, rng: np.random.Gen
     v_aim = v_dir * speed
     p0 = sh0
     target = uav_now
+    def wrist_velocity() -> np.ndarray:
+        hh = 1e-3
+        w2 = actor.points(np.array([t_release - hh, t_release + hh]))["joints"][:, wi]
+        return (w2[1] - w2[0]) / (2 * hh)
+
     for _ in range(3):
-        e2 = actor.dir_to_local(v_dir)
-        e1 = _throw_axes(scn.motion, hand, e2)
         v_wrist = np.linalg.norm(v_aim) / gain
-        prof = max(_profile_at(jitter, t_accel, 0.3), 0.3)
-        omega = v_wrist / (radius * prof)
-        ta = float(np.clip(min(t_accel, 2 * 2.4 / omega), 0.07, 0.3))
-        td = float(np.clip(2 * 2.0 / omega, 0.12, 0.35))
-        prof = max(_profile_at(jitter, ta, td), 0.3)
-        omega = v_wrist / (radius * prof)
-        th = ThrowPlan(hand=hand, t_release=t_release, t_accel=ta, t_windup=t_windup,
-                       t_decel=td, jitter=jitter, omega_peak=omega, radius=radius, e1=e1,
-                       e2=e2, hidden=scn.windup == "hidden", motion=scn.motion)
-        actor.throw = th
-        # the shoulder moves too (trunk twist/lean): scale the arm's angular speed so the
-        # wrist speed at release is |v_ball| / gain
-        for _ in range(2):
-            hh = 1e-3
-            w2 = actor.points(np.array([t_release - hh, t_release + hh]))["joints"][:, wi]
-            vw = np.linalg.norm(w2[1] - w2[0]) / (2 * hh)
-            th.omega_peak *= v_wrist / max(vw, 1e-6)
+        # The ball leaves with the hand's velocity (times the snap gain), so the *total*
+        # wrist velocity at release -- arm rotation plus the shoulder's own motion from
+        # trunk twist and lean -- must point along the launch direction: steer the arm's
+        # tangent until it does, so no wrist/ball direction gap is invented.
+        d_arm = v_dir.copy()
+        for _k in range(6):
+            e2 = actor.dir_to_local(d_arm)
+            e1 = _throw_axes(scn.motion, hand, e2)
+            prof = max(_profile_at(jitter, t_accel, 0.3), 0.3)
+            omega = v_wrist / (radius * prof)
+            ta = float(np.clip(min(t_accel, 2 * 2.4 / omega), 0.07, 0.3))
+            td = float(np.clip(2 * 2.0 / omega, 0.12, 0.35))
+            prof = max(_profile_at(jitter, ta, td), 0.3)
+            omega = v_wrist / (radius * prof)
+            th = ThrowPlan(hand=hand, t_release=t_release, t_accel=ta, t_windup=t_windup,
+                           t_decel=td, jitter=jitter, omega_peak=omega, radius=radius, e1=e1,
+                           e2=e2, hidden=scn.windup == "hidden", motion=scn.motion)
+            actor.throw = th
+            # scale the arm's angular speed so the wrist speed at release is |v_ball|/gain
+            for _ in range(2):
+                th.omega_peak *= v_wrist / max(float(np.linalg.norm(wrist_velocity())), 1e-6)
+            miss = v_dir - _unit(wrist_velocity())
+            if float(np.linalg.norm(miss)) < 1e-3:
+                break
+            d_arm = _unit(d_arm + miss)
         p0 = actor.points(np.array([t_release]))[f"hand_{hand}"][0]
         for _ in range(3):
             target = plan.uav_position(np.array([t_release + T_flight]))[0]

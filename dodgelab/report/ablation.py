@@ -1,0 +1,584 @@
+"""``dodgelab report ablation``: results -> tables, grids, figures, Markdown/HTML/CSV/Parquet.
+
+Two layers:
+
+* :func:`build_report` — pure from a list of result dicts (``result.json`` / sweep
+  lines): no replays. It writes ``report.md``, ``report.html`` (self-contained),
+  ``figures/*.png``, ``trials.csv``, ``trials.parquet`` and ``summary.csv``. Same
+  results -> byte-identical tables, CSV and figures.
+* :func:`run_ablation` — replays what is missing (per trial into
+  ``OUT/runs/<planner>/<trial>/``, reusing a ``result.json`` there whose config hash,
+  planner and system match), then calls :func:`build_report`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import inspect
+import json
+import math
+import platform
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dodgelab.config import Config
+from dodgelab.errors import ConfigError, DodgelabError, InputNotFoundError, UsageError
+from dodgelab.report import figures as F  # noqa: N812
+from dodgelab.report import tables as T  # noqa: N812
+from dodgelab.report.html import (
+    Block,
+    Code,
+    FigureBlock,
+    Heading,
+    Para,
+    TableBlock,
+    render_html,
+    render_markdown,
+)
+
+DEFAULT_PLANNERS = ("uad", "uad-notemporal", "uad-nospatial")
+
+
+# ---------------------------------------------------------------------------------------
+# loading results
+# ---------------------------------------------------------------------------------------
+
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """Every complete line of a results JSONL (a torn last line is ignored, not repaired)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc})") from None
+    lines = text.split("\n")
+    torn = lines.pop()  # '' if the file ends with a newline
+    out = []
+    for i, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{path}:{i}: not a JSON result line ({exc.msg})") from None
+    if torn.strip():
+        with contextlib.suppress(json.JSONDecodeError):  # an interrupted writer's last line
+            out.append(json.loads(torn))
+    return out
+
+
+def load_results(paths: Sequence[Path]) -> tuple[list[dict[str, Any]], dict[tuple[str, str], Path]]:
+    """Results from ``results.jsonl`` files, ``result.json`` files or folders of them.
+
+    Returns the results (in file order) and the run folders found for them:
+    ``{(arm label, trial): folder with outputs.mcap}`` (``replay`` batch layout:
+    ``DIR/results.jsonl`` next to ``DIR/<trial>/``).
+    """
+    results: list[dict[str, Any]] = []
+    runs: dict[tuple[str, str], Path] = {}
+    for p in paths:
+        p = Path(p)
+        if not p.exists():
+            raise InputNotFoundError(f"{p}: no such results file or folder")
+        if p.is_dir():
+            files = [p / "results.jsonl"] if (p / "results.jsonl").is_file() else \
+                sorted(p.rglob("result.json"))
+            if not files:
+                raise InputNotFoundError(f"{p}: no results.jsonl or result.json inside")
+        else:
+            files = [p]
+        for f in files:
+            if f.suffix == ".jsonl":
+                got = read_jsonl(f)
+            else:
+                try:
+                    data = json.loads(f.read_text(encoding="utf-8"))
+                except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+                    raise ConfigError(f"{f}: not valid JSON ({exc})") from None
+                got = data if isinstance(data, list) else [data]
+            for r in got:
+                if not isinstance(r, dict) or "trial" not in r or "planner" not in r:
+                    raise ConfigError(f"{f}: not a dodgelab result (needs 'trial' and "
+                                      "'planner')")
+                results.append(r)
+                run = f.parent / str(r["trial"]) if f.suffix == ".jsonl" else f.parent
+                if (run / "outputs.mcap").is_file() and _same_run(run / "result.json", r):
+                    runs.setdefault((T.arm_of(r).label, str(r["trial"])), run)
+    return results, runs
+
+
+def _same_run(path: Path, r: dict[str, Any]) -> bool:
+    try:
+        other = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return False
+    return all(other.get(k) == r.get(k) for k in ("trial", "planner", "config_hash")) \
+        and T.system_of(other) == T.system_of(r)
+
+
+# ---------------------------------------------------------------------------------------
+# build_report: pure from results
+# ---------------------------------------------------------------------------------------
+
+def _versions() -> dict[str, str]:
+    def ver(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "?"
+
+    return {"dodgelab": ver("dodgelab"), "python": platform.python_version(),
+            "numpy": np.__version__, "pandas": ver("pandas"), "matplotlib": ver("matplotlib")}
+
+
+def select_results(results: Sequence[dict[str, Any]], planners: Sequence[str],
+                   systems: Sequence[str] | None) -> tuple[list[dict[str, Any]], int, int]:
+    """Keep the requested planners/systems, one result per (trial, arm): the first seen.
+
+    Returns ``(kept, dropped as not requested, dropped as duplicates)``.
+    """
+    kept, seen = [], set()
+    skipped = dup = 0
+    for r in results:
+        arm = T.arm_of(r)
+        if systems and arm.system not in systems:
+            skipped += 1
+            continue
+        if planners and arm.system == T.DEFAULT_SYSTEM and arm.planner not in planners:
+            skipped += 1
+            continue
+        key = (str(r.get("trial")), arm)
+        if key in seen:
+            dup += 1
+            continue
+        seen.add(key)
+        kept.append(r)
+    return kept, skipped, dup
+
+
+def _frame(rows: list[dict[str, Any]]) -> Any:
+    """``trials`` DataFrame: stable column order; 0/1 columns as nullable Int64."""
+    import pandas as pd
+
+    df = pd.DataFrame(rows, columns=T.column_order(rows))
+    for c in ("success", "scored"):
+        if c in df:
+            df[c] = df[c].astype("Int64")
+    for c in df.columns:
+        if df[c].dtype == object:
+            kinds = {type(v) for v in df[c] if v is not None and not
+                     (isinstance(v, float) and math.isnan(v))}
+            if len(kinds) > 1:  # a mixed column (Parquet needs one type): as text
+                df[c] = [None if v is None else str(v) for v in df[c]]
+    return df
+
+
+def build_report(results: list[dict[str, Any]], out_dir: Path, command: str,
+                 planners: list[str], systems: list[str] | None = None, *,
+                 runs: dict[tuple[str, str], Path] | None = None,
+                 logs: dict[str, Path] | None = None, title: str | None = None) -> Path:
+    """Write the full report for ``results`` into ``out_dir``; returns ``report.md``.
+
+    ``planners`` orders (and filters) the default system's planners; ``systems`` filters
+    and orders systems (None: every system present). ``runs`` maps ``(arm label,
+    trial)`` to a run folder with ``outputs.mcap`` and ``logs`` maps a trial to its
+    input recording — both optional, used only for the top-down paths figure.
+    """
+    from dodgelab.sim.batch import atomic_write
+
+    out_dir = Path(out_dir)
+    kept, skipped, dup = select_results(results, planners, systems)
+    if not kept:
+        raise UsageError("no results to report for the planners/systems asked for "
+                         f"(planners {','.join(planners) or '-'}, systems "
+                         f"{','.join(systems or []) or 'any'})")
+    rows = [T.flatten_result(r) for r in kept]
+    arms = T.arm_order((T.arm_of(r) for r in kept), planners, systems)
+    rank = {a.label: i for i, a in enumerate(arms)}
+    rows.sort(key=lambda r: (rank[r["arm"]], r["trial"]))
+    summary = T.summarize(rows, arms)
+    collision = _collision(kept)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig_dir = out_dir / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    df = _frame(rows)
+    atomic_write(out_dir / "trials.csv", df.to_csv(index=False, lineterminator="\n"))
+    import io
+
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    atomic_write(out_dir / "trials.parquet", buf.getvalue())
+    import pandas as pd
+
+    atomic_write(out_dir / "summary.csv",
+                 pd.DataFrame(summary).to_csv(index=False, lineterminator="\n"))
+
+    blocks = _document(kept, rows, arms, summary, command, collision, skipped, dup,
+                       runs or {}, logs or {}, title)
+    for b in blocks:
+        if isinstance(b, FigureBlock):
+            atomic_write(fig_dir / b.name, b.png)
+    atomic_write(out_dir / "report.md", render_markdown(blocks))
+    atomic_write(out_dir / "report.html",
+                 render_html(blocks, title or "dodgelab ablation report"))
+    return out_dir / "report.md"
+
+
+def _collision(results: Sequence[dict[str, Any]]) -> float:
+    for r in results:
+        c = (r.get("scoring") or {}).get("collision_distance_m")
+        if c is not None:
+            return float(c)
+    return 0.4
+
+
+def _document(results: list[dict[str, Any]], rows: list[dict[str, Any]], arms: list[T.Arm],
+              summary: list[dict[str, Any]], command: str, collision: float, skipped: int,
+              dup: int, runs: dict[tuple[str, str], Path], logs: dict[str, Path],
+              title: str | None) -> list[Block]:
+    v = _versions()
+    b: list[Block] = [Heading(title or "dodgelab ablation report", 1),
+                      Para("Command:"), Code(command or "(not recorded)"),
+                      Para("Versions: " + ", ".join(f"{k} {x}" for k, x in v.items()) + ".")]
+    hashes: dict[str, list[str]] = {}
+    for s in summary:
+        for h in s["config_hashes"].split():
+            hashes.setdefault(h, []).append(s["arm"])
+    b.append(Para("Config hash(es): " + "; ".join(f"`{h}` ({', '.join(a)})"
+                                                   for h, a in sorted(hashes.items())) + "."))
+    n_uns = sum(s["unscored"] for s in summary)
+    n_err = sum(s["errors"] for s in summary)
+    counts = (f"{len(results)} result(s): {len(rows) - n_uns} scored, {n_uns} unscored "
+              "(success null or scoring unavailable: counted separately and excluded from "
+              f"every rate and mean), {n_err} with a replay error.")
+    if skipped:
+        counts += f" {skipped} result(s) of other planners/systems were left out."
+    if dup:
+        counts += f" {dup} duplicate result(s) (same trial and arm) were ignored."
+    b.append(Para(counts))
+    errs = [r for r in rows if r.get("error")]
+    if errs:
+        b.append(TableBlock(T.Table(
+            "Replay errors" + (f" (first 10 of {len(errs)})" if len(errs) > 10 else ""),
+            ["trial", "arm", "error"], [[r["trial"], r["arm"], str(r["error"])[:160]]
+                                       for r in errs[:10]])))
+    if any(a.system == T.BASELINE_SYSTEM for a in arms):
+        b.append(Para(f"Lu et al. 2022 (`{T.BASELINE_SYSTEM}`): {T.LU2022_NOTE}."))
+
+    b += [Heading("Dodging strategies"), TableBlock(T.table_iii(summary)),
+          FigureBlock("success_rate.png", "Success rate per arm with Wilson 95 % intervals.",
+                      F.success_rate_figure(summary)),
+          FigureBlock("d_min.png", f"d_min per trial and arm; dashed: collision distance "
+                                   f"{collision:g} m.",
+                      F.d_min_figure([(a.label, [r["d_min_m"] for r in rows
+                                                 if r["arm"] == a.label and r["scored"]])
+                                      for a in arms], collision))]
+
+    b.append(Heading("System comparison"))
+    sys_arms = T.system_arms(arms, next((a.planner for a in arms
+                                         if a.system == T.DEFAULT_SYSTEM), None))
+    if len(sys_arms) >= 2:
+        b += [TableBlock(T.system_table(T.system_comparison(rows, sys_arms))),
+              TableBlock(T.paired_table(rows, sys_arms))]
+        lane_arms = sys_arms[:2]
+        b.append(Para(f"Timeline: `{lane_arms[0].label}` against `{lane_arms[1].label}`."))
+    else:
+        b.append(Para("Only one system in these results, so no system comparison; run with "
+                      "`--systems papt-uad,lu2022` for PAPT + UAD against Lu et al. 2022. "
+                      + ("The timeline below compares two arms instead."
+                         if len(arms) >= 2 else "")))
+        b.append(TableBlock(T.system_table(T.system_comparison(rows, sys_arms))))
+        lane_arms = arms[:2]
+    b += _timeline_and_paths(rows, lane_arms, runs, logs)
+
+    grids = [g for a in arms if (g := T.success_grid(rows, a)) is not None]
+    b.append(Heading("Success rate by distance, speed band and angle"))
+    if grids:
+        b += [TableBlock(T.grid_table(g)) for g in grids]
+    else:
+        b.append(Para("The trials carry no distance / speed_band / angle factors (run a "
+                      "suite such as `grid` to get this table)."))
+    bds = T.breakdowns(rows, arms)
+    b.append(Heading("Robustness"))
+    if bds:
+        b += [TableBlock(T.breakdown_table(x, arms)) for x in bds]
+    else:
+        b.append(Para("No factor with two or more levels (hand / wind-up, motion, thrower, "
+                      "projectile, occlusion, lighting) in these trials."))
+    b.append(Heading("Files"))
+    b.append(Para("`trials.csv` / `trials.parquet`: one row per trial and arm, every factor "
+                  "and metric flattened (`success` 0/1, empty when unscored). `summary.csv`: "
+                  "one row per arm (success_rate as a fraction, Wilson and bootstrap "
+                  "intervals). `figures/`: the PNG figures."))
+    return b
+
+
+def _timeline_and_paths(rows: list[dict[str, Any]], lane_arms: list[T.Arm],
+                        runs: dict[tuple[str, str], Path],
+                        logs: dict[str, Path]) -> list[Block]:
+    if not lane_arms:
+        return []
+    a = lane_arms[0]
+    bb = lane_arms[1] if len(lane_arms) > 1 else a
+    trial = T.pick_timeline_trial(rows, a, bb)
+    if trial is None:
+        return [Para("No trial common to the compared arms: no timeline.")]
+    lanes = []
+    for arm in dict.fromkeys(lane_arms):
+        r = next(x for x in rows if x["arm"] == arm.label and x["trial"] == trial)
+        ev = {k: r.get(f"events.{k}") for k in T.EVENT_KEYS}
+        ok = None if r["success"] is None else bool(r["success"])
+        lanes.append(F.Lane(arm.label, ev, ok, r.get("d_min_m")))
+    out: list[Block] = [FigureBlock(
+        "timeline.png", f"Timeline of trial {trial}: events of each system on one time axis "
+                        "(dashed: the true release).", F.timeline_figure(trial, lanes))]
+    sets = []
+    for arm in dict.fromkeys(lane_arms):
+        run = runs.get((arm.label, trial))
+        if run is not None:
+            ps = read_run_paths(run / "outputs.mcap", arm.label)
+            if ps is not None:
+                sets.append(ps)
+    if not sets:
+        out.append(Para(f"Top-down paths of trial {trial}: skipped — no `outputs.mcap` for "
+                        "it (reports built from results alone, or from sweep results, have "
+                        "no trajectories)."))
+        return out
+    proj, recd = read_log_paths(logs.get(trial))
+    if proj is not None:
+        for s in sets:
+            s.closest_xy = _closest(s, proj)
+    out.append(FigureBlock("paths.png", f"Top-down paths of trial {trial}: recorded and "
+                                        "flown UAV paths, accepted plans, the real "
+                                        "projectile; X marks the closest approach.",
+                           F.paths_figure(trial, sets,
+                                          None if proj is None else proj[1][:, :2],
+                                          recd)))
+    if proj is None:
+        out.append(Para("(The input recording was not available, so the projectile and the "
+                        "recorded path are not drawn.)"))
+    return out
+
+
+@dataclass
+class _Flown(F.PathSet):
+    t_ns: np.ndarray | None = None
+    p3: np.ndarray | None = None
+
+
+def read_run_paths(path: Path, label: str) -> F.PathSet | None:
+    """Flown UAV path and accepted plans from a run's ``outputs.mcap`` (None if unreadable)."""
+    from dodgelab.export.outputs_mcap import T_PLAN, T_UAV_POSE
+    from dodgelab.log import open_recording
+    from dodgelab.log.decode import stamp_ns
+
+    if not path.is_file():
+        return None
+    try:
+        rec = open_recording(path)
+        ts, ps, plans = [], [], []
+        for m in rec.messages({T_UAV_POSE, T_PLAN}):
+            if isinstance(m.msg, Exception):
+                continue
+            if m.topic == T_UAV_POSE:
+                p = m.msg.pose.position
+                ts.append(stamp_ns(m.msg.header))
+                ps.append((p.x, p.y, p.z))
+            else:
+                plans.append(np.array([(q.pose.position.x, q.pose.position.y)
+                                       for q in m.msg.poses], float).reshape(-1, 2))
+    except DodgelabError:
+        return None
+    p3 = np.array(ps, float).reshape(-1, 3)
+    return _Flown(label, p3[:, :2], plans, None, np.array(ts, np.int64), p3)
+
+
+def read_log_paths(log: Path | None) -> tuple[tuple[np.ndarray, np.ndarray] | None,
+                                              np.ndarray | None]:
+    """``((t_ns, p) of the real projectile, recorded UAV x–y)`` from an input recording."""
+    if log is None or not Path(log).exists():
+        return None, None
+    from dodgelab.log import open_recording
+
+    try:
+        data = open_recording(log).read(images=False)
+    except DodgelabError:
+        return None, None
+    uav = data.tracks.get("uav")
+    recd = None if uav is None else np.asarray(uav.p, float)[:, :2]
+    tr = data.tracks.get("projectile")
+    if tr is not None and len(tr) >= 2:
+        return (np.asarray(tr.t_ns), np.asarray(tr.p, float)), recd
+    gt = data.gt
+    if len(gt.projectile_t_ns) >= 2:
+        m = gt.projectile_in_flight if gt.projectile_in_flight.any() else \
+            np.ones(len(gt.projectile_t_ns), bool)
+        return (np.asarray(gt.projectile_t_ns)[m], np.asarray(gt.projectile_p, float)[m]), recd
+    return None, recd
+
+
+def _closest(s: F.PathSet, proj: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+    if not isinstance(s, _Flown) or s.t_ns is None or len(s.t_ns) < 2 or len(proj[0]) < 2:
+        return None
+    pt, pp = proj
+    lo, hi = max(s.t_ns[0], pt[0]), min(s.t_ns[-1], pt[-1])
+    keep = (pt >= lo) & (pt <= hi)
+    if not keep.any():
+        return None
+    tq = pt[keep].astype(float)
+    u = np.stack([np.interp(tq, s.t_ns.astype(float), s.p3[:, k]) for k in range(3)], axis=1)
+    i = int(np.argmin(np.linalg.norm(u - pp[keep], axis=1)))
+    return u[i, :2]
+
+
+# ---------------------------------------------------------------------------------------
+# run_ablation: replay what is missing, then build_report
+# ---------------------------------------------------------------------------------------
+
+def _takes(fn: Callable[..., Any], name: str) -> bool:
+    try:
+        return name in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def run_dir_for(out_dir: Path, system: str, planner: str, trial: str) -> Path:
+    """``OUT/runs/<planner>/<trial>`` (``OUT/runs/<system>/<trial>`` for another system)."""
+    name = planner if system == T.DEFAULT_SYSTEM else system
+    return out_dir / "runs" / name / trial
+
+
+def _reusable(path: Path, trial: str, system: str, planner: str, config_hash: str
+              ) -> dict[str, Any] | None:
+    try:
+        r = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    if (r.get("trial") == trial and r.get("config_hash") == config_hash
+            and T.system_of(r) == system
+            and (system != T.DEFAULT_SYSTEM or r.get("planner") == planner)):
+        return r
+    return None
+
+
+def _replay_one(args: tuple) -> dict[str, Any]:
+    """Worker: one trial, one arm, into its run folder (plain-data arguments)."""
+    log, run_dir, trial, system, planner, cfg_dict, factors = args
+    from dodgelab.config import apply_overrides
+    from dodgelab.sim.batch import replay_to_dir
+
+    cfg = apply_overrides(Config(), cfg_dict)
+    kw: dict[str, Any] = {"planner": planner, "config": cfg, "rerun": False,
+                          "factors": factors, "trial": trial}
+    if system != T.DEFAULT_SYSTEM:
+        kw["system"] = system
+    try:
+        return replay_to_dir(Path(log), Path(run_dir), **kw)
+    except DodgelabError as exc:
+        msg = f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the report
+        msg = f"internal error {type(exc).__name__}: {exc}"
+    return failure_result(trial, Path(log).name, system, planner, cfg.hash(), factors, msg)
+
+
+def failure_result(trial: str, log: str, system: str, planner: str, config_hash: str,
+                   factors: dict[str, Any], msg: str, seed: int = 0) -> dict[str, Any]:
+    """A result line for a trial that could not be replayed (unscored, with its error)."""
+    return {"schema": "dodgelab.result/1", "trial": trial, "log": log, "planner": planner,
+            "system": system, "seed": seed, "config_hash": config_hash, "deterministic": True,
+            "d_min_m": None, "success": None, "error": msg,
+            "events": dict.fromkeys(T.EVENT_KEYS), "latency_ms": {},
+            "planner_stats": {"solves": 0, "evaluations": 0, "solve_ms": {}},
+            "scoring": {"available": False, "reason": msg}, "factors": factors}
+
+
+def planned_arms(planners: Sequence[str], systems: Sequence[str] | None
+                 ) -> list[tuple[str, str]]:
+    """(system, planner) pairs to replay: the planners under papt-uad, one run per other system.
+
+    Another system runs with its own planner, named like the system (``lu2022``).
+    """
+    systems = list(systems or [T.DEFAULT_SYSTEM])
+    arms = [(T.DEFAULT_SYSTEM, p) for p in planners] if T.DEFAULT_SYSTEM in systems else []
+    arms += [(s, s) for s in systems if s != T.DEFAULT_SYSTEM]
+    return arms
+
+
+def run_ablation(inputs: Sequence[Path], planners: Sequence[str],
+                 systems: Sequence[str] | None, out_dir: Path,
+                 from_results: Sequence[Path] | None = None, jobs: int = 1,
+                 config: Config | None = None, command: str = "",
+                 progress: Callable[[int, int], None] | None = None) -> Path:
+    """Replay every (trial, arm) not already in ``from_results`` or ``OUT/runs``; report.
+
+    ``inputs`` are recordings, folders or ``suite.json`` files (may be empty with
+    ``from_results``). Returns the path of ``report.md``.
+    """
+    from dodgelab.sim.batch import collect_trials, replay_to_dir
+
+    cfg = config or Config()
+    out_dir = Path(out_dir)
+    planners = list(planners)
+    for s in systems or []:
+        if s != T.DEFAULT_SYSTEM and not _takes(replay_to_dir, "system"):
+            raise UsageError(f"system {s!r} needs the baseline engine (issue 6): this build's "
+                             "replay has no 'system' parameter; use --systems papt-uad")
+    results, runs = load_results(list(from_results or []))
+    specs = collect_trials(list(inputs)) if inputs else []
+    if not specs and not results:
+        raise UsageError("nothing to report: give recordings, folders or a suite.json, "
+                         "or --from-results FILE")
+    have = {(str(r["trial"]), T.arm_of(r)) for r in results}
+    todo, reused = [], []
+    h = cfg.hash()
+    for spec in specs:
+        for system, planner in planned_arms(planners, systems):
+            arm = T.Arm(system, planner)
+            if (spec.trial, arm) in have:
+                continue
+            rd = run_dir_for(out_dir, system, planner, spec.trial)
+            old = _reusable(rd / "result.json", spec.trial, system, planner, h)
+            if old is not None:
+                reused.append((spec.trial, old, rd))
+            else:
+                todo.append((str(spec.log), str(rd), spec.trial, system, planner,
+                             cfg.to_dict(), spec.factors))
+    new: list[dict[str, Any]] = []
+    total = len(todo)
+    if progress:
+        progress(0, total)
+    if jobs <= 1 or total <= 1:
+        for i, a in enumerate(todo):
+            new.append(_replay_one(a))
+            if progress:
+                progress(i + 1, total)
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+            for i, r in enumerate(ex.map(_replay_one, todo)):
+                new.append(r)
+                if progress:
+                    progress(i + 1, total)
+    for a, r in zip(todo, new, strict=True):
+        if (Path(a[1]) / "outputs.mcap").is_file() and not r.get("error"):
+            runs[(T.arm_of(r).label, a[2])] = Path(a[1])
+    for trial, r, rd in reused:
+        if (rd / "outputs.mcap").is_file():
+            runs[(T.arm_of(r).label, trial)] = rd
+    by_key = {(t, T.arm_of(r)): r for t, r, _ in reused}
+    by_key.update({(a[2], T.Arm(a[3], a[4])): r for a, r in zip(todo, new, strict=True)})
+    ordered = list(results)
+    for spec in specs:
+        for system, planner in planned_arms(planners, systems):
+            r = by_key.get((spec.trial, T.Arm(system, planner)))
+            if r is not None:
+                ordered.append(r)
+    sel_systems = list(systems) if systems else None
+    return build_report(ordered, out_dir, command, planners, sel_systems, runs=runs,
+                        logs={s.trial: s.log for s in specs})

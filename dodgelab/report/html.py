@@ -1,0 +1,144 @@
+"""A tiny report document model rendered to Markdown and to self-contained HTML.
+
+A report is a list of blocks (:class:`Heading`, :class:`Para`, :class:`Code`,
+:class:`TableBlock`, :class:`FigureBlock`). :func:`render_markdown` refers to figures
+as files next to ``report.md``; :func:`render_html` embeds them as base64 ``data:``
+URIs so the one file opens anywhere (no network, no sibling files).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+from dataclasses import dataclass
+
+from dodgelab.report.tables import Table
+
+
+@dataclass
+class Heading:
+    text: str
+    level: int = 2
+
+
+@dataclass
+class Para:
+    text: str
+
+
+@dataclass
+class Code:
+    text: str
+
+
+@dataclass
+class TableBlock:
+    table: Table
+
+
+@dataclass
+class FigureBlock:
+    name: str  # file name under figures/, e.g. "success_rate.png"
+    caption: str
+    png: bytes
+
+
+Block = Heading | Para | Code | TableBlock | FigureBlock
+
+
+def _md_cell(s: str) -> str:
+    return s.replace("|", "\\|").replace("\n", " ")
+
+
+def md_table(t: Table) -> str:
+    """A GitHub-flavoured Markdown table (title in bold above, notes in italics below)."""
+    align = t.align or (["l"] + ["r"] * (len(t.headers) - 1))
+    sep = [":---" if a == "l" else "---:" for a in align]
+    lines = [f"**{t.title}**", ""] if t.title else []
+    lines.append("| " + " | ".join(_md_cell(h) for h in t.headers) + " |")
+    lines.append("| " + " | ".join(sep) + " |")
+    for r in t.rows:
+        lines.append("| " + " | ".join(_md_cell(c) for c in r) + " |")
+    for n in t.notes:
+        lines += ["", f"*{n}*"]
+    return "\n".join(lines)
+
+
+def render_markdown(blocks: list[Block], fig_dir: str = "figures") -> str:
+    """Markdown text; figures as ``![caption](figures/NAME)``."""
+    out: list[str] = []
+    for b in blocks:
+        if isinstance(b, Heading):
+            out.append("#" * b.level + " " + b.text)
+        elif isinstance(b, Para):
+            out.append(b.text)
+        elif isinstance(b, Code):
+            out.append("```\n" + b.text + "\n```")
+        elif isinstance(b, TableBlock):
+            out.append(md_table(b.table))
+        elif isinstance(b, FigureBlock):
+            out.append(f"![{b.caption}]({fig_dir}/{b.name})\n\n*{b.caption}*")
+    return "\n\n".join(out) + "\n"
+
+
+CSS = """
+body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 2em auto;
+       max-width: 1150px; color: #222; line-height: 1.45; padding: 0 1em;
+       background: #f7f7f5; }
+h1 { border-bottom: 2px solid #444; padding-bottom: .2em; }
+h2 { border-bottom: 1px solid #bbb; padding-bottom: .15em; margin-top: 1.6em; }
+table { border-collapse: collapse; margin: .6em 0; font-size: 13px; }
+th, td { border: 1px solid #ccc; padding: 3px 8px; }
+th { background: #e8e8e4; } td { background: #fcfcfa; }
+td.r, th.r { text-align: right; } td.l, th.l { text-align: left; }
+p.ttitle { font-weight: bold; margin: 1em 0 .2em 0; }
+p.note { font-size: 12px; color: #555; font-style: italic; margin: .2em 0; }
+figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+figcaption { font-size: 13px; color: #444; }
+pre { background: #f6f6f6; padding: .6em; overflow-x: auto; font-size: 12px; }
+"""
+
+
+def html_table(t: Table) -> str:
+    """An HTML ``<table>`` with a caption and the notes below it."""
+    esc = html.escape
+    align = t.align or (["l"] + ["r"] * (len(t.headers) - 1))
+    parts = [f'<p class="ttitle">{esc(t.title)}</p>'] if t.title else []
+    parts.append("<table>")
+    parts.append("<tr>" + "".join(f'<th class="{a}">{esc(h)}</th>'
+                                  for h, a in zip(t.headers, align, strict=False)) + "</tr>")
+    for r in t.rows:
+        parts.append("<tr>" + "".join(f'<td class="{a}">{esc(c)}</td>'
+                                      for c, a in zip(r, align, strict=False)) + "</tr>")
+    parts.append("</table>")
+    parts += [f'<p class="note">{esc(n)}</p>' for n in t.notes]
+    return "\n".join(parts)
+
+
+def render_html(blocks: list[Block], title: str) -> str:
+    """One self-contained HTML page: inline CSS, figures as base64 PNG data URIs."""
+    esc = html.escape
+    body: list[str] = []
+    for b in blocks:
+        if isinstance(b, Heading):
+            body.append(f"<h{b.level}>{esc(b.text)}</h{b.level}>")
+        elif isinstance(b, Para):
+            body.append(f"<p>{_inline(b.text)}</p>")
+        elif isinstance(b, Code):
+            body.append(f"<pre>{esc(b.text)}</pre>")
+        elif isinstance(b, TableBlock):
+            body.append(html_table(b.table))
+        elif isinstance(b, FigureBlock):
+            data = base64.b64encode(b.png).decode("ascii")
+            body.append(f'<figure id="fig-{esc(b.name.removesuffix(".png"))}">'
+                        f'<img alt="{esc(b.caption)}" src="data:image/png;base64,{data}">'
+                        f"<figcaption>{esc(b.caption)}</figcaption></figure>")
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>{esc(title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
+            + "\n".join(body) + "\n</body>\n</html>\n")
+
+
+def _inline(text: str) -> str:
+    """Escape, then render Markdown ``code`` spans (the only inline markup the report uses)."""
+    parts = html.escape(text).split("`")
+    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))

@@ -1,0 +1,294 @@
+"""``dodgelab sweep``: parameters × planners × trials, streamed to a resumable JSONL.
+
+A sweep is the cross product of ``--param SECTION.KEY=V1,V2,...`` values, planners and
+trials. Each task is plain data (:class:`SweepTask`: log path, trial id, planner,
+``{param: value}``, factors, seed and the base config as a dict); the worker rebuilds
+the config, runs :func:`dodgelab.sim.replay.run_replay` and returns the ``result.json``
+dict plus ``params`` and a stable ``key`` (:func:`task_key`). Results are appended to
+``DIR/results.jsonl`` as they finish (one fsync'd line each, see
+:mod:`dodgelab.sweep.jsonl`); a rerun skips finished keys. ``DIR/sweep.json`` records
+the command and the grid.
+
+Parameter names are config names (``threat.alpha``, ``perception.theta_a``,
+``planning.w_d``). ``uad.KEY`` is accepted as an alias of ``threat.KEY`` or
+``planning.KEY`` — whichever section has ``KEY`` (UAD = the ivory threat model and the
+trajectory optimisation); an ambiguous or unknown alias is an error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dodgelab.config import Config, apply_overrides, parse_assignment
+from dodgelab.errors import ConfigError, DodgelabError, UsageError
+from dodgelab.sweep.executors import EXECUTORS, iter_dask, iter_local
+from dodgelab.sweep.jsonl import ResultLog
+
+#: ``ALIAS.KEY`` -> ``SECTION.KEY`` for the first section (in order) that has ``KEY``.
+SECTION_ALIASES: dict[str, tuple[str, ...]] = {"uad": ("threat", "planning")}
+
+Runner = Callable[["SweepTask"], dict[str, Any]]
+Progress = Callable[[int, int], None]
+
+
+def resolve_name(name: str) -> str:
+    """``uad.alpha`` -> ``threat.alpha``; a real ``SECTION.KEY`` is returned as is."""
+    sec, dot, key = name.strip().partition(".")
+    if not dot or not sec or not key:
+        raise ConfigError(f"parameter {name!r}: expected SECTION.KEY, e.g. threat.alpha")
+    if sec not in SECTION_ALIASES:
+        return f"{sec}.{key}"
+    cfg = Config()
+    hits = [s for s in SECTION_ALIASES[sec]
+            if key in {f.name for f in dataclasses.fields(getattr(cfg, s))}]
+    if not hits:
+        raise ConfigError(f"parameter {name!r}: no {key!r} in "
+                          f"{' or '.join(SECTION_ALIASES[sec])} (see `dodgelab config`)")
+    if len(hits) > 1:
+        raise ConfigError(f"parameter {name!r} is ambiguous: {' and '.join(hits)} both have "
+                          f"{key!r}; write {hits[0]}.{key} or {hits[1]}.{key}")
+    return f"{hits[0]}.{key}"
+
+
+def _split_values(text: str) -> list[str]:
+    """Split on commas outside brackets/quotes: ``0.5,[1,2],"a,b"`` -> 3 values."""
+    out, depth, cur, quote = [], 0, [], ""
+    for ch in text:
+        if quote:
+            cur.append(ch)
+            if ch == quote:
+                quote = ""
+            continue
+        if ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append("".join(cur))
+            cur = []
+            continue
+        cur.append(ch)
+    out.append("".join(cur))
+    return [v.strip() for v in out]
+
+
+def _toml_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _coerced(name: str, value: Any) -> Any:
+    """Validate ``name = value`` against the config and return the coerced value."""
+    sec, key = name.split(".", 1)
+    cfg = apply_overrides(Config(), {sec: {key: value}}, source=f"--param {name}")
+    return getattr(getattr(cfg, sec), key)
+
+
+def parse_param(text: str) -> tuple[str, str, list[Any]]:
+    """``'uad.alpha=0.5,1,2'`` -> ``('uad.alpha', 'threat.alpha', [0.5, 1.0, 2.0])``.
+
+    Values are TOML (numbers, booleans, quoted strings, lists); bare words are strings.
+    Each is checked and coerced through the config (``1`` for a float field is ``1.0``).
+    """
+    if "=" not in text:
+        raise UsageError(f"--param {text!r}: expected SECTION.KEY=V1,V2,... "
+                         "e.g. threat.alpha=0.5,1,2")
+    lhs, rhs = text.split("=", 1)
+    given = lhs.strip()
+    name = resolve_name(given)
+    raw = [v for v in _split_values(rhs) if v]
+    if not raw:
+        raise UsageError(f"--param {text!r}: no values after '='")
+    values = [_coerced(name, _toml_value(v)) for v in raw]
+    if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
+        raise UsageError(f"--param {text!r}: a value is repeated")
+    return given, name, values
+
+
+def resolve_sets(sets: Sequence[str] | None) -> list[str]:
+    """``--set`` assignments with ``uad.*`` aliases resolved (for :func:`load_config`)."""
+    out = []
+    for s in sets or []:
+        sec, key, _ = parse_assignment(s)
+        name = resolve_name(f"{sec}.{key}")
+        out.append(f"{name}={s.split('=', 1)[1]}")
+    return out
+
+
+def nest(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """``{'threat.alpha': 1.0}`` -> ``{'threat': {'alpha': 1.0}}`` (for apply_overrides)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, v in params.items():
+        sec, key = name.split(".", 1)
+        out.setdefault(sec, {})[key] = v
+    return out
+
+
+def task_key(trial: str, planner: str, params: dict[str, Any], seed: int) -> str:
+    """Stable id of one task: sha256 of (trial, planner, sorted params, seed), 16 hex."""
+    blob = json.dumps({"trial": trial, "planner": planner,
+                       "params": sorted([k, v] for k, v in params.items()), "seed": seed},
+                      sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(blob.encode("utf-8")).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One replay of the sweep, as plain data (picklable, sent to workers)."""
+
+    key: str
+    log: str
+    trial: str
+    planner: str
+    params: dict[str, Any]
+    factors: dict[str, Any]
+    seed: int
+    base: dict[str, Any]  # Config.to_dict() of the base config (--config/--set)
+
+
+def run_task(task: SweepTask) -> dict[str, Any]:
+    """Worker: rebuild the config, replay, return the result with ``params`` and ``key``.
+
+    A trial that fails (a user-causable error or a bug) gives an unscored result with
+    its ``error``, so one broken trial does not stop the sweep.
+    """
+    from dodgelab.report.ablation import failure_result
+    from dodgelab.sim.replay import run_replay
+
+    cfg = apply_overrides(apply_overrides(Config(), task.base), nest(task.params))
+    try:
+        result = run_replay(task.log, planner=task.planner, config=cfg, seed=task.seed,
+                            trial=task.trial).result
+    except DodgelabError as exc:
+        result = failure_result(task.trial, Path(task.log).name, "papt-uad", task.planner,
+                                cfg.hash(), task.factors, f"{type(exc).__name__}: {exc}",
+                                task.seed)
+    except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the sweep
+        result = failure_result(task.trial, Path(task.log).name, "papt-uad", task.planner,
+                                cfg.hash(), task.factors,
+                                f"internal error {type(exc).__name__}: {exc}", task.seed)
+    if task.factors:
+        result["factors"] = dict(task.factors)
+    result["params"] = dict(task.params)
+    result["key"] = task.key
+    return result
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep did: the results file, and how many tasks were total/skipped/run."""
+
+    path: Path
+    total: int
+    skipped: int
+    ran: int
+    failed: int
+
+
+def build_tasks(specs: Sequence[Any], grid: dict[str, list[Any]], planners: Sequence[str],
+                base: Config, seed: int = 0) -> list[SweepTask]:
+    """The cross product params × planners × trials, in a stable order."""
+    names = list(grid)
+    base_dict = base.to_dict()
+    tasks = []
+    for combo in itertools.product(*(grid[n] for n in names)):
+        params = dict(zip(names, combo, strict=True))
+        for planner in planners:
+            for s in specs:
+                tasks.append(SweepTask(task_key(s.trial, planner, params, seed),
+                                       str(Path(s.log).resolve()), s.trial, planner, params,
+                                       dict(s.factors), seed, base_dict))
+    return tasks
+
+
+def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[str],
+              out_dir: Path, executor: str = "local", scheduler: str | None = None,
+              jobs: int = 2, progress: Progress | None = None, config: Config | None = None,
+              seed: int = 0, command: str = "", runner: Runner | None = None) -> SweepOutcome:
+    """Run (or resume) a sweep into ``out_dir``; see the module docstring.
+
+    ``runner`` replaces :func:`run_task` (tests inject a cheap, module-level function;
+    it must be importable by the workers). ``progress(done, total)`` is called once at
+    the start (finished tasks count as done) and after every result.
+    """
+    from dodgelab.sim.batch import atomic_write, collect_trials
+
+    if executor not in EXECUTORS:
+        raise UsageError(f"--executor {executor!r}: use one of {', '.join(EXECUTORS)}")
+    if scheduler and executor != "dask":
+        raise UsageError("--scheduler only applies with --executor dask")
+    if not planners:
+        raise UsageError("--planners: give at least one planner")
+    base = config or Config()
+    grid: dict[str, list[Any]] = {}
+    aliases: dict[str, str] = {}
+    for p in params:
+        given, name, values = parse_param(p)
+        if name in grid:
+            raise UsageError(f"--param {name} given twice; list all its values in one --param")
+        grid[name] = values
+        if given != name:
+            aliases[given] = name
+    specs = collect_trials(list(inputs))
+    if not specs:
+        raise UsageError("no trials to sweep")
+    tasks = build_tasks(specs, grid, list(planners), base, seed)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta_path = out_dir / "sweep.json"
+    meta = {"schema": "dodgelab.sweep/1", "command": command, "params": grid,
+            "aliases": aliases, "planners": list(planners), "seed": seed,
+            "base_config_hash": base.hash(), "executor": executor, "scheduler": scheduler,
+            "tasks": len(tasks),
+            "trials": [{"trial": s.trial, "log": str(s.log), "factors": s.factors}
+                       for s in specs], "history": []}
+    fn = runner or run_task
+    with ResultLog(out_dir / "results.jsonl") as log:
+        if meta_path.is_file():
+            try:
+                old = json.loads(meta_path.read_text(encoding="utf-8"))
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                old = {}
+            if old.get("base_config_hash") not in (None, base.hash()):
+                raise UsageError(f"{out_dir} holds a sweep with another base config "
+                                 f"({old['base_config_hash']} vs {base.hash()}); keys would "
+                                 "not tell them apart — use another --out")
+            meta["history"] = [*old.get("history", []),
+                               {k: old.get(k) for k in ("command", "params", "planners")}]
+        atomic_write(meta_path, json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n")
+        todo = [t for t in tasks if t.key not in log.keys]
+        done = len(tasks) - len(todo)
+        skipped = done
+        if progress:
+            progress(done, len(tasks))
+        if executor == "local":
+            stream = iter_local(fn, todo, jobs)
+        else:
+            stream = iter_dask(fn, todo, jobs, scheduler,
+                               task_keys=[f"dodgelab-sweep-{t.key}" for t in todo])
+        ran = failed = 0
+        try:
+            for res in stream:
+                if log.append(res):
+                    ran += 1
+                    failed += bool(res.get("error"))
+                done += 1
+                if progress:
+                    progress(done, len(tasks))
+        finally:
+            close = getattr(stream, "close", None)
+            if close:
+                close()
+    return SweepOutcome(out_dir / "results.jsonl", len(tasks), skipped, ran, failed)
