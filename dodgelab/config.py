@@ -97,7 +97,7 @@ class PerceptionConfig:
     gate_floor_m: float = param(
         0.2, ASSUMED, "3D gate: ~3 sigma of a lifted wrist at 6 m (depth sigma ~6 cm) + wrist size")
     gate_speed_mps: float = param(
-        25.0, ASSUMED, "3D gate: no hand moves faster (elite pitchers' wrists reach ~20 m/s)")
+        18.0, ASSUMED, "3D gate: 1.5x the fastest wrist of the paper's throws (ball <= 13.3 m/s)")
     spline_smoothing: float = param(
         1.0, ASSUMED, "'empirically selected' (§III-A-2); scaled by N*sigma^2, see papt.py")
     spline_sigma_m: float = param(
@@ -109,7 +109,8 @@ class PerceptionConfig:
     candidate_recent_s: float = param(
         0.1, ASSUMED, "t_L is searched only in the most recent part of the window (new evidence)")
     velocity_gain: float = param(
-        1.0, ASSUMED, "ball faster than wrist (snap); 1.0 = the paper's eq. 2 as written")
+        1.25, ASSUMED, "ball/wrist speed at release 1.1-1.4 (finger+wrist snap); 1 = eq. 2 as "
+        "written. Calibrated with dodgelab sweep on ablation30 seed 2 (see README)")
     floor_z_m: float = param(0.0, ASSUMED, "world floor height (mocap Z up, floor at 0)")
     prediction_horizon_s: float = param(
         2.0, ASSUMED, "a throw from 6 m at >3 m/s arrives within 2 s")
@@ -121,7 +122,9 @@ class ThreatConfig:
     """Ivory uncertainty and risk test (§III-B-1)."""
 
     alpha: float = param(0.5, ASSUMED, "R(t) quadratic term (aerodynamics); not published")
-    beta: float = param(0.3, ASSUMED, "R(t) linear term (initial velocity error); not published")
+    beta: float = param(
+        1.0, ASSUMED, "R(t) linear term, m/s: the initial velocity error (dodgelab metrics "
+        "measures ~1-2 m/s at 30 Hz); calibrated with dodgelab sweep on ablation30 seed 2")
     gamma: float = param(0.1, ASSUMED, "R(t) constant term (initial position error); not published")
     safety_radius_m: float = param(
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")

@@ -159,8 +159,9 @@ def test_tracked_wrist_follows_truth_with_noise():
 
 
 def test_velocity_gain_scales_v0():
+    one = dataclasses.replace(PerceptionConfig(), velocity_gain=1.0)  # eq. 2 as written
     cfg = dataclasses.replace(PerceptionConfig(), velocity_gain=1.25)
-    base = [c for o in _run(synthetic_stream(45))[1] for c in o.candidates]
+    base = [c for o in _run(synthetic_stream(45), one)[1] for c in o.candidates]
     gain = [c for o in _run(synthetic_stream(45), cfg)[1] for c in o.candidates]
     assert len(base) == len(gain) > 0
     for a, b in zip(base, gain, strict=True):

@@ -403,19 +403,27 @@ class UadPlanner:
 
 
 class UadNoTemporalPlanner(UadPlanner):
-    """``uad-notemporal`` (Ours-NoTemporal): only the trajectory predicted at the current
-    step — the candidates whose ``created_s`` equals the latest ``created_s`` in the list
-    — with the ivory radius. Everything else as ``uad``."""
+    """``uad-notemporal`` (Ours-NoTemporal, §IV-C): "solely considers the single projectile
+    trajectory predicted at the current timestep" — of the candidates of the latest
+    perception step (``created_s`` = the latest), the one whose release instant is the
+    latest, per person and joint; with the ivory radius. Everything else as ``uad``."""
 
     name = "uad-notemporal"
 
     def select(self, candidates: Sequence[ReleaseCandidate]) -> list[ReleaseCandidate]:
-        """Candidates of the latest perception step only."""
+        """The current step's newest release hypothesis (one per person and joint)."""
         fin = [c for c in candidates if is_finite_candidate(c)]
         if not fin:
             return []
         latest = max(c.created_s for c in fin)
-        return [c for c in fin if c.created_s == latest]
+        newest: dict[tuple[int, int], ReleaseCandidate] = {}
+        for c in fin:
+            if c.created_s != latest:
+                continue
+            key = (c.person_id, c.joint)
+            if key not in newest or c.t_release_s > newest[key].t_release_s:
+                newest[key] = c
+        return list(newest.values())
 
 
 class UadNoSpatialPlanner(UadPlanner):
