@@ -429,18 +429,22 @@ def parse_assignment(text: str) -> tuple[str, str, Any]:
     return sec, key, value
 
 
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """Parse a TOML file, or raise one clear :class:`ConfigError` naming ``what`` it is."""
+    if not path.is_file():
+        raise ConfigError(f"{what} {path} not found; pass an existing TOML file")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{what} {path} is not valid TOML: {exc}") from None
+
+
 def load_config(path: str | Path | None = None, sets: list[str] | None = None) -> Config:
     """Load defaults, then a TOML file (if given), then ``SECTION.KEY=VALUE`` overrides."""
     cfg = Config()
     if path is not None:
         p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"config file {p} not found; pass an existing TOML file")
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"config file {p} is not valid TOML: {exc}") from None
-        cfg = apply_overrides(cfg, data, source=str(p))
+        cfg = apply_overrides(cfg, read_toml(p, "config file"), source=str(p))
     for s in sets or []:
         sec, key, value = parse_assignment(s)
         cfg = apply_overrides(cfg, {sec: {key: value}}, source="--set")

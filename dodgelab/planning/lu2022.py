@@ -36,9 +36,9 @@ from dodgelab.config import BaselineConfig, Config, PlanningConfig
 from dodgelab.perception.ball import LABEL, BallThreat
 from dodgelab.planning import costs
 from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsParams, minimize
-from dodgelab.planning.minco import Minco, T_to_tau, dT_dtau, tau_to_T
+from dodgelab.planning.minco import Minco, dT_dtau
 from dodgelab.planning.trajectory import Trajectory
-from dodgelab.planning.uad import PlanResult
+from dodgelab.planning.uad import PlanResult, QTVector
 from dodgelab.types import UavState
 
 FALLBACK = "fallback"
@@ -147,7 +147,7 @@ def clearance_integrand(smp: costs.Samples, t0: float, tracks: Sequence[ThreatTr
                            dPdt.reshape(M, K1))
 
 
-class Lu2022Objective:
+class Lu2022Objective(QTVector):
     """The cost of the module docstring over x = [q (M-1)x3 row-major, tau (M)]."""
 
     def __init__(self, head: np.ndarray, tail: np.ndarray, M: int, t0: float,
@@ -163,14 +163,6 @@ class Lu2022Objective:
         self.T_max = T_max
         self.n_evals = 0
 
-    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q (M-1, 3), T (M,)) from the optimisation vector."""
-        n = 3 * (self.M - 1)
-        return x[:n].reshape(self.M - 1, 3), tau_to_T(x[n:])
-
-    def join(self, q: np.ndarray, T: np.ndarray) -> np.ndarray:
-        """The optimisation vector for waypoints ``q`` and durations ``T``."""
-        return np.concatenate([np.asarray(q, float).ravel(), T_to_tau(T)])
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         self.n_evals += 1

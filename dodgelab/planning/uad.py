@@ -84,7 +84,22 @@ class PlanResult:
     memory: LbfgsMemory | None = None
 
 
-class UadObjective:
+class QTVector:
+    """The optimisation vector x = [q (M-1)×3 row-major, τ (M)] of a MINCO objective."""
+
+    M: int
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q (M-1, 3), T (M,)) from the optimisation vector."""
+        n = 3 * (self.M - 1)
+        return x[:n].reshape(self.M - 1, 3), tau_to_T(x[n:])
+
+    def join(self, q: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """The optimisation vector for waypoints ``q`` and durations ``T``."""
+        return np.concatenate([np.asarray(q, float).ravel(), T_to_tau(T)])
+
+
+class UadObjective(QTVector):
     """Cost of eq. 6 over x = [q (M-1)×3 row-major, τ (M)], with its gradient."""
 
     def __init__(self, head: np.ndarray, tail: np.ndarray, M: int, threats: ThreatSet,
@@ -99,14 +114,6 @@ class UadObjective:
         self.T_max = T_max
         self.n_evals = 0
 
-    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q (M-1, 3), T (M,)) from the optimisation vector."""
-        n = 3 * (self.M - 1)
-        return x[:n].reshape(self.M - 1, 3), tau_to_T(x[n:])
-
-    def join(self, q: np.ndarray, T: np.ndarray) -> np.ndarray:
-        """The optimisation vector for waypoints ``q`` and durations ``T``."""
-        return np.concatenate([np.asarray(q, float).ravel(), T_to_tau(T)])
 
     def terms(self, x: np.ndarray) -> dict[str, float]:
         """Each weighted term of the cost at ``x`` (for reports and debugging)."""

@@ -202,13 +202,10 @@ def synth_suite(name_or_path: str | Path, seed: int, out_dir: str | Path, jobs: 
 
 def load_scenario_file(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file (``schemas/scenario.schema.json``)."""
+    from dodgelab.config import read_toml
+
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"scenario file {p} not found")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"scenario file {p} is not valid TOML: {exc}") from None
+    data = read_toml(p, "scenario file")
     _validate(data, "scenario.schema.json", f"scenario file {p}")
     data = dict(data)
     data.pop("synth_config", None)
