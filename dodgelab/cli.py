@@ -216,6 +216,10 @@ def replay(
         _print_results([res])
         out.print(f"results in {out_dir}/ (result.json, outputs.mcap"
                   f"{', replay.rrd' if rerun else ''}); view: rerun {out_dir}/replay.rrd")
+        if res.get("error"):
+            from dodgelab.errors import TrialsFailedError
+
+            raise TrialsFailedError(f"{specs[0].trial}: {res['error']}")
         return
     from rich.progress import BarColumn, Progress, TimeRemainingColumn
 
@@ -348,11 +352,12 @@ def metrics(
     cfg = _config(config, sets)
     rec, data = _perceive(log, keypoints, pose_model, det_model, cfg, topic, strict,
                           keep_rgb=baseline)
-    table2 = _table2_baseline(data, cfg, rec.t0_ns or 0) if baseline else None
+    t0 = rec.t0_ns if rec.t0_ns is not None else 0
+    table2 = _table2_baseline(data, cfg, t0) if baseline else None
     rec.require(["wrist"])
     t_rel = None
     if data.gt.releases:
-        t_rel = (min(r["t_ns"] for r in data.gt.releases) - (rec.t0_ns or 0)) * 1e-9
+        t_rel = (min(r["t_ns"] for r in data.gt.releases) - t0) * 1e-9
     res = run_tracking_metrics(data.frames, data.tracks, cfg, joint=joint, t_max_diff=t_max_diff,
                                t_offset=t_offset, align=align, t0_ns=rec.t0_ns,
                                t_release_s=t_rel)
@@ -540,6 +545,11 @@ def main() -> None:
     except KeyboardInterrupt:
         err.print("[red]interrupted[/]")
         sys.exit(130)
+    except OSError as exc:  # an output path the user gave cannot be written
+        where = f"{exc.filename}: " if exc.filename else ""
+        err.print(f"[red]error:[/] {where}{exc.strerror or exc}; choose another --out",
+                  highlight=False, soft_wrap=True)
+        sys.exit(2)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except Exception as exc:  # click usage errors

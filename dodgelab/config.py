@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -28,11 +29,14 @@ PAPER = "paper"
 ASSUMED = "assumed"
 
 
-def param(default: Any, provenance: str, why: str) -> Any:
-    """Declare a config field with its default, provenance (``paper``/``assumed``) and reason."""
+def param(default: Any, provenance: str, why: str, minimum: float | None = None) -> Any:
+    """Declare a config field with its default, provenance (``paper``/``assumed``) and reason.
+
+    ``minimum`` (exclusive when 0 is given for a float) bounds what a config may set.
+    """
     if provenance not in (PAPER, ASSUMED):
         raise ValueError(f"provenance must be 'paper' or 'assumed', not {provenance!r}")
-    meta = {"provenance": provenance, "why": why}
+    meta = {"provenance": provenance, "why": why, "minimum": minimum}
     if isinstance(default, (list, dict, tuple)):
         return field(default_factory=lambda d=default: type(d)(d), metadata=meta)
     return field(default=default, metadata=meta)
@@ -75,7 +79,8 @@ class PerceptionConfig:
     person_dedup_iou: float = param(
         0.6, ASSUMED, "two crops converging on one person give keypoint boxes with IoU > 0.6")
     depth_window_px: int = param(
-        7, ASSUMED, "a 7x7 window covers a wrist (~5 cm) at 4 m with fx=380 (about 5 px)")
+        7, ASSUMED, "a 7x7 window covers a wrist (~5 cm) at 4 m with fx=380 (about 5 px)",
+        minimum=1)
     depth_mad_k: float = param(
         3.0, ASSUMED, "median +- 3 MAD removes background/foreground mixing at the limb edge")
     depth_min_valid_fraction: float = param(
@@ -89,7 +94,8 @@ class PerceptionConfig:
     depth_min_m: float = param(0.3, ASSUMED, "below D455 min-Z (~0.5 m) depth is not returned")
     depth_max_m: float = param(10.0, ASSUMED, "beyond ~10 m the D455 returns no depth")
     spline_window_n: int = param(
-        10, ASSUMED, "N recent valid frames (§III-A-2): 0.33 s at 30 Hz covers the throw phase")
+        10, ASSUMED, "N recent valid frames (§III-A-2): 0.33 s at 30 Hz covers the throw phase",
+        minimum=4)
     spline_min_n: int = param(
         6, ASSUMED, "fewest valid frames to fit: 4 make a cubic interpolant, 6 leave 2 dof")
     track_max_gap_s: float = param(
@@ -105,7 +111,8 @@ class PerceptionConfig:
     theta_a: float = param(
         30.0, ASSUMED, "release acceleration threshold (m/s^2); wind-up/throw arm accelerates >3 g")
     candidate_grid_ms: float = param(
-        5.0, ASSUMED, "fine grid for t_L inside the spline window (issue: not only frame stamps)")
+        5.0, ASSUMED, "fine grid for t_L inside the spline window (issue: not only frame stamps)",
+        minimum=0)
     candidate_recent_s: float = param(
         0.1, ASSUMED, "t_L is searched only in the most recent part of the window (new evidence)")
     velocity_gain: float = param(
@@ -113,8 +120,8 @@ class PerceptionConfig:
         "written. Calibrated with dodgelab sweep on ablation30 seed 2 (see README)")
     floor_z_m: float = param(0.0, ASSUMED, "world floor height (mocap Z up, floor at 0)")
     prediction_horizon_s: float = param(
-        2.0, ASSUMED, "a throw from 6 m at >3 m/s arrives within 2 s")
-    gravity: float = param(9.81, PAPER, "g in eq. 2")
+        2.0, ASSUMED, "a throw from 6 m at >3 m/s arrives within 2 s", minimum=0)
+    gravity: float = param(9.81, PAPER, "g = [0, 0, -g] in eq. 2")
 
 
 @dataclass
@@ -129,7 +136,8 @@ class ThreatConfig:
     safety_radius_m: float = param(
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
     risk_check_dt_s: float = param(
-        0.005, ASSUMED, "risk-test sampling step: a 6 m/s ball moves 3 cm between samples")
+        0.005, ASSUMED, "risk-test sampling step: a 6 m/s ball moves 3 cm between samples",
+        minimum=0)
     gravity: float = param(9.81, PAPER, "g in eq. 2, the ballistic model of every candidate")
 
 
@@ -144,15 +152,18 @@ class PlanningConfig:
     w_d: float = param(20.0, PAPER, "omega_d, eq. 6")
     w_v: float = param(5.8, PAPER, "omega_v, eq. 6")
     horizon_s: float = param(
-        4.0, PAPER, "T = 4.0 in eq. 6: the plan's duration bound (J_c, see planning/uad.py)")
-    pieces: int = param(5, ASSUMED, "M: enough freedom for a lateral dodge and return")
-    samples_per_piece: int = param(16, ASSUMED, "K: GCOPTER's IntegralIntervs default")
-    v_max: float = param(3.0, ASSUMED, "speed limit of a 1.35 kg racer-class quadrotor")
-    a_max: float = param(8.0, ASSUMED, "about 0.8 g lateral, within a 1.35 kg quad's thrust margin")
+        4.0, PAPER, "T = 4.0 in eq. 6: the plan's duration bound (J_c, see planning/uad.py)",
+        minimum=0)
+    pieces: int = param(5, ASSUMED, "M: enough freedom for a lateral dodge and return", minimum=1)
+    samples_per_piece: int = param(16, ASSUMED, "K: GCOPTER's IntegralIntervs default", minimum=2)
+    v_max: float = param(3.0, ASSUMED, "speed limit of a 1.35 kg racer-class quadrotor", minimum=0)
+    a_max: float = param(
+        8.0, ASSUMED, "about 0.8 g lateral, within a 1.35 kg quad's thrust margin",
+        minimum=0)
     obstacle_clearance_m: float = param(0.3, ASSUMED, "static obstacle clearance for J_o")
     epsilon: float = param(1e-3, ASSUMED, "eps in eq. 10 for numerical stability")
     smoothing_mu: float = param(1e-2, ASSUMED, "GCOPTER SmoothingEps for the smoothed L1")
-    lbfgs_memory: int = param(16, ASSUMED, "enough curvature pairs for ~20 variables")
+    lbfgs_memory: int = param(16, ASSUMED, "enough curvature pairs for ~20 variables", minimum=1)
     lbfgs_max_iterations: int = param(
         20, ASSUMED, "cold solve cap (~40 evaluations); more only if the plan fails the risk test")
     lbfgs_delta: float = param(1e-5, ASSUMED, "GCOPTER RelCostTol")
@@ -183,10 +194,12 @@ class PlanningConfig:
 class SimConfig:
     """Closed-loop replay (``dodgelab/sim``)."""
 
-    uav_v_max: float = param(3.0, ASSUMED, "same as the planner's limit")
-    uav_a_max: float = param(10.0, ASSUMED, "slightly above the planner's limit: tracking headroom")
+    uav_v_max: float = param(3.0, ASSUMED, "same as the planner's limit", minimum=0)
+    uav_a_max: float = param(
+        10.0, ASSUMED, "slightly above the planner's limit: tracking headroom",
+        minimum=0)
     uav_lag_s: float = param(0.08, ASSUMED, "first-order attitude/thrust response of a small quad")
-    sim_dt_s: float = param(0.005, ASSUMED, "200 Hz integration, above mocap rate")
+    sim_dt_s: float = param(0.005, ASSUMED, "200 Hz integration, above mocap rate", minimum=0)
     latency_keypoints_ms: float = param(
         20.0, ASSUMED, "RTMPose share of the paper's 26.4 ms perception (§IV-B-2)")
     latency_papt_ms: float = param(6.4, ASSUMED, "the rest of the 26.4 ms perception latency")
@@ -206,15 +219,19 @@ class SimConfig:
 class ScoringConfig:
     """Scoring a dodge (§IV-C)."""
 
-    collision_distance_m: float = param(0.4, PAPER, "a collision is d_min < 0.4 m (§IV-C)")
+    collision_distance_m: float = param(
+        0.4, PAPER, "a collision is d_min < 0.4 m (§IV-C)",
+        minimum=0)
 
 
 @dataclass
 class SynthConfig:
     """Synthetic recordings (``dodgelab/synth``); see ``shared/design/synthetic-world.md``."""
 
-    camera_rate_hz: float = param(30.0, ASSUMED, "D455 colour/depth default rate")
-    mocap_rate_hz: float = param(120.0, ASSUMED, "within the 100-240 Hz of typical mocap")
+    camera_rate_hz: float = param(30.0, ASSUMED, "D455 colour/depth default rate", minimum=0)
+    mocap_rate_hz: float = param(
+        120.0, ASSUMED, "within the 100-240 Hz of typical mocap",
+        minimum=0)
     width: int = param(640, ASSUMED, "D455 640x480 mode")
     height: int = param(480, ASSUMED, "D455 640x480 mode")
     fx: float = param(379.5, ASSUMED, "typical D455 640x480 colour intrinsics (rs-enumerate dump)")
@@ -370,6 +387,8 @@ def _coerce(section: str, name: str, typ: Any, value: Any) -> Any:
     if typ in ("float", float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"config {where}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"config {where}: expected a finite number, got {value!r}")
         return float(value)
     if typ in ("int", int):
         if isinstance(value, bool) or not isinstance(value, int):
@@ -407,12 +426,17 @@ def apply_overrides(cfg: Config, data: dict[str, Any], source: str = "config") -
             raise ConfigError(f"{source}: [{sec}] must be a table of key = value")
         obj = getattr(cfg, sec)
         hints = typing.get_type_hints(type(obj))
-        fields = {f.name for f in dataclasses.fields(obj)}
+        fields = {f.name: f for f in dataclasses.fields(obj)}
         for key, value in values.items():
             if key not in fields:
                 raise ConfigError(
                     f"{source}: unknown key {sec}.{key}; known: {', '.join(sorted(fields))}")
-            setattr(obj, key, _coerce(sec, key, hints[key], value))
+            v = _coerce(sec, key, hints[key], value)
+            lo = fields[key].metadata.get("minimum")
+            if lo is not None and (v < lo or (lo == 0 and isinstance(v, float) and v <= 0)):
+                bound = "> 0" if lo == 0 and isinstance(v, float) else f">= {lo}"
+                raise ConfigError(f"{source}: {sec}.{key} = {value!r} must be {bound}")
+            setattr(obj, key, v)
     return cfg
 
 
@@ -448,6 +472,9 @@ def load_config(path: str | Path | None = None, sets: list[str] | None = None) -
     for s in sets or []:
         sec, key, value = parse_assignment(s)
         cfg = apply_overrides(cfg, {sec: {key: value}}, source="--set")
+    if cfg.perception.gravity != cfg.threat.gravity:
+        raise ConfigError(f"perception.gravity ({cfg.perception.gravity}) and threat.gravity "
+                          f"({cfg.threat.gravity}) must agree: set both")
     return cfg
 
 

@@ -65,8 +65,12 @@ def depth_m(i: int) -> np.ndarray:
 
 def messages(n_frames: int = 10, rgb_encoding: str = "rgb8", depth_encoding: str = "16UC1",
              compressed: str | None = None, prefix: str = "/camera/camera",
-             ts=None):
-    """Yield (topic, msgtype, log_ns, msg) in log-time order."""
+             ts=None, mocap_lag_ns: int = 0):
+    """Yield (topic, msgtype, log_ns, msg) in log-time order.
+
+    ``mocap_lag_ns``: the mocap clock runs behind the camera's by this much (a pose taken
+    at true time t is stamped t - lag).
+    """
     f = MsgFactory(ts or base_typestore())
     out = []
     tf = f.tf_message([f.transform_stamped(T0, "uav", "camera_color_optical_frame",
@@ -75,7 +79,8 @@ def messages(n_frames: int = 10, rgb_encoding: str = "rgb8", depth_encoding: str
     for k in range(0, n_frames * 4 + 8):  # mocap at 120 Hz
         t = T0 + k * 8_333_333
         out.append(("/vrpn_mocap/uav/pose", POSE_STAMPED, t,
-                    f.pose_stamped(t, "world", uav_pos(t), np.array([0, 0, 0, 1.0]))))
+                    f.pose_stamped(t - mocap_lag_ns, "world", uav_pos(t),
+                                   np.array([0, 0, 0, 1.0]))))
         out.append(("/vrpn_mocap/wrist/pose", POSE_STAMPED, t,
                     f.pose_stamped(t, "world", np.array([4.0, 0.3, 1.4]),
                                    np.array([0, 0, 0, 1.0]))))

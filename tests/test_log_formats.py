@@ -188,3 +188,25 @@ def test_path_is_never_modified(tmp_path):
     info(open_recording(p), check=True)
     open_recording(p).read()
     assert Path(p).read_bytes() == before
+
+
+@pytest.mark.parametrize("lag_ms", [-20.0, 5.0, 50.0])
+def test_mocap_clock_offset_is_corrected_once(tmp_path, lag_ms):
+    """Mocap stamped ``lag`` behind the camera; ``log.mocap_offset_ms = lag`` undoes it."""
+    from dodgelab.config import LogConfig
+
+    p = bf.write_mcap(tmp_path / "a.mcap", mocap_lag_ns=int(lag_ms * 1e6))
+    data = open_recording(p, config=LogConfig(mocap_offset_ms=lag_ms)).read()
+    posed = [f for f in data.frames if f.T_world_cam is not None]
+    assert len(posed) >= 8
+    for f in posed:
+        np.testing.assert_allclose(f.T_world_cam[:3, 3], bf.uav_pos(f.stamp_ns) + bf.P_UAV_CAM,
+                                   atol=1e-9)
+    # the saved track is on the camera clock too: it equals the truth at its stamps
+    tr = data.tracks["uav"]
+    np.testing.assert_allclose(tr.p[:, 0], (tr.t_ns - bf.T0) * 1e-9, atol=1e-9)
+    # without the correction the camera pose is off by the lag times the UAV speed (1 m/s)
+    raw = open_recording(p).read()
+    f = next(f for f in raw.frames if f.T_world_cam is not None)
+    err = f.T_world_cam[0, 3] - (bf.uav_pos(f.stamp_ns)[0] + bf.P_UAV_CAM[0])
+    assert abs(err - lag_ms * 1e-3) < 1e-6

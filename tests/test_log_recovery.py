@@ -124,3 +124,34 @@ def test_cli_exit_codes_on_damage(bag, tmp_path):
     t.write_bytes(data[:20])  # nothing complete at all
     r = subprocess.run(run, capture_output=True, text=True, check=False)
     assert r.returncode == 5 and "no complete message" in r.stderr
+
+
+def test_corrupt_first_chunk_keeps_the_channels_from_the_summary(bag, tmp_path):
+    """The first chunk holds the channel records; with it corrupt, the summary still has them."""
+    data = bytearray(bag.read_bytes())
+    pos, end = next((p, e) for p, op, e in _records(bytes(data)) if op == 0x06)
+    mid = (pos + end) // 2
+    data[mid:mid + 64] = b"\xaa" * 64
+    t = tmp_path / "first.mcap"
+    t.write_bytes(bytes(data))
+    rec = open_recording(t)
+    res = info(rec)
+    assert res["damage"]["damaged"] and "corrupt" in res["damage"]["summary"]
+    d = rec.read()
+    assert len(d.tracks["uav"]) > 50 and len(d.frames) > 10
+    run = [sys.executable, "-m", "dodgelab.cli", "info", str(t), "--check"]
+    r = subprocess.run(run, capture_output=True, text=True, check=False)
+    assert r.returncode == 0 and "Traceback" not in r.stderr
+
+
+def test_unknown_channel_is_reported_not_raised(bag, tmp_path):
+    """Scanning without the summary (as after truncation): lost channel records are damage."""
+    data = bytearray(bag.read_bytes())
+    pos, end = next((p, e) for p, op, e in _records(bytes(data)) if op == 0x06)
+    data[(pos + end) // 2:(pos + end) // 2 + 64] = b"\xaa" * 64
+    t = tmp_path / "first.mcap"
+    t.write_bytes(bytes(data))
+    st = ScanState()
+    n = sum(1 for _ in scan_mcap(t, st))
+    assert n == 0 or all(ch.id in st.channels for ch in st.channels.values())
+    assert any(d.kind == "corrupt_chunk" for d in st.damage)

@@ -227,3 +227,35 @@ def test_duplicate_track_id_keeps_first():
         out = papt.step(f, Keypoints2D(f.stamp_ns, [p, Person2D(1, p.uv + 50.0, p.score)]))
         assert len(out.persons) == 1 and out.rejected == {"duplicate_track_id": 1}
     assert out.joint(RIGHT_WRIST) is not None
+
+
+def test_track_unswap_and_3d_gate():
+    from dodgelab.perception.papt import _Track
+    from dodgelab.types import LEFT_WRIST, RIGHT_WRIST
+
+    cfg = PerceptionConfig()
+    tr = _Track(cfg)
+    L, R = np.array([3.0, 0.3, 1.2]), np.array([3.0, -0.3, 1.2])
+    assert tr.consistent(LEFT_WRIST, 0.0, L, cfg) and tr.consistent(RIGHT_WRIST, 0.0, R, cfg)
+    joints = np.zeros((17, 3))
+    joints[LEFT_WRIST], joints[RIGHT_WRIST] = R + 0.01, L - 0.01  # the detector swapped them
+    valid = np.zeros(17, bool)
+    valid[[LEFT_WRIST, RIGHT_WRIST]] = True
+    assert tr.unswap(joints, valid) == "lr_swap_fixed"
+    np.testing.assert_allclose(joints[LEFT_WRIST], L - 0.01)
+    # a plausible small move is not a swap
+    joints[LEFT_WRIST], joints[RIGHT_WRIST] = L + 0.05, R - 0.05
+    assert tr.unswap(joints, valid) is None
+    # the 3D gate: farther than floor + speed * dt from the last point is rejected ...
+    dt = 1 / 30
+    lim = cfg.gate_floor_m + cfg.gate_speed_mps * dt
+    assert tr.consistent(RIGHT_WRIST, dt, R + [0, lim * 0.95, 0], cfg)
+    far = R + [0, 3.0, 0]  # 3 m away: no hand gets there in a few frames
+    assert not tr.consistent(RIGHT_WRIST, 2 * dt, far, cfg)
+    # ... until it persists: then the history restarts at the new place
+    ok = [tr.consistent(RIGHT_WRIST, (3 + k) * dt, far, cfg)
+          for k in range(cfg.depth_temporal_max_rejects + 1)]
+    # rejected max_rejects times in all (one above, max - 1 here), then accepted
+    assert ok.index(True) == cfg.depth_temporal_max_rejects - 1 and all(
+        ok[cfg.depth_temporal_max_rejects - 1:])
+    assert not tr.t_hist[RIGHT_WRIST]  # the history restarted

@@ -169,3 +169,14 @@ def test_cli_replay_single_and_folder(tmp_path):
     r = subprocess.run(run + [str(tmp_path / "missing.mcap")], capture_output=True, text=True,
                        check=False)
     assert r.returncode == 3 and "Traceback" not in r.stderr
+
+
+def test_replans_are_sequential_and_plans_activate_in_order(results):
+    for log in LOGS:
+        plans = results[(log.stem, "uad")].trace.plans
+        done = -np.inf
+        for p in plans:
+            assert p.t_s >= done - 1e-12  # a replan starts after the previous solve ended
+            done = p.t_s + p.solve_ms * 1e-3
+        act = [p.t_active_s for p in plans if p.accepted]
+        assert act == sorted(act)

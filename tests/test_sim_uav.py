@@ -88,3 +88,25 @@ def test_score_threshold_and_unavailable():
     assert not s.available and s.d_min_m is None and "no projectile" in s.reason
     t, d = uav_projectile_distance(ut, up, pt, pp)
     np.testing.assert_allclose(d, np.hypot(1.0, 0.39))
+
+
+def test_consecutive_runs_follow_the_replay_clock():
+    """Many short segments (as the replay makes between frames) add up to the clock exactly."""
+    m = _model()
+
+    def ref(t):
+        return np.array([1.0 * t, 0, 0]), np.array([1.0, 0, 0]), np.zeros(3)
+
+    rng = np.random.default_rng(1)
+    cuts = np.concatenate([[0.0], np.cumsum(rng.uniform(0.0005, 0.04, 200))])
+    ts_all = []
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        ts, _P, _V = m.run(float(a), float(b), ref)
+        assert len(ts) >= 1 and abs(ts[-1] - b) < 1e-12
+        ts_all.append(ts)
+    ts = np.concatenate(ts_all)
+    assert np.all(np.diff(ts) > 0) and np.diff(ts).max() <= m.config.sim_dt_s + 1e-12
+    # physics time equals clock time: the same motion as one long run
+    m2 = _model()
+    ts2, P2, _ = m2.run(0.0, float(cuts[-1]), ref)
+    assert abs(m.p[0] - m2.p[0]) < 2e-3 and abs(ts2[-1] - cuts[-1]) < 1e-12

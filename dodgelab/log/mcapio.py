@@ -54,6 +54,7 @@ class ScanState:
     complete: bool = False  # footer reached
     stopped_at: int | None = None  # byte offset where reading stopped early
     file_size: int = 0
+    lost_channels: set[int] = field(default_factory=set)
 
     @property
     def damaged(self) -> bool:
@@ -73,6 +74,14 @@ class ScanState:
         if not parts:
             return ""
         return "; ".join(parts) + f"; recovered {self.messages} complete message(s)"
+
+
+def _unknown_channel(state: ScanState, cid: int, pos: int) -> None:
+    """A message whose channel record was lost (in a corrupt chunk): skipped, reported once."""
+    if cid not in state.lost_channels:
+        state.lost_channels.add(cid)
+        state.damage.append(Damage("corrupt_chunk", pos, f"messages of channel {cid} skipped: "
+                                   "its channel record was in a corrupt chunk"))
 
 
 def is_mcap(path: Path) -> bool:
@@ -252,6 +261,9 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
                 # Everything older than this chunk's start can go out.
                 while heap and heap[0][0] < rec.message_start_time:
                     _, _, cid, m = heapq.heappop(heap)
+                    if cid not in state.channels:
+                        _unknown_channel(state, cid, pos)
+                        continue
                     state.messages += 1
                     yield state.channels[cid], m
                 for r in inner:
@@ -275,6 +287,7 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
     while heap:
         _, _, cid, m = heapq.heappop(heap)
         if cid not in state.channels:
+            _unknown_channel(state, cid, state.file_size)
             continue
         state.messages += 1
         yield state.channels[cid], m

@@ -208,6 +208,9 @@ class Recording:
         self.scan_state: ScanState | None = None
         self._decoder = _Decoder(base_typestore(config.typestore))
         self._rigid_bodies: dict[str, list[str]] = {}
+        # channel and schema records from each file's summary: a scan that loses the
+        # chunk holding them (corruption) still knows every channel
+        self._summary_records: dict[Path, tuple[dict, dict]] = {}
         self._survey()
         detected = detect_roles(self.topics, self._rigid_bodies)
         self.detected_roles = dict(detected)
@@ -241,6 +244,7 @@ class Recording:
                         raise ValueError("no summary")
                     for sch in summary.schemas.values():
                         schemas[sch.name] = sch.data.decode("utf-8", "replace")
+                    self._summary_records[f] = (dict(summary.channels), dict(summary.schemas))
                     by_id = {}
                     for ch in summary.channels.values():
                         sch = summary.schemas.get(ch.schema_id)
@@ -317,9 +321,13 @@ class Recording:
 
     def _iter_mcap(self, topics: set[str] | None, limit_per_topic: int | None = None,
                    header_only: bool = False) -> Iterator[Message]:
-        state = ScanState()
+        total = ScanState()
         seen: dict[str, int] = {}
         for f in self.files:
+            state = ScanState()
+            chans, schemas = self._summary_records.get(f, ({}, {}))
+            state.channels.update(chans)
+            state.schemas.update(schemas)
             for ch, m in scan_mcap(f, state, topics=topics, strict=self.strict):
                 sch = state.schemas.get(ch.schema_id)
                 ty = _norm_type(sch.name) if sch else self.topics.get(ch.topic, "")
@@ -340,10 +348,16 @@ class Recording:
                     yield Message(None, ch.topic, ty, m.log_time, exc)
                     continue
                 yield Message(None, ch.topic, ty, m.log_time, msg)
+            total.damage.extend(state.damage)
+            total.messages += state.messages
+            total.file_size += state.file_size
+            total.complete = state.complete if f == self.files[0] else (total.complete
+                                                                          and state.complete)
+            total.metadata.update(state.metadata)
         if limit_per_topic is None:
-            self.scan_state = state
-            if state.damaged and self.strict:
-                raise DamagedRecordingError(f"{self.path}: {state.summary_line()}")
+            self.scan_state = total
+            if total.damaged and self.strict:
+                raise DamagedRecordingError(f"{self.path}: {total.summary_line()}")
 
     def _iter_anyreader(self, topics: set[str] | None) -> Iterator[Message]:
         with self._anyreader() as ar:
@@ -439,7 +453,7 @@ class Recording:
         def frame_ready(stamp: int, final: bool) -> bool:
             if final:
                 return True
-            if has_uav and (not pose_t["uav"] or pose_t["uav"][-1] + offset_ns < stamp) \
+            if has_uav and (not pose_t["uav"] or pose_t["uav"][-1] < stamp) \
                     and last_log < stamp + 500_000_000:
                 return False
             return not (has_kp and (not kp_stamps or kp_stamps[-1] < stamp - kp_tol)
@@ -466,18 +480,20 @@ class Recording:
             if has_uav and pose_t["uav"] and sink.T_uav_cam is not None:
                 # interpolate from the samples around the stamp only (O(1) per frame)
                 ts_u = pose_t["uav"]
-                k = bisect.bisect_left(ts_u, stamp + offset_ns)
+                k = bisect.bisect_left(ts_u, stamp)
                 lo, hi = max(0, k - 4), min(len(ts_u), k + 4)
                 tr = make_track("uav", ts_u[lo:hi], pose_p["uav"][lo:hi], pose_q["uav"][lo:hi])
-                p, q, ok = interpolate(tr, np.array([stamp + offset_ns]),
+                p, q, ok = interpolate(tr, np.array([stamp]),
                                        int(cfg.pose_max_gap_ms * 1e6))
                 if ok[0]:
                     T_wc = matrix(p[0], q[0]) @ sink.T_uav_cam
             kp = None
-            if has_kp and kp_stamps:
-                j = bisect.bisect_left(kp_stamps, stamp - kp_tol)
-                if j < len(kp_stamps) and abs(kp_stamps[j] - stamp) <= kp_tol:
-                    kp = kp_by_stamp[kp_stamps[j]]
+            if has_kp and kp_stamps:  # the nearest keypoint message within the tolerance
+                j = bisect.bisect_left(kp_stamps, stamp)
+                near = [k for k in (j - 1, j) if 0 <= k < len(kp_stamps)]
+                best = min(near, key=lambda k: abs(kp_stamps[k] - stamp))
+                if abs(kp_stamps[best] - stamp) <= kp_tol:
+                    kp = kp_by_stamp[kp_stamps[best]]
             f = RgbdFrame(stamp_ns=stamp, rgb=rgb, depth_m=depth, camera=sink.camera,
                           T_world_cam=T_wc, keypoints=kp, index=index)
             index += 1
@@ -518,7 +534,7 @@ class Recording:
                     continue
                 try:
                     self._absorb(role, body, m, sink, gt, pose_t, pose_p, pose_q, tf_edges,
-                                 pend_rgb, pend_depth, kp_stamps, kp_by_stamp)
+                                 pend_rgb, pend_depth, kp_stamps, kp_by_stamp, offset_ns)
                 except EncodingError:
                     raise
                 except Exception:  # noqa: BLE001 - one malformed message: count it, go on
@@ -537,7 +553,7 @@ class Recording:
         yield from flush(True)
         for r in POSE_ROLES:
             if pose_t[r]:
-                sink.tracks[r] = make_track(r, np.asarray(pose_t[r]) + offset_ns,
+                sink.tracks[r] = make_track(r, np.asarray(pose_t[r]),
                                             pose_p[r], pose_q[r])
         sink.keypoints[:] = [kp_by_stamp[s] for s in kp_stamps]
         if sink.T_uav_cam is None and tf_edges:
@@ -547,7 +563,9 @@ class Recording:
         gt.finalize()
 
     def _absorb(self, role, body, m, sink, gt, pose_t, pose_p, pose_q, tf_edges,
-                pend_rgb, pend_depth, kp_stamps, kp_by_stamp) -> None:
+                pend_rgb, pend_depth, kp_stamps, kp_by_stamp, offset_ns: int = 0) -> None:
+        """Add one message to the pass state; mocap stamps get ``log.mocap_offset_ms`` here
+        (once), so every later lookup is on the camera's clock."""
         msg = m.msg
         if role == "rgb":
             pend_rgb.append((decode.stamp_ns(msg.header), msg))
@@ -562,7 +580,7 @@ class Recording:
                 tf_edges[tr.child_frame_id.lstrip("/")] = (tr.header.frame_id.lstrip("/"), T)
         elif role in POSE_ROLES:
             if body is not None:
-                t = decode.stamp_ns(msg.header)
+                t = decode.stamp_ns(msg.header) + offset_ns
                 for name, p, q in decode.rigid_bodies(msg):
                     if name == body:
                         pose_t[role].append(t)
@@ -570,7 +588,7 @@ class Recording:
                         pose_q[role].append(q)
             else:
                 t, p, q = decode.pose(msg)
-                pose_t[role].append(t)
+                pose_t[role].append(t + offset_ns)
                 pose_p[role].append(p)
                 pose_q[role].append(q)
         elif role == "keypoints":

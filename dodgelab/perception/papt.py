@@ -392,15 +392,20 @@ class Papt:
                 tr = self.tracks[p2.track_id] = _Track(cfg)
             tr.last_seen = t
             g0 = time.perf_counter()
-            r = tr.gate.apply(t, DepthResult(res.d[sl], res.valid[sl], res.reason[sl]))
-            joints = np.where(r.valid[:, None], P[sl], np.nan)
+            Pp = P[sl].copy()
+            d, valid, reason = res.d[sl].copy(), res.valid[sl].copy(), res.reason[sl].copy()
+            # undo a detector L/R swap first, so the depth gate sees each hand's own depth
+            fix = tr.unswap(Pp, valid)
+            if fix:
+                w = list(TRACKED_JOINTS)
+                d[w], reason[w] = d[w[::-1]], reason[w[::-1]]
+                out.rejected[fix] = out.rejected.get(fix, 0) + 1
+            r = tr.gate.apply(t, DepthResult(d, valid, reason))
+            joints = np.where(r.valid[:, None], Pp, np.nan)
             ps = Person3D(p2.track_id, joints, r.valid, r.d, r.reason)
             out.persons.append(ps)
             timings["depth"] += (time.perf_counter() - g0) * 1e3
             js = []
-            fix = tr.unswap(joints, r.valid)
-            if fix:
-                out.rejected[fix] = out.rejected.get(fix, 0) + 1
             for j in TRACKED_JOINTS:
                 if r.valid[j] and not tr.consistent(j, t, joints[j], cfg):
                     out.rejected["spatial_jump"] = out.rejected.get("spatial_jump", 0) + 1

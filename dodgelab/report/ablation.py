@@ -453,15 +453,22 @@ def run_dir_for(out_dir: Path, system: str, planner: str, trial: str) -> Path:
     return out_dir / "runs" / name / trial
 
 
-def _reusable(path: Path, trial: str, system: str, planner: str, config_hash: str
-              ) -> dict[str, Any] | None:
+def _reusable(path: Path, trial: str, system: str, planner: str, config_hash: str,
+              log: Path | None = None) -> dict[str, Any] | None:
+    """The stored result at ``path`` if it came from this trial, arm, config, dodgelab
+    version and (given ``log``) the same recording bytes; else None."""
     try:
         r = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError, UnicodeDecodeError):
         return None
+    from dodgelab import __version__
+    from dodgelab.sim.replay import log_identity
+
     if (r.get("trial") == trial and r.get("config_hash") == config_hash
             and T.system_of(r) == system
-            and (system != T.DEFAULT_SYSTEM or r.get("planner") == planner)):
+            and (system != T.DEFAULT_SYSTEM or r.get("planner") == planner)
+            and r.get("dodgelab_version") == __version__
+            and (log is None or r.get("log_id") == log_identity(log))):
         return r
     return None
 
@@ -542,7 +549,7 @@ def run_ablation(inputs: Sequence[Path], planners: Sequence[str],
             if (spec.trial, arm) in have:
                 continue
             rd = run_dir_for(out_dir, system, planner, spec.trial)
-            old = _reusable(rd / "result.json", spec.trial, system, planner, h)
+            old = _reusable(rd / "result.json", spec.trial, system, planner, h, spec.log)
             if old is not None:
                 reused.append((spec.trial, old, rd))
             else:

@@ -173,7 +173,7 @@ def _failure(spec: TrialSpec, planner: str | None, system: str, cfg: Config, see
     return {"schema": "dodgelab.result/1", "trial": spec.trial, "log": spec.log.name,
             "planner": planner or SYSTEMS.get(system, "?"), "system": system, "seed": seed,
             "config_hash": cfg.hash(), "deterministic": True,
-            "d_min_m": None, "success": False, "error": msg, "events": dict.fromkeys(EVENT_KEYS),
+            "d_min_m": None, "success": None, "error": msg, "events": dict.fromkeys(EVENT_KEYS),
             "latency_ms": {}, "planner_stats": {"solves": 0, "evaluations": 0, "solve_ms": {}},
             "scoring": {"available": False, "reason": msg}, "factors": spec.factors}
 

@@ -36,12 +36,13 @@ from typing import Any
 
 import numpy as np
 
+from dodgelab import __version__
 from dodgelab.config import Config
 from dodgelab.errors import UsageError
 from dodgelab.log import RecordingData, open_recording
 from dodgelab.log.poses import interpolate
 from dodgelab.log.reader import empty_data
-from dodgelab.metrics.dodging import score, uav_projectile_distance
+from dodgelab.metrics.dodging import DodgeScore, score, uav_projectile_distance
 from dodgelab.sim.trace import PerceptionRecord, PlanRecord, ReplayTrace
 from dodgelab.sim.uav import UavModel
 from dodgelab.types import ReleaseCandidate, RgbdFrame, UavState
@@ -81,15 +82,30 @@ def _r(x: float | None, nd: int = 6) -> float | None:
 class _RecordedPath:
     """The recorded UAV trajectory as a reference: position, velocity, acceleration."""
 
-    def __init__(self, t: np.ndarray, p: np.ndarray) -> None:
+    def __init__(self, t: np.ndarray, p: np.ndarray, window_s: float = 0.1) -> None:
         self.t = t
         self.p = p
-        if len(t) >= 2:
-            self.v = np.gradient(p, t, axis=0)
-            self.a = np.gradient(self.v, t, axis=0)
+        self.v = np.zeros_like(p)
+        self.a = np.zeros_like(p)
+        if len(t) < 2:
+            return
+        # Velocity and acceleration for the takeover state and feed-forward: a cubic
+        # Savitzky-Golay fit over ~0.1 s on a uniform resampling (differencing mocap noise
+        # twice would hand the UAV model and the planner's head state metres per s^2 of
+        # noise). The position reference stays the raw recorded track.
+        dt = float(np.median(np.diff(t)))
+        grid = np.arange(t[0], t[-1] + 0.5 * dt, dt)
+        win = max(5, int(round(window_s / dt)) | 1)
+        if len(grid) > win:
+            from scipy.signal import savgol_filter
+
+            pg = np.stack([np.interp(grid, t, p[:, k]) for k in range(3)], axis=1)
+            vg = savgol_filter(pg, win, 3, deriv=1, delta=dt, axis=0)
+            ag = savgol_filter(pg, win, 3, deriv=2, delta=dt, axis=0)
+            self.v = np.stack([np.interp(t, grid, vg[:, k]) for k in range(3)], axis=1)
+            self.a = np.stack([np.interp(t, grid, ag[:, k]) for k in range(3)], axis=1)
         else:
-            self.v = np.zeros_like(p)
-            self.a = np.zeros_like(p)
+            self.v = np.gradient(p, t, axis=0)
 
     def _at(self, arr: np.ndarray, ts: np.ndarray) -> np.ndarray:
         return np.stack([np.interp(ts, self.t, arr[:, k]) for k in range(3)], axis=-1)
@@ -175,7 +191,7 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
     for frame in rec.iter_frames(sink=data, decode_rgb=need_rgb):
         if baseline:
             if ball is None:
-                ball = BallPerception(cfg.baseline, rec.t0_ns or frame.stamp_ns)
+                ball = BallPerception(cfg.baseline, _t0(rec, frame))
             k0 = time.perf_counter()
             bo = ball.step(frame, None)
             wall_perc.append((time.perf_counter() - k0) * 1e3)
@@ -191,7 +207,7 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
                 frame.rgb = frame.depth_m = None
             continue
         if papt is None:
-            papt = Papt(cfg.perception, rec.t0_ns or frame.stamp_ns)
+            papt = Papt(cfg.perception, _t0(rec, frame))
         k0 = time.perf_counter()
         kp = source(frame)  # type: ignore[misc]
         k1 = time.perf_counter()
@@ -213,7 +229,7 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
         elif frame.rgb is not None or frame.depth_m is not None:
             frame.rgb = None
             frame.depth_m = None
-    t0_ns = int(rec.t0_ns or 0)
+    t0_ns = int(rec.t0_ns) if rec.t0_ns is not None else 0
     wall_read = time.perf_counter() - wall0
 
     # ---- the recorded UAV and the real projectile ---------------------------------------
@@ -260,6 +276,7 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
     spatial = bool(getattr(plan_obj, "spatial", True))
 
     ball_threats: list[Any] = []
+    busy_until = -np.inf  # solves are sequential: a replan starts when the last one ended
     triggered = False
     t_switch: float | None = None  # when the simulated UAV took over from the recording
 
@@ -327,6 +344,8 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
                 continue
             triggered = True
             events["risk_detected"] = tv
+        if tv < busy_until:
+            continue  # the planner is still solving the previous replan (one at a time)
         if model is not None:
             state = UavState(tv, model.p.copy(), model.v.copy(), model.a.copy())
         else:
@@ -347,12 +366,13 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
             evals.append(n_ev)
             solve_wall.append(wall_ms)
             solve_model.append(cfg.sim.latency_plan_ms + n_ev * cfg.sim.latency_plan_per_eval_ms)
-        if traj is None:
-            plans.append(PlanRecord(tv, tv, np.zeros(0), np.zeros((0, 3)), wall_ms, n_ev, False))
-            continue
         lat_ms = wall_ms if measured else (cfg.sim.latency_plan_ms
                                            + n_ev * cfg.sim.latency_plan_per_eval_ms)
-        t_act = tv + lat_ms * 1e-3
+        busy_until = tv + lat_ms * 1e-3
+        if traj is None:
+            plans.append(PlanRecord(tv, tv, np.zeros(0), np.zeros((0, 3)), lat_ms, n_ev, False))
+            continue
+        t_act = busy_until
         pending.append((t_act, traj))
         pending.sort(key=lambda x: x[0])
         st, sp = _sample_plan(traj)
@@ -371,6 +391,10 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
     else:
         flown_t, flown_p, flown_v = rec_t.copy(), rec_p.copy(), recorded.v.copy()
     sc = score(flown_t, flown_p, proj_t, proj_p, cfg.scoring.collision_distance_m)
+    if planner_error is not None:  # the flight was cut short: no honest d_min, but a
+        # crashed planner did not dodge: it counts as a failure wherever scoring is possible
+        sc = DodgeScore(None, None, False if sc.available else None, sc.available,
+                        planner_error)
     dist_t, dist = uav_projectile_distance(flown_t, flown_p, proj_t, proj_p)
     events["closest_approach"] = sc.t_closest_s
     _truth_events(events, data, t0_ns)
@@ -385,11 +409,11 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
         safety_radius_m=cfg.threat.safety_radius_m, goal=goal,
         camera_K=data.camera.K if data.camera is not None else None,
         camera_size=(data.camera.width, data.camera.height) if data.camera else None,
-        extra={"keypoints": keypoints, "seed": seed, "gravity": cfg.perception.gravity})
+        extra={"keypoints": keypoints, "seed": seed, "gravity": cfg.threat.gravity})
     stage_model = {"ball": cfg.sim.latency_ball_ms} if baseline else {
         "keypoints": cfg.sim.latency_keypoints_ms, "papt": cfg.sim.latency_papt_ms}
     c_t = [c.t_release_s for c in trace.candidates]
-    success = sc.success if planner_error is None else False
+    success = sc.success
     result: dict[str, Any] = {
         "schema": "dodgelab.result/1",
         "trial": trial,
@@ -400,6 +424,8 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
         "keypoints": None if baseline else keypoints,
         "seed": seed,
         "config_hash": cfg.hash(),
+        "dodgelab_version": __version__,
+        "log_id": log_identity(Path(log)),
         "deterministic": not measured,
         "latency_mode": cfg.sim.latency,
         "scoring": {"available": sc.available, "reason": sc.reason or None,
@@ -437,6 +463,29 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
               "wall_s": time.perf_counter() - wall0, "read_and_perceive_s": wall_read,
               "perception_ms": _percentiles(wall_perc), "solve_ms": _percentiles(solve_wall)}
     return ReplayOutcome(trace, result, timing, frames_kept)
+
+
+def log_identity(path: Path) -> str:
+    """A short content hash of the recording (its files' sizes and first/last MiB): lets a
+    report tell a regenerated log from the one a stored result came from."""
+    import hashlib
+
+    h = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for f in files:
+        size = f.stat().st_size
+        h.update(f"{f.name}:{size}".encode())
+        with open(f, "rb") as fh:
+            h.update(fh.read(1 << 20))
+            if size > 2 << 20:
+                fh.seek(-(1 << 20), 2)
+                h.update(fh.read(1 << 20))
+    return h.hexdigest()[:16]
+
+
+def _t0(rec: Any, frame: RgbdFrame) -> int:
+    """The trial's time origin: the recording's first stamp (0 is a valid stamp)."""
+    return int(rec.t0_ns) if rec.t0_ns is not None else int(frame.stamp_ns)
 
 
 def _skip_reasons(records: list[PerceptionRecord]) -> dict[str, int]:

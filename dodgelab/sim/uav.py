@@ -54,15 +54,29 @@ class UavModel:
 
     def run(self, t0: float, t1: float, reference: Reference, dt: float | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Simulate from ``t0`` to ``t1``; returns (t (N,), p (N,3), v (N,3)) after each step."""
+        """Simulate from ``t0`` to exactly ``t1``: whole steps of ``dt`` and one final partial
+        step for the remainder, so consecutive calls add up to the replay clock.
+
+        Returns (t (N,), p (N,3), v (N,3)) after each step; N = 0 when t1 <= t0.
+        """
         dt = dt or self.config.sim_dt_s
-        n = max(0, int(round((t1 - t0) / dt)))
-        ts = t0 + dt * np.arange(1, n + 1)
-        P = np.empty((n, 3))
-        V = np.empty((n, 3))
-        for i, t in enumerate(ts):
+        span = t1 - t0
+        if span <= 1e-12:
+            return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+        n_full = int(np.floor(span / dt + 1e-9))
+        steps = [dt] * n_full
+        rem = span - n_full * dt
+        if rem > 1e-9:
+            steps.append(rem)
+        ts = np.empty(len(steps))
+        P = np.empty((len(steps), 3))
+        V = np.empty((len(steps), 3))
+        t = t0
+        for i, h in enumerate(steps):
+            t = t0 + dt * (i + 1) if i < n_full else t1
             pr, vr, ar = reference(float(t))
-            self.step(dt, pr, vr, ar)
+            self.step(h, pr, vr, ar)
+            ts[i] = t
             P[i] = self.p
             V[i] = self.v
         return ts, P, V
