@@ -180,3 +180,25 @@ def test_replans_are_sequential_and_plans_activate_in_order(results):
             done = p.t_s + p.solve_ms * 1e-3
         act = [p.t_active_s for p in plans if p.accepted]
         assert act == sorted(act)
+
+
+def test_baseline_system_lines_up_and_never_sees_the_ball_before_release():
+    for log in LOGS:
+        ours = run_replay(log, system="papt-uad").result
+        base = run_replay(log, system="lu2022").result
+        assert base["system"] == "lu2022" and base["planner"] == "lu2022"
+        assert "colour-and-shape detector" in base["label"]
+        assert (ours["trial"], ours["log_id"]) == (base["trial"], base["log_id"])
+        assert base["events"]["release"] == ours["events"]["release"]
+        det = base["events"]["projectile_first_detected"]
+        assert det is None or det > base["events"]["release"]
+        assert base["scoring"]["available"] and base["d_min_m"] is not None
+
+
+def test_baseline_without_colour_stream_is_scored_not_crashed(tmp_path):
+    log = _copy_without(LOGS[0], tmp_path / "nocolour.mcap",
+                        {"/camera/camera/color/image_raw"})
+    r = run_replay(log, system="lu2022").result
+    assert r["error"] is None and r["perception"]["detected"] is False
+    assert r["perception"]["skip_reasons"].get("no_rgb", 0) > 0
+    assert r["success"] is False and r["d_min_m"] < 0.4  # no detection, no dodge: hit
