@@ -171,7 +171,9 @@ class PlanningConfig:
     lbfgs_warm_max_iterations: int = param(
         6, ASSUMED, "warm replan cap (~15 evaluations): each replan refines the last one")
     lbfgs_extra_iterations: int = param(
-        60, ASSUMED, "more iterations only when a capped solve still cuts an envelope")
+        0, ASSUMED, "more iterations when a capped solve still cuts an envelope: measured to "
+        "buy no clearance (bench uad_replan_*, ablation30 seed 2), so none; the next replan "
+        "refines")
     lbfgs_interpolate: bool = param(
         True, ASSUMED, "line search: safeguarded quadratic step in the bracket, not its middle")
     chi_f: float = param(1e4, ASSUMED, "penalty scale inside J_f (and J_c): GCOPTER chi = 1e4")
