@@ -305,12 +305,9 @@ class UadPlanner:
         traj = Trajectory(float(t), T.copy(), obj.minco.coeffs.copy())
         out = PlanResult(traj, float(min(res.f, best_f)), obj.n_evals, res.n_iter, res.status,
                          res.memory)
-        new_risk = self._risk(traj, threats) if is_warm else None
-        if new_risk is not None and new_risk.at_risk and \
-                new_risk.margin_m < self._risk(warm, threats).margin_m:  # type: ignore[arg-type]
-            # the warm start sits in a basin that cuts an envelope and made the plan no
-            # safer than it was: try a cold start and keep the safer plan (a warm replan
-            # that improves the clearance is kept: the next replan refines it further)
+        if is_warm and self._risk(traj, threats).at_risk:
+            # the warm start sits in a basin that cuts an envelope: try a cold start and
+            # keep the safer plan
             cold = self.solve(t, uav_state, threats, goal)
             n = out.n_evals + cold.n_evals
             if cold.trajectory is not None and (
