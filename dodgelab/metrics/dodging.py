@@ -18,8 +18,9 @@ class DodgeScore:
     reason: str = ""
 
 
-def _at(tt: np.ndarray, T: np.ndarray, P: np.ndarray) -> np.ndarray:
-    return np.stack([np.interp(tt, T, P[:, k]) for k in range(3)], axis=1)
+def interp_rows(tt: np.ndarray, T: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Linear interpolation of the (N, 3) samples ``P`` at stamps ``T`` to times ``tt``."""
+    return np.stack([np.interp(tt, T, P[:, k]) for k in range(3)], axis=-1)
 
 
 def uav_projectile_distance(uav_t: np.ndarray, uav_p: np.ndarray, proj_t: np.ndarray,
@@ -32,7 +33,7 @@ def uav_projectile_distance(uav_t: np.ndarray, uav_p: np.ndarray, proj_t: np.nda
         return np.zeros(0), np.zeros(0)
     inside = (proj_t >= uav_t[0]) & (proj_t <= uav_t[-1])
     t = proj_t[inside]
-    return t, np.linalg.norm(_at(t, uav_t, uav_p) - proj_p[inside], axis=1)
+    return t, np.linalg.norm(interp_rows(t, uav_t, uav_p) - proj_p[inside], axis=1)
 
 
 def closest_approach(uav_t: np.ndarray, uav_p: np.ndarray, proj_t: np.ndarray,
@@ -51,7 +52,7 @@ def closest_approach(uav_t: np.ndarray, uav_p: np.ndarray, proj_t: np.ndarray,
     ts = np.union1d(uav_t[(uav_t >= lo) & (uav_t <= hi)],
                     proj_t[(proj_t >= lo) & (proj_t <= hi)])
     ts = np.union1d(ts, [lo, hi])
-    d = _at(ts, uav_t, uav_p) - _at(ts, proj_t, proj_p)
+    d = interp_rows(ts, uav_t, uav_p) - interp_rows(ts, proj_t, proj_p)
     if len(ts) == 1:
         return float(np.linalg.norm(d[0])), float(ts[0])
     d0, e = d[:-1], d[1:] - d[:-1]

@@ -490,18 +490,9 @@ def _replay_one(args: tuple) -> dict[str, Any]:
         msg = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the report
         msg = f"internal error {type(exc).__name__}: {exc}"
+    from dodgelab.sim.batch import failure_result
+
     return failure_result(trial, Path(log).name, system, planner, cfg.hash(), factors, msg)
-
-
-def failure_result(trial: str, log: str, system: str, planner: str, config_hash: str,
-                   factors: dict[str, Any], msg: str, seed: int = 0) -> dict[str, Any]:
-    """A result line for a trial that could not be replayed (unscored, with its error)."""
-    return {"schema": "dodgelab.result/1", "trial": trial, "log": log, "planner": planner,
-            "system": system, "seed": seed, "config_hash": config_hash, "deterministic": True,
-            "d_min_m": None, "success": None, "error": msg,
-            "events": dict.fromkeys(T.EVENT_KEYS), "latency_ms": {},
-            "planner_stats": {"solves": 0, "evaluations": 0, "solve_ms": {}},
-            "scoring": {"available": False, "reason": msg}, "factors": factors}
 
 
 def planned_arms(planners: Sequence[str], systems: Sequence[str] | None

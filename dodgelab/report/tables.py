@@ -35,6 +35,7 @@ from dodgelab.report.stats import (
     rate_dispersion,
     wilson_interval,
 )
+from dodgelab.sim.replay import EVENT_KEYS  # the engine's event names
 
 DEFAULT_SYSTEM = "papt-uad"
 BASELINE_SYSTEM = "lu2022"
@@ -43,8 +44,7 @@ LU2022_NOTE = ("reimplemented from the published description; detector replaced 
                "colour-and-shape detector")
 SYSTEM_NOTES = {BASELINE_SYSTEM: LU2022_NOTE}
 
-EVENT_KEYS = ("first_keypoint", "throw_detected", "risk_detected", "plan_start", "release",
-              "projectile_first_visible", "projectile_first_detected", "closest_approach")
+
 #: Events that count as "the system has detected the threat" for the lead time.
 DETECTION_EVENTS = ("risk_detected", "projectile_first_detected")
 

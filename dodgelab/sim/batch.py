@@ -112,9 +112,9 @@ def collect_trials(inputs: list[Path]) -> list[TrialSpec]:
                            *[d for d in inp.iterdir() if (d / "metadata.yaml").is_file()]])
             if not logs:
                 raise InputNotFoundError(f"{inp}: no recordings (.mcap, .bag, rosbag2 folders)")
-            specs.extend(TrialSpec(_trial_id(p), p, {}) for p in logs)
+            specs.extend(TrialSpec(trial_id(p), p, {}) for p in logs)
         else:
-            specs.append(TrialSpec(_trial_id(inp), inp, {}))
+            specs.append(TrialSpec(trial_id(inp), inp, {}))
     seen: set[str] = set()
     for s in specs:
         if s.trial in seen:
@@ -123,7 +123,8 @@ def collect_trials(inputs: list[Path]) -> list[TrialSpec]:
     return specs
 
 
-def _trial_id(p: Path) -> str:
+def trial_id(p: Path) -> str:
+    """The trial id of a log: its file or folder name without ``.mcap`` / ``.bag``."""
     return p.name.removesuffix(".mcap").removesuffix(".bag")
 
 
@@ -160,22 +161,27 @@ def _run_one(args: tuple) -> dict[str, Any]:
                              keypoint_options=kopts, factors=spec.factors, trial=spec.trial,
                              system=system)
     except DodgelabError as exc:
-        return _failure(spec, planner, system, cfg, seed, f"{type(exc).__name__}: {exc}")
+        msg = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the batch
-        return _failure(spec, planner, system, cfg, seed,
-                        f"internal error {type(exc).__name__}: {exc}")
+        msg = f"internal error {type(exc).__name__}: {exc}"
+    return failure_result(spec.trial, spec.log.name, system, planner, cfg.hash(), spec.factors,
+                          msg, seed)
 
 
-def _failure(spec: TrialSpec, planner: str | None, system: str, cfg: Config, seed: int,
-             msg: str) -> dict[str, Any]:
+def failure_result(trial: str, log: str, system: str, planner: str | None, config_hash: str,
+                   factors: dict[str, Any], msg: str, seed: int = 0) -> dict[str, Any]:
+    """A result line for a trial that could not be replayed (unscored, with its error).
+
+    Shared by ``replay`` batches, ``report ablation`` and ``sweep``.
+    """
     from dodgelab.sim.replay import EVENT_KEYS, SYSTEMS
 
-    return {"schema": "dodgelab.result/1", "trial": spec.trial, "log": spec.log.name,
+    return {"schema": "dodgelab.result/1", "trial": trial, "log": log,
             "planner": planner or SYSTEMS.get(system, "?"), "system": system, "seed": seed,
-            "config_hash": cfg.hash(), "deterministic": True,
+            "config_hash": config_hash, "deterministic": True,
             "d_min_m": None, "success": None, "error": msg, "events": dict.fromkeys(EVENT_KEYS),
             "latency_ms": {}, "planner_stats": {"solves": 0, "evaluations": 0, "solve_ms": {}},
-            "scoring": {"available": False, "reason": msg}, "factors": spec.factors}
+            "scoring": {"available": False, "reason": msg}, "factors": factors}
 
 
 def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str | None = None,

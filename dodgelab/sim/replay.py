@@ -42,7 +42,8 @@ from dodgelab.errors import UsageError
 from dodgelab.log import RecordingData, open_recording
 from dodgelab.log.poses import interpolate
 from dodgelab.log.reader import empty_data
-from dodgelab.metrics.dodging import DodgeScore, score, uav_projectile_distance
+from dodgelab.metrics.dodging import DodgeScore, interp_rows, score, uav_projectile_distance
+from dodgelab.sim.batch import trial_id
 from dodgelab.sim.trace import PerceptionRecord, PlanRecord, ReplayTrace
 from dodgelab.sim.uav import UavModel
 from dodgelab.types import ReleaseCandidate, RgbdFrame, UavState
@@ -99,16 +100,16 @@ class _RecordedPath:
         if len(grid) > win:
             from scipy.signal import savgol_filter
 
-            pg = np.stack([np.interp(grid, t, p[:, k]) for k in range(3)], axis=1)
+            pg = interp_rows(grid, t, p)
             vg = savgol_filter(pg, win, 3, deriv=1, delta=dt, axis=0)
             ag = savgol_filter(pg, win, 3, deriv=2, delta=dt, axis=0)
-            self.v = np.stack([np.interp(t, grid, vg[:, k]) for k in range(3)], axis=1)
-            self.a = np.stack([np.interp(t, grid, ag[:, k]) for k in range(3)], axis=1)
+            self.v = interp_rows(t, grid, vg)
+            self.a = interp_rows(t, grid, ag)
         else:
             self.v = np.gradient(p, t, axis=0)
 
     def _at(self, arr: np.ndarray, ts: np.ndarray) -> np.ndarray:
-        return np.stack([np.interp(ts, self.t, arr[:, k]) for k in range(3)], axis=-1)
+        return interp_rows(ts, self.t, arr)
 
     def position(self, ts: np.ndarray) -> np.ndarray:
         return self._at(self.p, np.asarray(ts, float))
@@ -175,7 +176,7 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
     plan_obj = get_planner(planner, cfg)
     if hasattr(plan_obj, "reset"):
         plan_obj.reset()
-    trial = trial or Path(log).name.removesuffix(".mcap")
+    trial = trial or trial_id(Path(log))
     measured = cfg.sim.latency == "measured"
     if cfg.sim.latency not in ("model", "measured"):
         raise UsageError(f"sim.latency must be 'model' or 'measured', not {cfg.sim.latency!r}")

@@ -164,7 +164,7 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     A trial that fails (a user-causable error or a bug) gives an unscored result with
     its ``error``, so one broken trial does not stop the sweep.
     """
-    from dodgelab.report.ablation import failure_result
+    from dodgelab.sim.batch import failure_result
     from dodgelab.sim.replay import run_replay
 
     cfg = apply_overrides(apply_overrides(Config(), task.base), nest(task.params))
