@@ -253,11 +253,12 @@ class UadPlanner:
         return res.trajectory
 
     def solve(self, t: float, uav_state: UavState, threats: ThreatSet, goal: np.ndarray,
-              warm: Trajectory | None = None, memory: LbfgsMemory | None = None
-              ) -> PlanResult:
+              warm: Trajectory | None = None, memory: LbfgsMemory | None = None,
+              max_iterations: int | None = None) -> PlanResult:
         """Optimise eq. 6 from ``uav_state`` at ``t`` to rest at ``goal`` against
         ``threats`` (built at ``t``); warm-start from the plan ``warm`` (and the
-        optimiser ``memory`` of the solve that made it) when given."""
+        optimiser ``memory`` of the solve that made it) when given. ``max_iterations``
+        overrides the configured cap."""
         c = self.planning
         M = max(1, int(c.pieces))
         head = np.stack([uav_state.p, uav_state.v, uav_state.a]).astype(float)
@@ -286,7 +287,8 @@ class UadPlanner:
         if best_x is None:
             return PlanResult(None, float("inf"), obj.n_evals, 0, NOT_FINITE)
         params = LbfgsParams(mem_size=c.lbfgs_memory, past=c.lbfgs_past, delta=c.lbfgs_delta,
-                             max_iterations=c.lbfgs_warm_max_iterations if is_warm
+                             max_iterations=max_iterations if max_iterations is not None
+                             else c.lbfgs_warm_max_iterations if is_warm
                              else c.lbfgs_max_iterations, interpolate=c.lbfgs_interpolate)
         res = minimize(obj, best_x, params, memory)
         if np.isfinite(res.f) and c.lbfgs_extra_iterations > 0 and self._at_risk(
@@ -308,7 +310,8 @@ class UadPlanner:
         if is_warm and self._risk(traj, threats).at_risk:
             # the warm start sits in a basin that cuts an envelope: try a cold start and
             # keep the safer plan
-            cold = self.solve(t, uav_state, threats, goal)
+            cold = self.solve(t, uav_state, threats, goal,
+                              max_iterations=c.lbfgs_retry_max_iterations)
             n = out.n_evals + cold.n_evals
             if cold.trajectory is not None and (
                     self._risk(cold.trajectory, threats).margin_m
