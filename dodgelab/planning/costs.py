@@ -237,13 +237,7 @@ def threat_integrand(smp: Samples, threats: ThreatSet, w_d: float, w_v: float,
     last ``taper`` seconds before T_s. δ = gap·(‖v_pro(θ)‖ + v_max)·T_i/K bounds how
     much the separation can shrink between two samples of piece i (``gap`` = ½ makes
     the sampled constraint hold between samples to first order; 0 is eq. 8 as
-    written).
-
-    Every (sample, threat) quantity is a dot product of a per-sample vector with a
-    per-threat vector, so it is computed as small matrix products of (S, 3) by (3, L)
-    arrays instead of (3, S, L) differences: with the projectile's state at t_p,
-    A = p_pro(Δt), B = v_pro(Δt), and p̃ = p_UAV + ½gτ² e_z, ṽ = v_UAV + gτ e_z,
-    d = p̃ − A − τB and v_rel = ṽ − B (eq. 2 shifted to t_p).
+    written). Arrays are (axis, samples, threats).
     """
     M, K1 = smp.W.shape
     L = threats.L
@@ -254,96 +248,57 @@ def threat_integrand(smp: Samples, threats: ThreatSet, w_d: float, w_v: float,
     tau = smp.tau.reshape(-1)
     S = int(np.searchsorted(tau, float(np.max(threats.Ts - threats.dt)), side="right"))
     g = threats.gravity
-    dt = threats.dt
-    pos = smp.x[0].reshape(-1, 3)[:S]
-    o = pos[0] if S else np.zeros(3)  # origin at the first sample: small coordinates
-    A = threats.p0 + threats.v0 * dt[:, None] - o  # (L, 3) p_pro(Δt) − o
-    A[:, 2] -= 0.5 * g * dt * dt
-    B = threats.v0.copy()  # (L, 3) v_pro(Δt)
-    B[:, 2] -= g * dt
-    ts = tau[:S]
-    t = ts[:, None]
-    ps = pos - o
-    ps[:, 2] += (0.5 * g) * ts * ts
-    vs = smp.x[1].reshape(-1, 3)[:S].copy()
-    vs[:, 2] += g * ts
-    AB = np.concatenate([A, B])  # (2L, 3)
-    Y = np.concatenate([ps, vs]) @ AB.T  # (2S, 2L): p̃·A, p̃·B / ṽ·A, ṽ·B
-    PA, PB, VA, VB = Y[:S, :L], Y[:S, L:], Y[S:, :L], Y[S:, L:]
-    AA = np.einsum("lk,lk->l", A, A)
-    ABd = np.einsum("lk,lk->l", A, B)
-    BB = np.einsum("lk,lk->l", B, B)
-    Az, Bz = A[:, 2], B[:, 2]
-    theta = t + dt  # (S, L)
-    live = theta <= threats.Ts
-    X = PB - ABd  # (p̃ − A)·B
-    tBB = t * BB
-    n = np.einsum("sk,sk->s", ps, ps)[:, None] + AA - 2.0 * (PA + t * X) + t * tBB
-    np.sqrt(np.maximum(n, 1e-24, out=n), out=n)  # ‖d‖
-    dz = (ps[:, 2:3] - Az) - t * Bz  # d_z
-    dvp = (X - tBB) - (g * t) * dz  # d·v_pro
+    theta = tau[:S, None] + threats.dt  # (S, L)
+    live = theta <= threats.Ts  # θ > 0 for surviving threats
+    P0, V0 = threats.p0.T[:, None, :], threats.v0.T[:, None, :]  # (3, 1, L)
+    vp = V0 + np.multiply.outer(_GZ * g, theta)  # (3, S, L): v_pro(θ) = v0 + g θ
+    d = smp.x[0].reshape(-1, 3)[:S].T[:, :, None] - (P0 + 0.5 * (V0 + vp) * theta)
+    n = np.sqrt(np.einsum("ksl,ksl->sl", d, d))
+    np.maximum(n, 1e-12, out=n)
     P = np.zeros(S)
     dPdt = np.zeros(S)
-    kp = np.zeros((S, L))  # Σ_l kp d: ∂P/∂p̃ through d
-    kv = None  # Σ_l kv d: ∂P/∂ṽ (J_v), and its v_rel part
-    gvv = np.zeros((S, 3))
-    dPdT = None
+    G = np.zeros((3, S))  # ∂P/∂p_UAV
+    gv = dPdT = None
     if w_d != 0.0:
         h = ((threats.alpha * theta + threats.beta) * theta + (threats.gamma + threats.R_s)) - n
         rate = 2.0 * threats.alpha * theta + threats.beta
         if gap > 0.0:
-            sp = np.sqrt(np.maximum(BB - (2.0 * g) * t * Bz + (g * t) ** 2, 0.0))  # ‖v_pro‖
+            sp = np.sqrt(np.einsum("ksl,ksl->sl", vp, vp))  # ‖v_pro(θ)‖
             step = np.repeat(smp.T / smp.K, K1)[:S, None]  # T_i / K of each sample
             h += gap * (sp + v_max) * step
-            rate = rate - (gap * g) * step * (Bz - g * t) / np.maximum(sp, 1e-12)
+            rate = rate - (gap * g) * step * vp[2] / np.maximum(sp, 1e-12)
         h = np.where(live, np.maximum(h, 0.0), 0.0)  # eq. 8 hinge
-        if h.any():
-            P += w_d * np.einsum("sl,sl->s", h, h)
-            hn = (-2.0 * w_d) * h / n
-            kp += hn
-            dPdt += np.einsum("sl,sl->s", h, (2.0 * w_d) * rate) \
-                - np.einsum("sl,sl->s", hn, dvp)
-            if gap > 0.0:
-                dPdT = np.zeros(M * K1)
-                dPdT[:S] = (2.0 * w_d * gap / smp.K) * np.einsum("sl,sl->s", h, sp + v_max)
-                dPdT = dPdT.reshape(shape)
+        P += w_d * np.einsum("sl,sl->s", h, h)
+        hn = (-2.0 * w_d) * h / n
+        G += np.einsum("sl,ksl->ks", hn, d)
+        dPdt += np.einsum("sl,sl->s", h, (2.0 * w_d) * rate) \
+            - np.einsum("sl,ksl,ksl->s", hn, d, vp)
+        if gap > 0.0:
+            dPdT = np.zeros(M * K1)
+            dPdT[:S] = (2.0 * w_d * gap / smp.K) * np.einsum("sl,sl->s", h, sp + v_max)
+            dPdT = dPdT.reshape(shape)
     if w_v != 0.0:
-        pv = np.einsum("sk,sk->s", ps, vs)[:, None]
-        vrd = (pv - VA - t * VB) - X + tBB  # v_rel·d
+        vr = smp.x[1].reshape(-1, 3)[:S].T[:, :, None] - vp
         ine = 1.0 / (n + eps)
-        u = vrd * ine  # eq. 10
+        u = np.einsum("ksl,ksl->sl", vr, d) * ine  # eq. 10
         # C¹ fade over the last `taper` s of flight: a hard cut at landing would make
         # the cost jump as samples cross T_s
         xw = np.minimum(np.maximum((threats.Ts - theta) * (1.0 / taper), 0.0), 1.0)
         wu = (w_v * (3.0 - 2.0 * xw) * xw * xw) * u  # w·u, w the fade
         P += np.einsum("sl,sl->s", wu, u)
         tw = 2.0 * wu * ine
-        un = u / n
+        gv = np.zeros((M * K1, 3))
+        gv[:S] = np.einsum("sl,ksl->sk", tw, d)
+        gv = gv.reshape(shape + (3,))
         # ∂u/∂d = (v_rel − u d/‖d‖)/(‖d‖+ε); ∂d/∂θ = −v_pro; ∂v_rel/∂θ = −a_pro = g e_z
-        vrvp = (VB - BB) - (g * t) * (vs[:, 2:3] - Bz)  # v_rel·v_pro
-        qvp = vrvp - un * dvp
+        q = vr - (u / n) * d
+        G += np.einsum("sl,ksl->ks", tw, q)
         dwv = ((-6.0 * w_v / taper) * xw * (1.0 - xw)) * u  # ∂w/∂θ · u
-        dPdt += np.einsum("sl,sl->s", tw, g * dz - qvp) + np.einsum("sl,sl->s", dwv, u)
-        kp -= tw * un
-        kv = tw
-    # Σ_l k (p̃ − A − τB) = p̃ Σk − k·A − τ k·B for each coefficient matrix k
-    if kv is None:
-        KA = kp @ AB.reshape(2, L, 3).transpose(1, 0, 2).reshape(L, 6)  # (S, 6)
-        G = ps * kp.sum(1)[:, None] - KA[:, :3] - t * KA[:, 3:]
-    else:
-        KA = np.concatenate([kp, kv]) @ AB.reshape(2, L, 3).transpose(1, 0, 2).reshape(L, 6)
-        skv = kv.sum(1)[:, None]
-        # J_v's ∂/∂p̃ through v_rel·d: Σ tw v_rel = ṽ Σtw − tw·B
-        G = ps * kp.sum(1)[:, None] - KA[:S, :3] - t * KA[:S, 3:] + vs * skv - KA[S:, 3:]
-        gvv = ps * skv - KA[S:, :3] - t * KA[S:, 3:]  # Σ tw d
+        dPdt += np.einsum("sl,sl->s", tw, g * d[2] - np.einsum("ksl,ksl->sl", q, vp)) \
+            + np.einsum("sl,sl->s", dwv, u)
     N = M * K1
     Pf, dPf, gp = np.zeros(N), np.zeros(N), np.zeros((N, 3))
-    Pf[:S], dPf[:S], gp[:S] = P, dPdt, G
-    gv = None
-    if w_v != 0.0:
-        gvf = np.zeros((N, 3))
-        gvf[:S] = gvv
-        gv = gvf.reshape(shape + (3,))
+    Pf[:S], dPf[:S], gp[:S] = P, dPdt, G.T
     return Integrand(Pf.reshape(shape), [gp.reshape(shape + (3,)), gv, None],
                      dPf.reshape(shape), dPdT)
 
