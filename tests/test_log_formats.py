@@ -210,3 +210,39 @@ def test_mocap_clock_offset_is_corrected_once(tmp_path, lag_ms):
     f = next(f for f in raw.frames if f.T_world_cam is not None)
     err = f.T_world_cam[0, 3] - (bf.uav_pos(f.stamp_ns)[0] + bf.P_UAV_CAM[0])
     assert abs(err - lag_ms * 1e-3) < 1e-6
+
+
+def _rigid_bodies_bag(path, body_def: str, name_field: str, offset: float, **extra):
+    """mocap4r2 RigidBodies with RigidBody defined as ``body_def`` (``extra``: other fields)."""
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    types = {}
+    types.update(get_types_from_msg(body_def, "mocap4r2_msgs/msg/RigidBody"))
+    types.update(get_types_from_msg(
+        "std_msgs/Header header\nuint32 frame_number\nmocap4r2_msgs/RigidBody[] rigidbodies",
+        "mocap4r2_msgs/msg/RigidBodies"))
+    ts.register(types)
+    from dodgelab.log.msgs import MsgFactory
+
+    f = MsgFactory(ts)
+    RB, RBS = ts.types["mocap4r2_msgs/msg/RigidBody"], ts.types["mocap4r2_msgs/msg/RigidBodies"]
+    with McapBagWriter(path, ts=ts) as w:
+        for k in range(10):
+            t = bf.T0 + k * 10_000_000
+            pose = f.pose(np.array([k + offset, 0, 1.0]), np.array([0, 0, 0, 1.0]))
+            w.write("/rigid_bodies", "mocap4r2_msgs/msg/RigidBodies",
+                    RBS(header=f.header(t, "world"), frame_number=k,
+                        rigidbodies=[RB(**{name_field: "drone1", "pose": pose, **extra})]), t)
+    return path
+
+
+def test_bags_with_different_definitions_of_one_type_each_decode_their_own(tmp_path):
+    """The per-process store of embedded definitions is keyed on their text, not the names."""
+    a = _rigid_bodies_bag(tmp_path / "a.mcap", "string rigid_body_name\ngeometry_msgs/Pose pose",
+                          "rigid_body_name", 0.0)
+    # another layout of the same type: the pose first, then an id, then the name
+    b = _rigid_bodies_bag(tmp_path / "b.mcap", "geometry_msgs/Pose pose\nint32 id\nstring name",
+                          "name", 100.0, id=7)
+    for path, offset in [(a, 0.0), (b, 100.0), (a, 0.0)]:
+        rec = open_recording(path)
+        assert rec.roles["uav"] == "/rigid_bodies#drone1"
+        np.testing.assert_allclose(rec.read().tracks["uav"].p[:, 0], np.arange(10) + offset)

@@ -155,3 +155,61 @@ def test_unknown_channel_is_reported_not_raised(bag, tmp_path):
     n = sum(1 for _ in scan_mcap(t, st))
     assert n == 0 or all(ch.id in st.channels for ch in st.channels.values())
     assert any(d.kind == "corrupt_chunk" for d in st.damage)
+
+
+def test_crc32_equals_zlib():
+    """The fast CRC-32 gives zlib's values (bytes and memoryviews, odd lengths)."""
+    import zlib
+
+    import numpy as np
+
+    from dodgelab.log.mcapio import crc32
+
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 7, 4096, 100_003, 1_500_001):
+        b = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        assert crc32(b) == zlib.crc32(b)
+        assert crc32(memoryview(b)[3:]) == zlib.crc32(b[3:])
+
+
+def _uncompressed_bag(tmp_path):
+    p = tmp_path / "plain.mcap"
+    with McapBagWriter(p, chunk_size=20_000, compression="none") as w:
+        for topic, ty, t, msg in bf.messages(n_frames=30):
+            w.write(topic, ty, msg, t)
+    return p
+
+
+def test_flipped_byte_in_uncompressed_chunk_caught_by_crc(tmp_path):
+    """Without compression only the CRC can see a changed byte: the chunk is skipped."""
+    p = _uncompressed_bag(tmp_path)
+    data = bytearray(p.read_bytes())
+    chunks = [(q, e) for q, op, e in _records(bytes(data)) if op == 0x06]
+    pos, end = chunks[len(chunks) // 2]
+    data[(pos + end) // 2] ^= 0x01
+    t = tmp_path / "flipped.mcap"
+    t.write_bytes(bytes(data))
+    st = ScanState()
+    n = sum(1 for _ in scan_mcap(t, st))
+    total = sum(1 for _ in scan_mcap(p, ScanState()))
+    assert [d.kind for d in st.damage] == ["corrupt_chunk"] and st.damage[0].offset == pos
+    assert "CRC" in st.damage[0].detail
+    assert n < total
+    with pytest.raises(DamagedRecordingError):
+        open_recording(t, strict=True).read()
+
+
+def test_wrong_crc_field_of_zstd_chunk_is_corruption(bag, tmp_path):
+    """A chunk whose payload decompresses but whose recorded CRC differs is skipped."""
+    data = bytearray(bag.read_bytes())
+    chunks = [(q, e) for q, op, e in _records(bytes(data)) if op == 0x06]
+    pos, _end = chunks[len(chunks) // 2]
+    crc_at = pos + 9 + 24  # after message start/end time and uncompressed size
+    (crc,) = struct.unpack_from("<I", data, crc_at)
+    struct.pack_into("<I", data, crc_at, crc ^ 0x80000000)
+    t = tmp_path / "badcrc.mcap"
+    t.write_bytes(bytes(data))
+    st = ScanState()
+    n = sum(1 for _ in scan_mcap(t, st))
+    assert [d.kind for d in st.damage] == ["corrupt_chunk"] and "CRC" in st.damage[0].detail
+    assert 0 < n < sum(1 for _ in scan_mcap(bag, ScanState()))

@@ -19,7 +19,7 @@ import io
 import mmap
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +28,13 @@ from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema, Statistics
 
 from dodgelab.errors import DamagedRecordingError, NotARecordingError
+
+try:  # ISA-L's CRC-32 is ~10x zlib's; same polynomial, same values
+    from isal.isal_zlib import crc32 as _crc32
+except ImportError:  # pragma: no cover - isal is a dependency, zlib the fallback
+    _crc32 = zlib.crc32
+
+crc32: Callable[[bytes | memoryview], int] = _crc32
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -93,17 +100,55 @@ def is_mcap(path: Path) -> bool:
         return False
 
 
-def _decompress(chunk: Chunk) -> bytes:
-    if chunk.compression == "zstd":
-        return zstandard.ZstdDecompressor().decompress(
-            chunk.data, max_output_size=chunk.uncompressed_size)
-    if chunk.compression == "lz4":
+@dataclass
+class ChunkHead:
+    """The fixed fields of a Chunk record (its payload is left in place)."""
+
+    message_start_time: int
+    uncompressed_size: int
+    uncompressed_crc: int
+    compression: str
+    data_start: int  # absolute byte offset of the compressed payload
+
+
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, len(compression)
+
+
+def _chunk_head(mm: mmap.mmap, pos: int) -> ChunkHead:
+    """Parse the Chunk record at ``pos`` (already checked by :func:`_plausible_chunk`)."""
+    start, _end, usize, crc, clen = _CHUNK_HEAD.unpack_from(mm, pos + 9)
+    comp = bytes(mm[pos + 9 + 32: pos + 9 + 32 + clen]).decode()
+    return ChunkHead(start, usize, crc, comp, pos + 9 + 32 + clen + 8)
+
+
+def _decompress(head: ChunkHead, payload: memoryview,
+                zstd: zstandard.ZstdDecompressor) -> bytes:
+    """The chunk's records as new bytes (never a view of ``payload``)."""
+    if head.compression == "zstd":
+        return zstd.decompress(payload, max_output_size=head.uncompressed_size)
+    if head.compression == "lz4":
         import lz4.frame  # optional dependency of mcap
 
-        return lz4.frame.decompress(chunk.data)
-    if chunk.compression == "":
-        return chunk.data
-    raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+        return lz4.frame.decompress(payload)
+    if head.compression == "":
+        return bytes(payload)
+    raise ValueError(f"unsupported chunk compression {head.compression!r}")
+
+
+def read_chunk(mm: mmap.mmap, pos: int, end: int,
+               zstd: zstandard.ZstdDecompressor) -> tuple[ChunkHead, bytes]:
+    """Decompress and CRC-check the chunk record ``mm[pos:end]`` straight from the map.
+
+    Raises ``ValueError`` (or a decompressor error) when the chunk is corrupt.
+    """
+    head = _chunk_head(mm, pos)
+    with memoryview(mm) as whole, whole[head.data_start:end] as payload:
+        data = _decompress(head, payload, zstd)
+    if len(data) != head.uncompressed_size:
+        raise ValueError("decompressed size differs from the chunk header")
+    if head.uncompressed_crc and crc32(data) != head.uncompressed_crc:
+        raise ValueError("CRC mismatch")
+    return head, data
 
 
 _RECORDS = {
@@ -194,6 +239,7 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
 
     if size < 8:
         raise NotARecordingError(f"{path} is not an MCAP file (too short)")
+    zstd = zstandard.ZstdDecompressor()
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         if mm[:8] != MAGIC:
             raise NotARecordingError(f"{path} is not an MCAP file (bad magic)")
@@ -223,10 +269,37 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
                        f"{nxt - pos} bytes")
                 pos = nxt
                 continue
-            if kind is Chunk and not _plausible_chunk(mm, pos, size):
-                damage("corrupt_chunk", pos, "chunk header inconsistent with its length; "
-                       "chunk skipped")
+            if kind is Chunk:
+                if not _plausible_chunk(mm, pos, size):
+                    damage("corrupt_chunk", pos, "chunk header inconsistent with its length; "
+                           "chunk skipped")
+                    pos = end
+                    continue
+                try:
+                    head, data = read_chunk(mm, pos, end, zstd)
+                    inner = _chunk_records(data)
+                except Exception as exc:  # noqa: BLE001 - any decode failure = corrupt chunk
+                    damage("corrupt_chunk", pos, f"chunk skipped: {exc}"[:80])
+                    pos = end
+                    continue
                 pos = end
+                # Everything older than this chunk's start can go out.
+                while heap and heap[0][0] < head.message_start_time:
+                    _, _, cid, m = heapq.heappop(heap)
+                    if cid not in state.channels:
+                        _unknown_channel(state, cid, pos)
+                        continue
+                    state.messages += 1
+                    yield state.channels[cid], m
+                for r in inner:
+                    if isinstance(r, Message):
+                        if want(r.channel_id):
+                            heapq.heappush(heap, (r.log_time, seq, r.channel_id, r))
+                            seq += 1
+                    elif isinstance(r, Schema):
+                        state.schemas[r.id] = r
+                    else:
+                        state.channels[r.id] = r
                 continue
             body = ReadDataStream(io.BytesIO(mm[pos + 9:end]))
             try:
@@ -249,31 +322,6 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
                 if want(rec.channel_id):
                     heapq.heappush(heap, (rec.log_time, seq, rec.channel_id, rec))
                     seq += 1
-            elif isinstance(rec, Chunk):
-                try:
-                    data = _decompress(rec)
-                    if rec.uncompressed_crc and zlib.crc32(data) != rec.uncompressed_crc:
-                        raise ValueError("CRC mismatch")
-                    inner = _chunk_records(data)
-                except Exception as exc:  # noqa: BLE001 - any decode failure = corrupt chunk
-                    damage("corrupt_chunk", end - 9 - length, f"chunk skipped: {exc}"[:80])
-                    continue
-                # Everything older than this chunk's start can go out.
-                while heap and heap[0][0] < rec.message_start_time:
-                    _, _, cid, m = heapq.heappop(heap)
-                    if cid not in state.channels:
-                        _unknown_channel(state, cid, pos)
-                        continue
-                    state.messages += 1
-                    yield state.channels[cid], m
-                for r in inner:
-                    if isinstance(r, Schema):
-                        state.schemas[r.id] = r
-                    elif isinstance(r, Channel):
-                        state.channels[r.id] = r
-                    elif isinstance(r, Message) and want(r.channel_id):
-                        heapq.heappush(heap, (r.log_time, seq, r.channel_id, r))
-                        seq += 1
             elif isinstance(rec, Metadata):
                 state.metadata[rec.name] = dict(rec.metadata)
             elif isinstance(rec, Statistics):

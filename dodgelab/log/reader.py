@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 from mcap.reader import make_reader
-from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from dodgelab.config import LogConfig
@@ -41,7 +40,7 @@ from dodgelab.log import decode
 from dodgelab.log.mcapio import ScanState, is_mcap, scan_mcap
 from dodgelab.log.poses import chain_transform, interpolate, make_track, matrix
 from dodgelab.log.topics import GT_PREFIX, RIGID_BODIES, ROLES, TopicRef, detect_roles
-from dodgelab.log.typestore import base_typestore, parse_embedded
+from dodgelab.log.typestore import base_typestore, embedded_typestore
 from dodgelab.types import CameraModel, Keypoints2D, PoseTrack, RgbdFrame
 
 POSE_ROLES = ("uav", "wrist", "projectile")
@@ -135,21 +134,9 @@ class _Decoder:
         self._store_for: dict[str, Typestore] = {}
 
     def add_schemas(self, schemas: dict[str, str]) -> None:
-        types: dict = {}
-        for name, text in schemas.items():
-            if not text.strip():
-                continue
-            try:
-                types.update(parse_embedded(name, text))
-            except Exception:  # noqa: BLE001 - an unparsable embedded schema -> fallback store
-                continue
-        if types:
-            ts = get_typestore(Stores.EMPTY)
-            try:
-                ts.register(types)
-                self.embedded = ts
-            except Exception:  # noqa: BLE001
-                self.embedded = None
+        """Use the definitions embedded in the bag (``{type: ros2msg text}``) first."""
+        self.embedded = embedded_typestore(tuple(sorted(schemas.items())))
+        self._store_for.clear()
 
     def store(self, msgtype: str) -> Typestore:
         ts = self._store_for.get(msgtype)
@@ -328,9 +315,14 @@ class Recording:
             chans, schemas = self._summary_records.get(f, ({}, {}))
             state.channels.update(chans)
             state.schemas.update(schemas)
+            type_of: dict[int, str] = {}  # channel id -> message type
             for ch, m in scan_mcap(f, state, topics=topics, strict=self.strict):
-                sch = state.schemas.get(ch.schema_id)
-                ty = _norm_type(sch.name) if sch else self.topics.get(ch.topic, "")
+                ty = type_of.get(ch.id)
+                if ty is None:
+                    sch = state.schemas.get(ch.schema_id)
+                    ty = _norm_type(sch.name) if sch else self.topics.get(ch.topic, "")
+                    if sch:
+                        type_of[ch.id] = ty
                 if limit_per_topic is not None:
                     if seen.get(ch.topic, 0) >= limit_per_topic:
                         if all(seen.get(t, 0) >= limit_per_topic for t in (topics or ())):

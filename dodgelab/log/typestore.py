@@ -65,6 +65,33 @@ def parse_embedded(schema_name: str, text: str) -> dict:
     return types
 
 
+@functools.lru_cache(maxsize=8)
+def embedded_typestore(schemas: tuple[tuple[str, str], ...]) -> Typestore | None:
+    """A store holding the types of ``(schema_name, ros2msg_text)`` pairs (cached; do not mutate).
+
+    Bags of one rig embed the same definitions, so the store (and the deserialisers
+    rosbags compiles into it) is built once per process, not once per bag. Schemas that
+    do not parse are left out (their types decode with the stock store); None when
+    nothing parses.
+    """
+    types: dict = {}
+    for name, text in schemas:
+        if not text.strip():
+            continue
+        try:
+            types.update(parse_embedded(name, text))
+        except Exception:  # noqa: BLE001 - an unparsable embedded schema -> fallback store
+            continue
+    if not types:
+        return None
+    ts = get_typestore(Stores.EMPTY)
+    try:
+        ts.register(types)
+    except Exception:  # noqa: BLE001 - inconsistent definitions -> fallback store
+        return None
+    return ts
+
+
 def _norm(name: str) -> str:
     if name.count("/") == 1:
         pkg, n = name.split("/")
