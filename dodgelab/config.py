@@ -171,8 +171,13 @@ class PlanningConfig:
     lbfgs_warm_max_iterations: int = param(
         6, ASSUMED, "warm replan cap (~15 evaluations): each replan refines the last one")
     lbfgs_retry_max_iterations: int = param(
-        6, ASSUMED, "cap of the cold retry of a warm replan that still cuts an envelope: the "
-        "warm budget, as the next replan refines the winner (ablation30 seed 2)", minimum=0)
+        6, ASSUMED, "cap of the cold retry of a warm replan that still cuts an envelope (0: "
+        "no retry): the warm budget, as the next replan refines the winner (ablation30 "
+        "seed 2)", minimum=0)
+    retry_margin_drop_m: float = param(
+        0.05, ASSUMED, "the cold retry runs only when the warm replan's risk margin is this "
+        "much worse than its parent plan's: a new threat, not the same one a step later",
+        minimum=0)
     lbfgs_extra_iterations: int = param(
         0, ASSUMED, "more iterations when a capped solve still cuts an envelope: measured to "
         "buy no clearance (bench uad_replan_*, ablation30 seed 2), so none; the next replan "

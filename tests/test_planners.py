@@ -107,9 +107,9 @@ def test_plan_optimises_against_the_variants_threat_set(cls, monkeypatch) -> Non
     pl = cls()
     real = pl.solve
 
-    def spy(t, s, ts, goal, warm=None, memory=None):
+    def spy(t, s, ts, goal, warm=None, memory=None, **kw):
         seen["ts"] = ts
-        return real(t, s, ts, goal, warm, memory)
+        return real(t, s, ts, goal, warm, memory, **kw)
 
     monkeypatch.setattr(pl, "solve", spy)
     assert pl.plan(0.0, HOVER, cands, UAV) is not None

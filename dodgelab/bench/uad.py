@@ -4,7 +4,8 @@ Scenario: a UAV hovering at (0, 0, 1.5) m; a throw from 4.5 m away aimed at it a
 about 6 m/s. PAPT-like candidates: 40 releases over the last 0.2 s, each with its
 own release state along the arm's arc, produced by 30 Hz perception steps.
 ``uad_replan_cold`` solves from the straight-escape guesses; ``uad_replan_warm``
-from the plan (and L-BFGS memory) made one perception step (1/30 s) earlier.
+from the plan (with its L-BFGS memory and risk margin, as ``UadPlanner.plan`` passes
+them) made one perception step (1/30 s) earlier.
 """
 
 from __future__ import annotations
@@ -80,7 +81,8 @@ def bench_warm(ctx: BenchContext) -> dict[str, Any]:
     evals: list[int] = []
 
     def run() -> None:
-        evals.append(planner.solve(t_p, s, ts, UAV_P, warm=prev, memory=res.memory).n_evals)
+        evals.append(planner.solve(t_p, s, ts, UAV_P, warm=prev, memory=res.memory,
+                                   prev_margin=res.margin_m).n_evals)
 
     out = time_calls(run, n=5 if ctx.quick else 40)
     return _report(out, evals)

@@ -91,15 +91,18 @@ def _basis(K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return _BHAT[K]
 
 
-def sample(coeffs: np.ndarray, T: np.ndarray, K: int) -> Samples:
-    """Sample ``coeffs`` (M, 6, 3) with durations ``T`` at s_j = (j/K) T_i, j = 0..K."""
+def sample(coeffs: np.ndarray, T: np.ndarray, K: int, Tp: np.ndarray | None = None
+           ) -> Samples:
+    """Sample ``coeffs`` (M, 6, 3) with durations ``T`` at s_j = (j/K) T_i, j = 0..K
+    (``Tp`` = T[:, None] ** arange(6) if already computed)."""
     frac, omega, Bh = _basis(K)
-    Tp = T[:, None] ** np.arange(6)
+    if Tp is None:
+        Tp = T[:, None] ** np.arange(6)
     B = Bh * Tp[:, _PIDX].transpose(1, 0, 2)[:, :, None, :]  # (4, M, K+1, 6)
-    x = B @ coeffs[None]  # (4, M, K+1, 3)
+    x = B @ coeffs  # (4, M, K+1, 3)
+    Tc = T[:, None]
     start = np.cumsum(T) - T
-    return Samples(K, T, frac, omega, omega * (T[:, None] / K),
-                   start[:, None] + T[:, None] * frac, B, x)
+    return Samples(K, T, frac, omega, omega * (Tc / K), start[:, None] + Tc * frac, B, x)
 
 
 @dataclass
@@ -129,18 +132,23 @@ class Integrand:
 def integrate(smp: Samples, itg: Integrand) -> Grad:
     """J = Σ ω_j Δ_i P_ij and its partials (minco.md §4, with the time-varying terms)."""
     W, K = smp.W, smp.K
-    J = float(np.sum(W * itg.P))
+    J = float(np.vdot(W, itg.P))
     M = smp.T.shape[0]
-    dc = np.zeros((M, 6, 3))
     # ∂J/∂T_i: ∂Δ_i/∂T_i part, then the motion of each sample s_j = (j/K) T_i
     dT = (itg.P @ smp.omega) / K
-    chain = np.zeros_like(W)
-    for d, gd in enumerate(itg.g):
-        if gd is None:
-            continue
-        Wg = W[..., None] * gd
-        dc += np.swapaxes(smp.B[d], 1, 2) @ Wg
-        chain += np.sum(Wg * smp.x[d + 1], axis=-1)
+    ds = [d for d, gd in enumerate(itg.g) if gd is not None]
+    if ds:
+        # all orders at once: ∂J/∂c = Σ_d Bᵀ_d (W g_d), chain = Σ_d (W g_d)·x_{d+1}
+        Wg = W[..., None] * (np.stack([itg.g[d] for d in ds]) if len(ds) > 1
+                             else itg.g[ds[0]][None])
+        Bd = smp.B[ds]  # (nd, M, K+1, 6)
+        nd = len(ds)
+        dc = np.swapaxes(Bd, 0, 1).reshape(M, nd * (K + 1), 6).transpose(0, 2, 1) @ \
+            np.swapaxes(Wg, 0, 1).reshape(M, nd * (K + 1), 3)
+        chain = np.einsum("dmjx,dmjx->mj", Wg, smp.x[[d + 1 for d in ds]])
+    else:
+        dc = np.zeros((M, 6, 3))
+        chain = np.zeros_like(W)
     if itg.dPdt is not None:
         Wt = W * itg.dPdt
         chain += Wt
@@ -157,18 +165,18 @@ def integrate(smp: Samples, itg: Integrand) -> Grad:
 def feasibility_integrand(smp: Samples, v_max: float, a_max: float, mu: float,
                           w: float = 1.0) -> Integrand:
     """P = w [φ_μ(‖v‖² − v_max²) + φ_μ(‖a‖² − a_max²)]."""
-    v, a = smp.x[1], smp.x[2]
-    gv = np.einsum("...k,...k->...", v, v) - v_max * v_max
-    ga = np.einsum("...k,...k->...", a, a) - a_max * a_max
-    out = Integrand(np.zeros(gv.shape), [None, None, None])
-    if gv.max() > 0.0:
-        fv, dv = smoothed_l1(gv, mu)
-        out.P += w * fv
-        out.g[1] = (2.0 * w) * dv[..., None] * v
-    if ga.max() > 0.0:
-        fa, da = smoothed_l1(ga, mu)
-        out.P += w * fa
-        out.g[2] = (2.0 * w) * da[..., None] * a
+    va = smp.x[1:3]
+    gva = np.einsum("dmjk,dmjk->dmj", va, va)  # ‖v‖², ‖a‖²
+    gva[0] -= v_max * v_max
+    gva[1] -= a_max * a_max
+    out = Integrand(np.zeros(gva.shape[1:]), [None, None, None])
+    if gva.max() > 0.0:
+        f, df = smoothed_l1(gva, mu)
+        out.P = w * (f[0] + f[1])
+        df *= 2.0 * w
+        for d in (0, 1):
+            if df[d].max() > 0.0:
+                out.g[d + 1] = df[d][..., None] * va[d]
     return out
 
 
@@ -237,69 +245,103 @@ def threat_integrand(smp: Samples, threats: ThreatSet, w_d: float, w_v: float,
     last ``taper`` seconds before T_s. δ = gap·(‖v_pro(θ)‖ + v_max)·T_i/K bounds how
     much the separation can shrink between two samples of piece i (``gap`` = ½ makes
     the sampled constraint hold between samples to first order; 0 is eq. 8 as
-    written). Arrays are (axis, samples, threats).
+    written). Arrays are (axis, samples, threats); v_pro's horizontal part is the
+    release velocity's, so only its vertical part is a (samples, threats) array.
     """
     M, K1 = smp.W.shape
     L = threats.L
     shape = (M, K1)
+    N = M * K1
     if L == 0:
         return Integrand(np.zeros(shape), [None, None, None], None)
     # samples are time-ordered: only a prefix can meet a threat still in flight
     tau = smp.tau.reshape(-1)
-    S = int(np.searchsorted(tau, float(np.max(threats.Ts - threats.dt)), side="right"))
+    S = int(np.searchsorted(tau, threats.horizon, side="right"))
+    Pf, dPf, gp = np.zeros(N), np.zeros(N), np.zeros((N, 3))
+    gvf = np.zeros((N, 3)) if w_v != 0.0 else None
+    dPdT = None
+    if S == 0:
+        return Integrand(Pf.reshape(shape), [gp.reshape(shape + (3,)), None if gvf is None
+                                             else gvf.reshape(shape + (3,)), None],
+                         dPf.reshape(shape), None)
     g = threats.gravity
     theta = tau[:S, None] + threats.dt  # (S, L)
-    live = theta <= threats.Ts  # θ > 0 for surviving threats
-    P0, V0 = threats.p0.T[:, None, :], threats.v0.T[:, None, :]  # (3, 1, L)
-    vp = V0 + np.multiply.outer(_GZ * g, theta)  # (3, S, L): v_pro(θ) = v0 + g θ
-    d = smp.x[0].reshape(-1, 3)[:S].T[:, :, None] - (P0 + 0.5 * (V0 + vp) * theta)
+    V0 = threats.v0T  # (3, L)
+    Vh = V0[:2]  # horizontal release velocity = horizontal v_pro
+    # d = p_UAV − (p0 + v0 θ − ½ g θ² e_z); (3, S) inputs made contiguous: broadcasting
+    # strided views costs 4x
+    xs = np.ascontiguousarray(smp.x[:2].reshape(2, -1, 3)[:, :S].transpose(0, 2, 1))
+    d = xs[0][:, :, None] - threats.p0T[:, None, :]
+    d -= V0[:, None, :] * theta
+    d[2] += (0.5 * g) * (theta * theta)
     n = np.sqrt(np.einsum("ksl,ksl->sl", d, d))
     np.maximum(n, 1e-12, out=n)
-    P = np.zeros(S)
-    dPdt = np.zeros(S)
+    vpz = V0[2] - g * theta  # vertical v_pro(θ)
+    dvp = d[0] * Vh[0]
+    dvp += d[1] * Vh[1]
+    dvp += d[2] * vpz  # d·v_pro
+    Z = np.zeros((3, S, L))  # per-pair P, ∂P/∂t, ∂P/∂T_i: reduced over threats at once
     G = np.zeros((3, S))  # ∂P/∂p_UAV
-    gv = dPdT = None
+    dead = theta > threats.Ts  # landed (θ > 0 for surviving threats)
     if w_d != 0.0:
-        h = ((threats.alpha * theta + threats.beta) * theta + (threats.gamma + threats.R_s)) - n
-        rate = 2.0 * threats.alpha * theta + threats.beta
+        h = (threats.alpha * theta + threats.beta) * theta
+        h += threats.gamma + threats.R_s
+        h -= n
         if gap > 0.0:
-            sp = np.sqrt(np.einsum("ksl,ksl->sl", vp, vp))  # ‖v_pro(θ)‖
+            sp = np.sqrt(threats.vh2 + vpz * vpz)  # ‖v_pro(θ)‖
             step = np.repeat(smp.T / smp.K, K1)[:S, None]  # T_i / K of each sample
-            h += gap * (sp + v_max) * step
-            rate = rate - (gap * g) * step * vp[2] / np.maximum(sp, 1e-12)
-        h = np.where(live, np.maximum(h, 0.0), 0.0)  # eq. 8 hinge
-        P += w_d * np.einsum("sl,sl->s", h, h)
-        hn = (-2.0 * w_d) * h / n
-        G += np.einsum("sl,ksl->ks", hn, d)
-        dPdt += np.einsum("sl,sl->s", h, (2.0 * w_d) * rate) \
-            - np.einsum("sl,ksl,ksl->s", hn, d, vp)
-        if gap > 0.0:
-            dPdT = np.zeros(M * K1)
-            dPdT[:S] = (2.0 * w_d * gap / smp.K) * np.einsum("sl,sl->s", h, sp + v_max)
-            dPdT = dPdT.reshape(shape)
+            h += (gap * step) * (sp + v_max)
+        h[dead] = 0.0
+        np.maximum(h, 0.0, out=h)  # eq. 8 hinge
+        if h.any():
+            rate = (2.0 * threats.alpha) * theta + threats.beta
+            if gap > 0.0:
+                rate -= ((gap * g) * step) * vpz / np.maximum(sp, 1e-12)
+                np.multiply(h, sp + v_max, out=Z[2])
+                Z[2] *= 2.0 * w_d * gap / smp.K
+            np.multiply(h, h, out=Z[0])
+            Z[0] *= w_d
+            hn = h / n
+            hn *= -2.0 * w_d
+            G += np.einsum("sl,ksl->ks", hn, d)
+            np.multiply(h, rate, out=Z[1])
+            Z[1] *= 2.0 * w_d
+            Z[1] -= hn * dvp
     if w_v != 0.0:
-        vr = smp.x[1].reshape(-1, 3)[:S].T[:, :, None] - vp
-        ine = 1.0 / (n + eps)
-        u = np.einsum("ksl,ksl->sl", vr, d) * ine  # eq. 10
-        # C¹ fade over the last `taper` s of flight: a hard cut at landing would make
-        # the cost jump as samples cross T_s
-        xw = np.minimum(np.maximum((threats.Ts - theta) * (1.0 / taper), 0.0), 1.0)
-        wu = (w_v * (3.0 - 2.0 * xw) * xw * xw) * u  # w·u, w the fade
-        P += np.einsum("sl,sl->s", wu, u)
-        tw = 2.0 * wu * ine
-        gv = np.zeros((M * K1, 3))
-        gv[:S] = np.einsum("sl,ksl->sk", tw, d)
-        gv = gv.reshape(shape + (3,))
+        vr = xs[1][:, :, None] - V0[:, None, :]
+        vr[2] += g * theta  # v_rel = v_UAV − v_pro(θ)
+        ine = n + eps
+        np.divide(1.0, ine, out=ine)
+        u = np.einsum("ksl,ksl->sl", vr, d)
+        u *= ine  # eq. 10
+        # fade w: 1 until T_s − taper, then C¹ down to 0 at landing (a hard cut would
+        # make the cost jump as samples cross T_s)
+        if float(tau[S - 1]) <= threats.first_landing - taper:
+            wu = w_v * u  # every pair before its fade: w = 1
+        else:
+            xw = (threats.Ts - theta) * (1.0 / taper)
+            np.clip(xw, 0.0, 1.0, out=xw)
+            wu = (w_v * (3.0 - 2.0 * xw) * xw * xw) * u
+            Z[1] += ((-6.0 * w_v / taper) * xw * (1.0 - xw)) * u * u  # ∂w/∂θ · u²
+        Z[0] += wu * u
+        tw = 2.0 * wu
+        tw *= ine
+        gvf[:S] = np.einsum("sl,ksl->sk", tw, d)
         # ∂u/∂d = (v_rel − u d/‖d‖)/(‖d‖+ε); ∂d/∂θ = −v_pro; ∂v_rel/∂θ = −a_pro = g e_z
         q = vr - (u / n) * d
         G += np.einsum("sl,ksl->ks", tw, q)
-        dwv = ((-6.0 * w_v / taper) * xw * (1.0 - xw)) * u  # ∂w/∂θ · u
-        dPdt += np.einsum("sl,sl->s", tw, g * d[2] - np.einsum("ksl,ksl->sl", q, vp)) \
-            + np.einsum("sl,sl->s", dwv, u)
-    N = M * K1
-    Pf, dPf, gp = np.zeros(N), np.zeros(N), np.zeros((N, 3))
-    Pf[:S], dPf[:S], gp[:S] = P, dPdt, G.T
-    return Integrand(Pf.reshape(shape), [gp.reshape(shape + (3,)), gv, None],
+        qvp = q[0] * Vh[0]
+        qvp += q[1] * Vh[1]
+        qvp += q[2] * vpz
+        Z[1] += tw * (g * d[2] - qvp)
+    sums = Z.sum(2)
+    Pf[:S], dPf[:S], gp[:S] = sums[0], sums[1], G.T
+    if w_d != 0.0 and gap > 0.0:
+        dPdT = np.zeros(N)
+        dPdT[:S] = sums[2]
+        dPdT = dPdT.reshape(shape)
+    return Integrand(Pf.reshape(shape), [gp.reshape(shape + (3,)), None if gvf is None
+                                         else gvf.reshape(shape + (3,)), None],
                      dPf.reshape(shape), dPdT)
 
 

@@ -68,20 +68,64 @@ def eval_pieces(coeffs: np.ndarray, T: np.ndarray, t: np.ndarray, order: int = 0
 _QPOW = np.array([[a + b - 5 for b in range(3, 6)] for a in range(3, 6)])  # T power of Q_ab
 _QCOEF = np.array([[FALLING[3, a] * FALLING[3, b] / (a + b - 5) for b in range(3, 6)]
                    for a in range(3, 6)])
+_JROWS = np.array([3, 4, 0, 0, 1, 2])  # derivative order − 1 met by each junction row
 _ENDIDX = np.array([[max(k - d, 0) for k in range(6)] for d in range(1, 6)])  # T power of β_d
 
 
-def jerk_energy(c: np.ndarray, T: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+def jerk_energy(c: np.ndarray, T: np.ndarray, Tp: np.ndarray | None = None
+                ) -> tuple[float, np.ndarray, np.ndarray]:
     """E = Σ_i tr(c_iᵀ Q(T_i) c_i) = Σ_i ∫₀^{T_i} ‖p_i⁽³⁾‖² dt and its partials
-    (∂E/∂c (M, 6, 3), ∂E/∂T (M,)), minco.md §2."""
-    Tp = T[:, None] ** np.arange(6)
+    (∂E/∂c (M, 6, 3), ∂E/∂T (M,)), minco.md §2. ``Tp`` = T[:, None] ** arange(6) if
+    already computed."""
+    if Tp is None:
+        Tp = T[:, None] ** np.arange(6)
     Q = _QCOEF * Tp[:, _QPOW]  # (M, 3, 3), Q_ab = a!b!/((a-3)!(b-3)!) T^{a+b-5}/(a+b-5)
     C = c[:, 3:]
     QC = Q @ C
     dc = np.zeros_like(c)
-    dc[:, 3:] = 2.0 * QC
+    np.multiply(QC, 2.0, out=dc[:, 3:])
     jT = (FALLING[3, 3:] * Tp[:, :3])[:, None, :] @ C  # p⁽³⁾(T_i): ∂E_i/∂T_i = ‖p⁽³⁾(T_i)‖²
-    return float(np.sum(C * QC)), dc, np.sum(jT * jT, axis=(1, 2))
+    return float(np.vdot(C, QC)), dc, np.einsum("mix,mix->m", jT, jT)
+
+
+def _pattern(M: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], np.ndarray,
+                              np.ndarray, np.ndarray]:
+    """The constant band of A(T) and where (and how) the T-dependent entries go."""
+    n = 6 * M
+    const_r, const_c, const_v = [0, 1, 2], [0, 1, 2], [1.0, 1.0, 2.0]
+    var_r, var_c, var_piece, var_pow, var_coef = [], [], [], [], []
+    for i in range(M):
+        if i < M - 1:
+            r = 6 * i + 3
+            # rows r..r+5: jerk, snap, waypoint, p, v, a (minco.md §1 table)
+            orders = ((r, 3), (r + 1, 4), (r + 2, 0), (r + 3, 0), (r + 4, 1), (r + 5, 2))
+            nxt = ((r, 6 * (i + 1) + 3, -6.0), (r + 1, 6 * (i + 1) + 4, -24.0),
+                   (r + 3, 6 * (i + 1), -1.0), (r + 4, 6 * (i + 1) + 1, -1.0),
+                   (r + 5, 6 * (i + 1) + 2, -2.0))
+            for rr, cc, vv in nxt:
+                const_r.append(rr)
+                const_c.append(cc)
+                const_v.append(vv)
+        else:
+            orders = ((n - 3, 0), (n - 2, 1), (n - 1, 2))
+        for rr, d in orders:
+            for k in range(d, 6):
+                var_r.append(rr)
+                var_c.append(6 * i + k)
+                var_piece.append(i)
+                var_pow.append(k - d)
+                var_coef.append(FALLING[d, k])
+    band_row = _KL + _KU  # LAPACK gbtrf storage: ab[kl+ku+i-j, j]
+    ab0 = np.zeros((2 * _KL + _KU + 1, n))
+    cr, cc = np.array(const_r), np.array(const_c)
+    ab0[band_row + cr - cc, cc] = const_v
+    vr, vc = np.array(var_r), np.array(var_c)
+    return (ab0, (band_row + vr - vc, vc), np.array(var_piece), np.array(var_pow),
+            np.array(var_coef))
+
+
+_PATTERNS: dict[int, tuple[np.ndarray, tuple[np.ndarray, np.ndarray], np.ndarray,
+                           np.ndarray, np.ndarray]] = {}
 
 
 class Minco:
@@ -98,42 +142,14 @@ class Minco:
         self._M = 0
         self._c: np.ndarray | None = None
         self.T = np.zeros(0)
+        self.Tpow = np.zeros((0, 6))
 
     # --- structure of A(T), cached per number of pieces -------------------------
     def _build_pattern(self, M: int) -> None:
-        n = 6 * M
-        const_r, const_c, const_v = [0, 1, 2], [0, 1, 2], [1.0, 1.0, 2.0]
-        var_r, var_c, var_piece, var_pow, var_coef = [], [], [], [], []
-        for i in range(M):
-            if i < M - 1:
-                r = 6 * i + 3
-                # rows r..r+5: jerk, snap, waypoint, p, v, a (minco.md §1 table)
-                orders = ((r, 3), (r + 1, 4), (r + 2, 0), (r + 3, 0), (r + 4, 1), (r + 5, 2))
-                nxt = ((r, 6 * (i + 1) + 3, -6.0), (r + 1, 6 * (i + 1) + 4, -24.0),
-                       (r + 3, 6 * (i + 1), -1.0), (r + 4, 6 * (i + 1) + 1, -1.0),
-                       (r + 5, 6 * (i + 1) + 2, -2.0))
-                for rr, cc, vv in nxt:
-                    const_r.append(rr)
-                    const_c.append(cc)
-                    const_v.append(vv)
-            else:
-                orders = ((n - 3, 0), (n - 2, 1), (n - 1, 2))
-            for rr, d in orders:
-                for k in range(d, 6):
-                    var_r.append(rr)
-                    var_c.append(6 * i + k)
-                    var_piece.append(i)
-                    var_pow.append(k - d)
-                    var_coef.append(FALLING[d, k])
-        band_row = _KL + _KU  # LAPACK gbtrf storage: ab[kl+ku+i-j, j]
-        self._ab0 = np.zeros((2 * _KL + _KU + 1, n))
-        cr, cc = np.array(const_r), np.array(const_c)
-        self._ab0[band_row + cr - cc, cc] = const_v
-        vr, vc = np.array(var_r), np.array(var_c)
-        self._var_idx = (band_row + vr - vc, vc)
-        self._var_piece = np.array(var_piece)
-        self._var_pow = np.array(var_pow)
-        self._var_coef = np.array(var_coef)
+        cached = _PATTERNS.get(M)
+        if cached is None:
+            cached = _PATTERNS[M] = _pattern(M)
+        self._ab0, self._var_idx, self._var_piece, self._var_pow, self._var_coef = cached
         self._M = M
 
     # --- public API -------------------------------------------------------------
@@ -160,6 +176,7 @@ class Minco:
         self._lu, self._piv = lu, piv
         self._c = c.reshape(M, 6, 3)
         self.T = T
+        self.Tpow = Tpow  # T_i^k, k = 0..5: reused by the costs and the adjoint
         self.q = q
 
     @property
@@ -180,7 +197,7 @@ class Minco:
 
     def energy_partials(self) -> tuple[np.ndarray, np.ndarray]:
         """(∂E/∂c (M, 6, 3), ∂E/∂T (M,)) with the other argument held fixed."""
-        _, dc, dT = jerk_energy(self.coeffs, self.T)
+        _, dc, dT = jerk_energy(self.coeffs, self.T, self.Tpow)
         return dc, dT
 
     def energy_grad(self) -> tuple[np.ndarray, np.ndarray]:
@@ -193,17 +210,17 @@ class Minco:
         One adjoint solve G = A⁻ᵀ ∂F/∂c with the stored LU factors, then
         dF/dq_i = G[6i+5] and dF/dT_i = ∂F/∂T_i − ⟨G, (∂A/∂T_i) c⟩.
         """
-        c, T, M = self.coeffs, self.T, self._M
+        c, M = self.coeffs, self._M
         rhs = np.asarray(dF_dc, dtype=float).reshape(6 * M, 3)
         G, _ = lapack.dgbtrs(self._lu, _KL, _KU, rhs, self._piv, trans=1)
         dT = np.array(dF_dT, dtype=float).reshape(M)
         # derivatives of order 1..5 of every piece at its end, (M, 5, 3)
-        D = (FALLING[1:] * (T[:, None] ** np.arange(6))[:, _ENDIDX]) @ c
+        D = (FALLING[1:] * self.Tpow[:, _ENDIDX]) @ c
         if M > 1:
             # junction rows r..r+5 meet p⁽⁴⁾, p⁽⁵⁾, ṗ, ṗ, p̈, p⁽³⁾ of piece i at T_i
             Gs = G[3:6 * M - 3].reshape(M - 1, 6, 3)
-            dT[:-1] -= np.sum(Gs * D[:-1, [3, 4, 0, 0, 1, 2]], axis=(1, 2))
-        dT[-1] -= np.sum(G[6 * M - 3:] * D[-1, :3])
+            dT[:-1] -= np.einsum("mrx,mrx->m", Gs, D[:-1, _JROWS])
+        dT[-1] -= np.vdot(G[6 * M - 3:], D[-1, :3])
         dq = G[5:6 * M - 3:6].copy()
         return dq, dT
 

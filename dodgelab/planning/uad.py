@@ -40,9 +40,9 @@ from dodgelab.config import Config, PlanningConfig, ThreatConfig
 from dodgelab.errors import ConfigError
 from dodgelab.planning import costs
 from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsMemory, LbfgsParams, minimize
-from dodgelab.planning.minco import Minco, T_to_tau, dT_dtau, eval_pieces, tau_to_T
+from dodgelab.planning.minco import Minco, T_to_tau, dT_dtau, eval_pieces, jerk_energy, tau_to_T
 from dodgelab.planning.trajectory import Trajectory
-from dodgelab.threat.ivory import Risk, ThreatSet, assess_risk, is_finite_candidate, risk_of
+from dodgelab.threat.ivory import Risk, ThreatSet, is_finite_candidate, risk_of
 from dodgelab.types import ReleaseCandidate, UavState
 
 _T_MIN = 0.02  # s: shortest piece of an initial guess
@@ -82,6 +82,7 @@ class PlanResult:
     n_iter: int
     status: str
     memory: LbfgsMemory | None = None
+    margin_m: float = float("nan")  # risk margin of the trajectory (§III-B-1), if tested
 
 
 class QTVector:
@@ -144,9 +145,9 @@ class UadObjective(QTVector):
         q, T = self.split(x)
         m = self.minco
         m.set(q, T)
-        E, dc, dT = costs.cost_s(m.coeffs, T)  # J_s
+        E, dc, dT = jerk_energy(m.coeffs, T, m.Tpow)  # J_s
         wf = c.w_f * c.chi_f
-        smp = costs.sample(m.coeffs, T, c.samples_per_piece)
+        smp = costs.sample(m.coeffs, T, c.samples_per_piece, m.Tpow)
         itg = costs.feasibility_integrand(smp, c.v_max, c.a_max, c.smoothing_mu, wf)  # J_f
         if self.obstacles:  # J_o
             itg = itg + costs.obstacle_integrand(smp, self.obstacles, c.obstacle_clearance_m,
@@ -198,6 +199,7 @@ class UadPlanner:
         self.current: Trajectory | None = None
         self.last: PlanResult | None = None
         self._memory: LbfgsMemory | None = None  # L-BFGS pairs of the solve behind current
+        self._margin: float | None = None  # its risk margin against the threats it faced
 
     @classmethod
     def from_config(cls, config: Config | None = None) -> UadPlanner:
@@ -210,6 +212,7 @@ class UadPlanner:
         self.current = plan
         self.last = None
         self._memory = None
+        self._margin = None
 
     # --- which threats this variant believes in ------------------------------------
     def select(self, candidates: Sequence[ReleaseCandidate]) -> list[ReleaseCandidate]:
@@ -239,26 +242,33 @@ class UadPlanner:
         def current_motion(ts: np.ndarray) -> np.ndarray:
             return p[None, :] + v[None, :] * (np.asarray(ts, float) - t)[:, None]
 
-        risk = assess_risk(t, sel, self.threat, position=None if cur else p,
-                           plan=cur.evaluate if cur else current_motion, spatial=self.spatial)
+        risk = risk_of(ts, self.threat.risk_check_dt_s, position=None if cur else p,
+                       plan=cur.evaluate if cur else current_motion)
         if not risk.at_risk:
             return None
         res = self.solve(t, UavState(t, p, v, a), ts, goal, warm=cur,
-                         memory=self._memory if cur is not None else None)
+                         memory=self._memory if cur is not None else None,
+                         prev_margin=self._margin if cur is not None else None)
         self.last = res
         if res.trajectory is None:
             return None
         self.current = res.trajectory
         self._memory = res.memory
+        self._margin = res.margin_m if np.isfinite(res.margin_m) else None
         return res.trajectory
 
     def solve(self, t: float, uav_state: UavState, threats: ThreatSet, goal: np.ndarray,
               warm: Trajectory | None = None, memory: LbfgsMemory | None = None,
-              max_iterations: int | None = None) -> PlanResult:
+              max_iterations: int | None = None, prev_margin: float | None = None
+              ) -> PlanResult:
         """Optimise eq. 6 from ``uav_state`` at ``t`` to rest at ``goal`` against
         ``threats`` (built at ``t``); warm-start from the plan ``warm`` (and the
         optimiser ``memory`` of the solve that made it) when given. ``max_iterations``
-        overrides the configured cap."""
+        overrides the configured cap. ``prev_margin`` is the risk margin ``warm`` had
+        against the threats it was planned for: a warm result still at risk is
+        compared with a cold start only when its margin is worse than that by
+        ``retry_margin_drop_m`` (or ``prev_margin`` is None) — a new threat, not the
+        same one a step later."""
         c = self.planning
         M = max(1, int(c.pieces))
         head = np.stack([uav_state.p, uav_state.v, uav_state.a]).astype(float)
@@ -305,17 +315,18 @@ class UadPlanner:
             return PlanResult(None, float("inf"), obj.n_evals, res.n_iter, NOT_FINITE)
         obj.minco.set(q, T)
         traj = Trajectory(float(t), T.copy(), obj.minco.coeffs.copy())
+        risk = self._risk(traj, threats)
         out = PlanResult(traj, float(min(res.f, best_f)), obj.n_evals, res.n_iter, res.status,
-                         res.memory)
-        if is_warm and self._risk(traj, threats).at_risk:
+                         res.memory, risk.margin_m)
+        if (is_warm and risk.at_risk and c.lbfgs_retry_max_iterations > 0
+                and (prev_margin is None
+                     or risk.margin_m < prev_margin - c.retry_margin_drop_m)):
             # the warm start sits in a basin that cuts an envelope: try a cold start and
             # keep the safer plan
             cold = self.solve(t, uav_state, threats, goal,
                               max_iterations=c.lbfgs_retry_max_iterations)
             n = out.n_evals + cold.n_evals
-            if cold.trajectory is not None and (
-                    self._risk(cold.trajectory, threats).margin_m
-                    > self._risk(traj, threats).margin_m):
+            if cold.trajectory is not None and cold.margin_m > risk.margin_m:
                 out = cold
             out.n_evals = n
         return out

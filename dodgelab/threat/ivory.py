@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -70,19 +71,56 @@ class ThreatSet:
         """Number of threats."""
         return int(self.dt.shape[0])
 
+    @cached_property
+    def horizon(self) -> float:
+        """Time after t_p until the last surviving candidate lands (0 without any)."""
+        return float(np.max(self.Ts - self.dt)) if self.dt.size else 0.0
+
+    @cached_property
+    def first_landing(self) -> float:
+        """Time after t_p until the first surviving candidate lands (0 without any)."""
+        return float(np.min(self.Ts - self.dt)) if self.dt.size else 0.0
+
+    @cached_property
+    def p0T(self) -> np.ndarray:
+        """Release positions as a contiguous (3, L) array."""
+        return np.ascontiguousarray(self.p0.T)
+
+    @cached_property
+    def v0T(self) -> np.ndarray:
+        """Release velocities as a contiguous (3, L) array."""
+        return np.ascontiguousarray(self.v0.T)
+
+    @cached_property
+    def vh2(self) -> np.ndarray:
+        """Squared horizontal release speed of each candidate (its v_pro is constant)."""
+        return self.v0[:, 0] ** 2 + self.v0[:, 1] ** 2
+
     @staticmethod
     def build(candidates: Sequence[ReleaseCandidate], t_p: float, cfg: ThreatConfig,
               spatial: bool = True) -> ThreatSet:
         """Keep the candidates surviving at ``t_p`` (eq. 7); ``spatial=False`` sets R ≡ 0."""
-        live = surviving(candidates, t_p)
-        L = len(live)
-        p0 = np.array([np.asarray(c.p0, float).reshape(3) for c in live]).reshape(L, 3)
-        v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in live]).reshape(L, 3)
+        N = len(candidates)
+        try:  # every candidate well-formed: one array pass
+            p0 = np.array([c.p0 for c in candidates], dtype=float).reshape(N, 3)
+            v0 = np.array([c.v0 for c in candidates], dtype=float).reshape(N, 3)
+            sc = np.array([(c.t_release_s, c.survival_s, c.created_s) for c in candidates],
+                          dtype=float).reshape(N, 3)
+        except (TypeError, ValueError):  # some malformed: the per-candidate test
+            live_c = surviving(candidates, t_p)
+            N = len(live_c)
+            p0 = np.array([np.asarray(c.p0, float).reshape(3) for c in live_c]).reshape(N, 3)
+            v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in live_c]).reshape(N, 3)
+            sc = np.array([(c.t_release_s, c.survival_s, c.created_s) for c in live_c],
+                          dtype=float).reshape(N, 3)
+        tl, Ts = sc[:, 0], sc[:, 1]
+        keep = (np.isfinite(p0).all(1) & np.isfinite(v0).all(1) & np.isfinite(sc).all(1)
+                & (Ts > 0.0) & (tl < t_p) & (t_p < tl + Ts))  # eq. 7 and is_finite_candidate
         return ThreatSet(
             t_p=float(t_p),
-            dt=np.array([t_p - c.t_release_s for c in live], dtype=float),
-            p0=p0, v0=v0,
-            Ts=np.array([c.survival_s for c in live], dtype=float),
+            dt=t_p - tl[keep],
+            p0=p0[keep], v0=v0[keep],
+            Ts=Ts[keep],
             alpha=cfg.alpha if spatial else 0.0,
             beta=cfg.beta if spatial else 0.0,
             gamma=cfg.gamma if spatial else 0.0,
@@ -136,7 +174,12 @@ def assess_risk(t_p: float, candidates: Sequence[ReleaseCandidate], cfg: ThreatC
 
 def risk_of(ts: ThreatSet, dt: float, position: np.ndarray | None = None,
             plan: Callable[[np.ndarray], np.ndarray] | None = None) -> Risk:
-    """The risk test of :func:`assess_risk` on an already built :class:`ThreatSet`."""
+    """The risk test of :func:`assess_risk` on an already built :class:`ThreatSet`.
+
+    Distances come from dot products (eq. 2 shifted to t_p: with A = p_pro(Δt),
+    B = v_pro(Δt) and p̃ = p_UAV + ½gτ² e_z, d = p̃ − A − τB), so the (time, threat)
+    grid costs one matrix product and a few elementwise passes.
+    """
     t_p = ts.t_p
     if ts.L == 0 or (position is None and plan is None):
         return Risk(False, float("inf"), None, None)
@@ -144,8 +187,7 @@ def risk_of(ts: ThreatSet, dt: float, position: np.ndarray | None = None,
     n = max(2, int(np.ceil(horizon / dt)) + 1)
     rel = np.linspace(0.0, horizon, n)  # time after t_p
     theta = rel[:, None] + ts.dt[None, :]  # (n, L)
-    alive = theta <= ts.Ts[None, :]
-    pp, _ = ts.state(theta)  # (3, n, L)
+    dead = theta > ts.Ts[None, :]
     rad = ts.radius(theta) + ts.R_s
     best: tuple[float, int | None, float | None] = (float("inf"), None, None)
     tracks = []
@@ -155,10 +197,30 @@ def risk_of(ts: ThreatSet, dt: float, position: np.ndarray | None = None,
             tracks.append(np.broadcast_to(pos, (n, 3)))
     if plan is not None:
         tracks.append(np.asarray(plan(t_p + rel), float).reshape(n, 3))
+    if not tracks:
+        return Risk(False, float("inf"), None, None)
+    g = ts.gravity
+    o = np.array(tracks[0][0])  # origin near the UAV: small coordinates, no cancellation
+    A = ts.p0 + ts.v0 * ts.dt[:, None] - o
+    A[:, 2] -= 0.5 * g * ts.dt * ts.dt
+    B = ts.v0.copy()
+    B[:, 2] -= g * ts.dt
+    AB = np.concatenate([A, B]).T  # (3, 2L)
+    L = ts.L
+    AA = np.einsum("lk,lk->l", A, A)
+    ABd = np.einsum("lk,lk->l", A, B)
+    BB = np.einsum("lk,lk->l", B, B)
+    rc = rel[:, None]
+    const = AA + rc * (2.0 * ABd + rc * BB)  # ‖A + τB‖²
     for pu in tracks:
-        d = pu.T[:, :, None] - pp
-        margin = np.where(alive, np.sqrt(np.sum(d * d, axis=0)) - rad, np.inf)
-        i, l = np.unravel_index(int(np.argmin(margin)), margin.shape)
+        pt = pu - o
+        pt[:, 2] += (0.5 * g) * rel * rel
+        Y = pt @ AB
+        d2 = np.einsum("nk,nk->n", pt, pt)[:, None] + const - 2.0 * (Y[:, :L] + rc * Y[:, L:])
+        margin = np.sqrt(np.maximum(d2, 0.0)) - rad
+        margin[dead] = np.inf
+        k = int(np.argmin(margin))
+        i, l = divmod(k, L)
         if margin[i, l] < best[0]:
             best = (float(margin[i, l]), int(l), float(t_p + rel[i]))
     return Risk(best[0] < 0.0, best[0], best[1], best[2])
