@@ -12,6 +12,7 @@ from dodgelab.threat.ivory import (
     assess_risk,
     ivory_radius,
     ivory_radius_rate,
+    risk_of,
     surviving,
 )
 from dodgelab.types import ReleaseCandidate
@@ -83,3 +84,60 @@ def test_plan_risk_uses_matched_times() -> None:
 def test_no_threats_no_risk() -> None:
     r = assess_risk(5.0, [cand(0.0)], CFG, position=np.zeros(3))
     assert not r.at_risk and r.margin_m == float("inf")
+
+
+def test_risk_margin_matches_a_brute_force_loop_far_from_the_origin() -> None:
+    """The dot-product risk test against a direct loop over the same time grid, with
+    world coordinates 40 m from the origin (no cancellation) and a moving plan."""
+    rng = np.random.default_rng(3)
+    cfg = ThreatConfig()
+    off = np.array([40.0, -25.0, 0.0])
+    cands = [ReleaseCandidate(-rng.uniform(0.0, 0.3), off + rng.normal([4, 0, 1.6], 0.2),
+                              rng.normal([-6, 0, 2], 0.5), rng.uniform(0.6, 1.0), 0.0)
+             for _ in range(7)]
+    c3 = rng.normal(0, 0.5, (3, 3))
+
+    def plan(t):
+        t = np.asarray(t, float)[:, None]
+        return off + np.array([0, 0, 1.5]) + c3[0] * t + c3[1] * t**2 + c3[2] * t**3
+
+    ts = ThreatSet.build(cands, 0.0, cfg)
+    risk = risk_of(ts, cfg.risk_check_dt_s, plan=plan)
+    horizon = max(c.t_release_s + c.survival_s for c in cands)
+    n = max(2, int(np.ceil(horizon / cfg.risk_check_dt_s)) + 1)
+    best = (np.inf, None, None)
+    for t in np.linspace(0.0, horizon, n):
+        pu = plan(np.array([t]))[0]
+        for i, c in enumerate(c for c in cands if c.t_release_s < 0.0 < c.t_release_s
+                              + c.survival_s):
+            th = t - c.t_release_s
+            if th > c.survival_s:
+                continue
+            pp = c.p0 + c.v0 * th + 0.5 * np.array([0, 0, -cfg.gravity]) * th**2
+            m = np.linalg.norm(pu - pp) - (cfg.alpha * th**2 + cfg.beta * th + cfg.gamma
+                                           + cfg.safety_radius_m)
+            if m < best[0]:
+                best = (m, i, t)
+    assert risk.margin_m == pytest.approx(best[0], abs=1e-9)
+    assert risk.threat == best[1] and risk.t_abs == pytest.approx(best[2])
+    assert risk.at_risk == (best[0] < 0)
+
+
+def test_build_matches_the_per_candidate_filter() -> None:
+    """The one-pass ThreatSet.build keeps exactly what surviving() keeps, with
+    malformed, non-finite, not-yet-released and landed candidates mixed in."""
+    cfg = ThreatConfig()
+    ok = [ReleaseCandidate(-0.1 * k, np.array([4.0, 0.1 * k, 1.6]), np.array([-6.0, 0, 2]),
+                           0.8, 0.0) for k in range(1, 5)]
+    odd = [ReleaseCandidate(-0.1, np.array([np.nan, 0, 1]), np.array([-6.0, 0, 2]), 0.8, 0.0),
+           ReleaseCandidate(0.2, np.array([4.0, 0, 1]), np.array([-6.0, 0, 2]), 0.8, 0.0),
+           ReleaseCandidate(-2.0, np.array([4.0, 0, 1]), np.array([-6.0, 0, 2]), 0.8, 0.0),
+           ReleaseCandidate(-0.1, np.array([4.0, 0, 1]), np.array([-6.0, 0, 2]), -1.0, 0.0)]
+    bad_shape = ReleaseCandidate(-0.1, np.array([4.0, 0.0]), np.array([-6.0, 0, 2]), 0.8, 0.0)
+    for cands in (ok + odd, odd[:2] + ok + [bad_shape] + odd[2:]):
+        ts = ThreatSet.build(cands, 0.0, cfg)
+        want = surviving(cands, 0.0)
+        assert ts.L == len(want) == 4
+        np.testing.assert_array_equal(ts.dt, [0.0 - c.t_release_s for c in want])
+        np.testing.assert_array_equal(ts.p0, [c.p0 for c in want])
+        np.testing.assert_array_equal(ts.Ts, [c.survival_s for c in want])

@@ -261,3 +261,38 @@ def test_static_obstacles_from_config_are_avoided() -> None:
     for bad in ([{"type": "cone"}], [{"type": "sphere", "center": [0, 0]}], ["box"]):
         with pytest.raises(DodgelabError, match="planning.obstacles"):
             obstacles_from_config(bad)
+
+
+def test_cold_retry_only_when_a_new_threat_cuts_the_warm_plan() -> None:
+    """A warm replan a step later against the same throw refines the plan (no cold
+    retry: the same evaluations as a planner without retries); a new throw aimed at
+    where the plan goes makes the warm result much worse than its parent plan, so
+    the cold retry runs and finds a far safer plan than the warm start alone."""
+    import dataclasses
+
+    pl = UadPlanner(PlanningConfig(), ThreatConfig())
+    never = UadPlanner(dataclasses.replace(PlanningConfig(), lbfgs_retry_max_iterations=0),
+                       ThreatConfig())
+    A = [throw(-0.1 + 0.01 * i) for i in range(5)]
+    r0 = pl.solve(0.0, HOVER, ThreatSet.build(A, 0.0, pl.threat), UAV)
+    P1 = r0.trajectory
+    assert P1 is not None and np.isfinite(r0.margin_m)
+    t1 = 1.0 / 30.0
+    s1 = UavState(t1, P1.evaluate(t1), P1.evaluate(t1, 1), P1.evaluate(t1, 2))
+
+    def both(cands):
+        ts = ThreatSet.build(cands, t1, pl.threat)
+        kw = dict(warm=P1, memory=r0.memory, prev_margin=r0.margin_m)
+        return pl.solve(t1, s1, ts, UAV, **kw), never.solve(t1, s1, ts, UAV, **kw), ts
+
+    same, same_never, _ = both(A)
+    assert same.n_evals == same_never.n_evals
+    assert same.margin_m > r0.margin_m - pl.planning.retry_margin_drop_m
+    tgt = P1.evaluate(0.6)  # where the dodge takes the UAV
+    B = [throw(t1 - 0.02 + 0.005 * i, target=tgt, p0=(-1.0, 4.0, 1.6),
+               tf=0.6 - (t1 - 0.02 + 0.005 * i)) for i in range(4)]
+    new, new_never, ts2 = both(A + B)
+    assert new_never.margin_m < r0.margin_m - pl.planning.retry_margin_drop_m
+    assert new.n_evals > new_never.n_evals
+    assert new.margin_m > new_never.margin_m + 0.1
+    assert new.margin_m == pytest.approx(pl._risk(new.trajectory, ts2).margin_m)
