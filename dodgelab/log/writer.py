@@ -7,9 +7,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from mcap.writer import CompressionType, Writer
 from rosbags.typesys.store import Typestore
 
+from dodgelab.log.mcapwrite import McapChunkWriter
 from dodgelab.log.typestore import base_typestore, msgdef
 
 LIBRARY = "dodgelab"
@@ -21,7 +21,8 @@ class McapBagWriter:
     Messages are rosbags message objects, serialised to CDR with the store ``ts``.
     The file is written to ``path + '.part'`` and renamed on :meth:`close`, so a crash
     never leaves a half-written bag under the final name. Output is deterministic:
-    the same calls give the same bytes.
+    the same calls give the same bytes. ``compression`` is ``zstd`` (at ``zstd_level``;
+    3 is what ``mcap``'s own writer uses) or ``none``.
 
     Example::
 
@@ -30,14 +31,16 @@ class McapBagWriter:
     """
 
     def __init__(self, path: str | Path, ts: Typestore | None = None,
-                 chunk_size: int = 1 << 20, compression: str = "zstd") -> None:
+                 chunk_size: int = 1 << 20, compression: str = "zstd",
+                 zstd_level: int = 3) -> None:
+        if compression not in ("zstd", "none"):
+            raise ValueError(f"compression {compression!r}: use 'zstd' or 'none'")
         self.path = Path(path)
         self.ts = ts or base_typestore()
         self._tmp = self.path.with_name(self.path.name + ".part")
         self._f = open(self._tmp, "wb")  # noqa: SIM115 - closed in close()
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}[compression]
-        self._w = Writer(self._f, chunk_size=chunk_size, compression=comp)
+        self._w = McapChunkWriter(self._f, chunk_size=chunk_size,
+                                  zstd_level=zstd_level if compression == "zstd" else None)
         self._w.start(profile="ros2", library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -64,7 +67,7 @@ class McapBagWriter:
     def write(self, topic: str, msgtype: str, msg: Any, log_time_ns: int) -> None:
         """Serialise ``msg`` to CDR and append it with ``log_time = publish_time = log_time_ns``."""
         cid = self.channel(topic, msgtype)
-        data = bytes(self.ts.serialize_cdr(msg, msgtype))
+        data = self.ts.serialize_cdr(msg, msgtype)
         self._w.add_message(cid, log_time=int(log_time_ns), data=data,
                             publish_time=int(log_time_ns))
 
