@@ -274,6 +274,9 @@ class SynthConfig:
     keypoint_swap_rate: float = param(0.004, ASSUMED, "rare left/right confusions of a detector")
     jpeg_quality: int = param(80, ASSUMED, "image_transport default is 80 (compressed transport)")
     png_level: int = param(1, ASSUMED, "compressedDepth png_level default is 1 (fast)")
+    png_deflate: str = param(
+        "isal", ASSUMED, "depth PNG deflate: 'isal' (Up filter + ISA-L, ~4x faster than "
+        "libpng, ~3 % larger here) or 'zlib' (libpng RLE: smaller on coarse terraced depth)")
 
 
 @dataclass

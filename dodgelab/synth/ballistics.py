@@ -77,20 +77,25 @@ def _rk4_one(p: list[float], v: list[float], k: float, n: int, h: float,
     P = [[px, py, pz]]
     V = [[vx, vy, vz]]
 
-    def acc(ux: float, uy: float, uz: float) -> tuple[float, float, float]:
-        rx, ry, rz = ux - wx, uy - wy, uz - wz
-        s = k * sqrt(rx * rx + ry * ry + rz * rz)
-        return -s * rx, -s * ry, -g - s * rz
-
+    # acc(u) = (-s r_x, -s r_y, -g - s r_z) with r = u - w, s = k |r|; written out four
+    # times (a local function call per stage costs more than the arithmetic)
     hh = 0.5 * h
     for _ in range(n):
-        a1x, a1y, a1z = acc(vx, vy, vz)
+        rx, ry, rz = vx - wx, vy - wy, vz - wz
+        s = k * sqrt(rx * rx + ry * ry + rz * rz)
+        a1x, a1y, a1z = -s * rx, -s * ry, -g - s * rz
         v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
-        a2x, a2y, a2z = acc(v2x, v2y, v2z)
+        rx, ry, rz = v2x - wx, v2y - wy, v2z - wz
+        s = k * sqrt(rx * rx + ry * ry + rz * rz)
+        a2x, a2y, a2z = -s * rx, -s * ry, -g - s * rz
         v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
-        a3x, a3y, a3z = acc(v3x, v3y, v3z)
+        rx, ry, rz = v3x - wx, v3y - wy, v3z - wz
+        s = k * sqrt(rx * rx + ry * ry + rz * rz)
+        a3x, a3y, a3z = -s * rx, -s * ry, -g - s * rz
         v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
-        a4x, a4y, a4z = acc(v4x, v4y, v4z)
+        rx, ry, rz = v4x - wx, v4y - wy, v4z - wz
+        s = k * sqrt(rx * rx + ry * ry + rz * rz)
+        a4x, a4y, a4z = -s * rx, -s * ry, -g - s * rz
         px += h * (vx + 2 * v2x + 2 * v3x + v4x) / 6.0
         py += h * (vy + 2 * v2y + 2 * v3y + v4y) / 6.0
         pz += h * (vz + 2 * v2z + 2 * v3z + v4z) / 6.0

@@ -11,8 +11,10 @@ import cv2
 import numpy as np
 
 from dodgelab.config import SynthConfig
+from dodgelab.errors import ConfigError
 from dodgelab.log import msgs as M  # noqa: N812
 from dodgelab.log.msgs import MsgFactory
+from dodgelab.log.png import encode_png16
 from dodgelab.log.writer import McapBagWriter
 from dodgelab.synth import sensors as S  # noqa: N812
 from dodgelab.synth.scenario import Scenario
@@ -51,6 +53,7 @@ def camera_model(cfg: SynthConfig) -> CameraModel:
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
+    """Quaternion(s) xyzw of rotation matrix/matrices ``R`` ((3, 3) or (N, 3, 3))."""
     from scipy.spatial.transform import Rotation
     return Rotation.from_matrix(R).as_quat()
 
@@ -114,17 +117,27 @@ def _jpeg(ts: Any, f: MsgFactory, t_ns: int, rgb: np.ndarray, quality: int) -> A
                                    data=np.frombuffer(buf.tobytes(), np.uint8))
 
 
-def _cdepth(f: MsgFactory, t_ns: int, depth_mm: np.ndarray, level: int) -> Any:
-    # zlib RLE strategy: on terraced stereo depth it is both faster and smaller than the
-    # default. Row filters: libpng's "fast" set (none/sub/up, chosen per row) instead of
-    # all five: ~30 % less encode time for ~3-5 % more bytes (Paeth/average rarely win on
-    # terraced depth and cost the most to evaluate). Lossless either way. (The order
-    # matters: IMWRITE_PNG_COMPRESSION resets the strategy, so it comes first.)
-    ok, buf = cv2.imencode(".png", depth_mm, [cv2.IMWRITE_PNG_COMPRESSION, int(level),
-                                              cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,  # noqa: E501
-                                              cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FAST_FILTERS])  # noqa: E501
-    assert ok
-    data = np.concatenate([np.zeros(12, np.uint8), np.frombuffer(buf.tobytes(), np.uint8)])
+def _cdepth(f: MsgFactory, t_ns: int, depth_mm: np.ndarray, level: int,
+            deflate: str = "isal") -> Any:
+    """compressedDepth message: the 12-byte header (zeros) and a 16-bit PNG."""
+    if deflate == "isal":
+        png = np.frombuffer(encode_png16(depth_mm, level), np.uint8)
+    elif deflate == "zlib":
+        # libpng via OpenCV. zlib RLE strategy: on terraced stereo depth it is both
+        # faster and smaller than the default. Row filters: libpng's "fast" set
+        # (none/sub/up, chosen per row) instead of all five: ~30 % less encode time for
+        # ~3-5 % more bytes (Paeth/average rarely win on terraced depth and cost the most
+        # to evaluate). Lossless either way. (The order matters: IMWRITE_PNG_COMPRESSION
+        # resets the strategy, so it comes first.)
+        ok, buf = cv2.imencode(".png", depth_mm, [
+            cv2.IMWRITE_PNG_COMPRESSION, int(level),
+            cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
+            cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FAST_FILTERS])
+        assert ok
+        png = np.frombuffer(buf.tobytes(), np.uint8)
+    else:
+        raise ConfigError(f"synth.png_deflate = {deflate!r}; use 'isal' or 'zlib'")
+    data = np.concatenate([np.zeros(12, np.uint8), png])
     return f.T[M.COMPRESSED_IMAGE](header=f.header(t_ns, CAM_FRAME),
                                    format="16UC1; compressedDepth png", data=data)
 
@@ -137,6 +150,8 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
     records exact sensors (for tests). Same scenario -> same bytes.
     """
     cfg = cfg or SynthConfig()
+    if cfg.png_deflate not in ("isal", "zlib"):
+        raise ConfigError(f"synth.png_deflate = {cfg.png_deflate!r}; use 'isal' or 'zlib'")
     plan = plan_trial(scn, cfg)
     transport = transport or scn.transport
     seeds = plan.seeds
@@ -166,7 +181,9 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
     quality = {"dim": 0.75, "overexposed": 0.9, "spot": 0.95}.get(plan.lighting.name, 1.0)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with McapBagWriter(path) as w:
+    # raw frames are noisy pixels: zstd level 1 compresses them as well as mcap's default
+    # level 3 (within 0.5 %) in about half the time
+    with McapBagWriter(path, zstd_level=1 if transport == "raw" else 3) as w:
         w.metadata_json(METADATA_NAME, rec)
         q = _Queue(w)
         # static mount
@@ -177,7 +194,7 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
         off = plan.mocap_offset_s
         sig = cfg.mocap_noise_m
         p_u, R_u = plan.uav_pose(t_moc)
-        q_u = np.array([_quat(R) for R in R_u]) if len(R_u) else np.zeros((0, 4))
+        q_u = _quat(R_u) if len(R_u) else np.zeros((0, 4))  # one batch (same values)
         bodies: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]] = [
             ("uav", p_u, q_u, np.ones(n_moc, bool))]
         thrower = plan.actors[0]
@@ -242,8 +259,8 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
             else:
                 w.write(TOPIC_RGB_C, M.COMPRESSED_IMAGE, _jpeg(None, f, st, rgb,
                                                                scn.jpeg_quality), log)
-                w.write(TOPIC_DEPTH_C, M.COMPRESSED_IMAGE, _cdepth(f, st, depth, cfg.png_level),
-                        log)
+                w.write(TOPIC_DEPTH_C, M.COMPRESSED_IMAGE, _cdepth(f, st, depth, cfg.png_level,
+                                                             cfg.png_deflate), log)
             w.write(TOPIC_INFO, M.CAMERA_INFO, f.camera_info(st, cam), log)
         q.flush()
     return rec
