@@ -169,6 +169,7 @@ class SceneRenderer:
 
     # -- colour ----------------------------------------------------------------
     TEX_PX_PER_M = 40.0
+    TEX_TILES = 4
 
     def _textures(self) -> None:
         """Periodic plane textures (albedo, float32 and lit uint8 DN) in plane coordinates."""
@@ -189,7 +190,12 @@ class SceneRenderer:
             lin = (np.asarray(alb)[None, None, :] * pat[..., None]).astype(np.float32)
             shade_k = L.ambient + L.sun * max(float(n @ L.sun_dir), 0.0)
             dn = 255.0 * np.sqrt(np.clip(lin * shade_k * L.exposure, 0, 1))
-            self.tex.append((lin, np.clip(dn + 0.5, 0, 255).astype(np.uint8)))
+            dn = np.clip(dn + 0.5, 0, 255).astype(np.uint8)
+            # 4 x 4 copies of the period: the warp wraps coordinates modulo the texture
+            # size, so a multiple of the period samples the same texels, and more of them
+            # fall inside the image (OpenCV's out-of-range wrap path is ~2x slower)
+            k = self.TEX_TILES
+            self.tex.append((np.tile(lin, (k, k, 1)), np.tile(dn, (k, k, 1))))
 
     def _plane_basis(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n, d, _ = self.plan.walls[i]

@@ -163,7 +163,9 @@ def colour_sensor(dn: np.ndarray, bank: NoiseBank, noise: bool = True) -> np.nda
     if not noise:
         return dn
     pos, neg = bank.sample()
-    return cv2.subtract(cv2.add(dn, np.ascontiguousarray(pos)), np.ascontiguousarray(neg))
+    # the crops are strided views of the bank: OpenCV reads them in place (no copies)
+    out = cv2.add(dn, pos)
+    return cv2.subtract(out, neg, dst=out)
 
 
 @dataclass(frozen=True)
