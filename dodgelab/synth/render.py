@@ -107,13 +107,52 @@ def _commit(r: Raster, zb: np.ndarray, ib: np.ndarray, nb: np.ndarray,
     return P, rr, cc
 
 
-def _sphere_t(x: np.ndarray, y: np.ndarray, D2: np.ndarray, c: np.ndarray,
-              rad: float) -> np.ndarray:
-    """Nearest hit Z of rays ``(x, y, 1)`` with sphere (c, rad); nan/<=NEAR where none."""
-    b = x * F32(c[0]) + y * F32(c[1])
-    b += F32(c[2])
+@dataclass
+class _Rays:
+    """The pixel rays inside several pixel boxes, concatenated (box ``k``'s rays row-major).
+
+    Every sphere (or capsule) of a frame is cast in one pass over these flat arrays,
+    not one small box at a time: ~20 primitives of ~1,000 pixels each made the per-call
+    numpy overhead the cost. The arithmetic per ray is unchanged, so depths are too.
+    """
+
+    x: np.ndarray  # x' per ray (float32)
+    y: np.ndarray  # y' per ray
+    D2: np.ndarray  # |(x', y', 1)|^2 per ray
+    k: np.ndarray  # box index per ray
+    bounds: list[tuple[int, int, int, int]]  # (start, end, h, w) per box
+
+    @classmethod
+    def gather(cls, r: Raster, bbs: list[tuple[int, int, int, int]]) -> _Rays:
+        xs, ys, ds, bounds, n = [], [], [], [], 0
+        for v0, v1, u0, u1 in bbs:
+            h, w = v1 - v0, u1 - u0
+            xs.append(np.tile(r.xu[u0:u1], h))
+            ys.append(np.repeat(r.yv[v0:v1], w))
+            ds.append(r.D2[v0:v1, u0:u1].ravel())
+            bounds.append((n, n + h * w, h, w))
+            n += h * w
+        k = np.repeat(np.arange(len(bbs)), [b[1] - b[0] for b in bounds])
+        return cls(np.concatenate(xs), np.concatenate(ys), np.concatenate(ds), k, bounds)
+
+    def blocks(self, t: np.ndarray) -> list[np.ndarray]:
+        """``t`` (one value per ray) as one (h, w) view per box."""
+        return [t[a:b].reshape(h, w) for a, b, h, w in self.bounds]
+
+
+def _sphere_coefs(c: list[np.ndarray], rad: list[float]) -> np.ndarray:
+    """(4, K) float32 per sphere: centre x, y, z and ``|c|^2 - rad^2``."""
+    return np.array([[float(ci[0]), float(ci[1]), float(ci[2]), float(ci @ ci) - ri * ri]
+                     for ci, ri in zip(c, rad, strict=True)], np.float64).T.astype(np.float32)
+
+
+def _sphere_t(x: np.ndarray, y: np.ndarray, D2: np.ndarray, co: np.ndarray) -> np.ndarray:
+    """Nearest hit Z of rays ``(x, y, 1)`` with spheres ``co`` ((4, n) from
+    :func:`_sphere_coefs`, one per ray); nan/<=NEAR where none."""
+    b = x * co[0] + y * co[1]
+    b += co[2]
     h = b * b
-    h -= D2 * F32(float(c @ c) - rad * rad)
+    h -= D2 * co[3]
     np.sqrt(h, out=h)  # nan where the ray misses
     b -= h
     b /= D2
@@ -152,31 +191,33 @@ def render(r: Raster, prims: Prims) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     np.copyto(zb, np.inf, where=m)
     inf = np.float32(np.inf)
     with np.errstate(invalid="ignore", divide="ignore"):
-        for c, rad, pid in prims.spheres:
-            bb = r.bbox(c - rad, c + rad)
-            if bb is None:
-                continue
-            v0, v1, u0, u1 = bb
-            t = _sphere_t(r.xu[None, u0:u1], r.yv[v0:v1, None], r.D2[v0:v1, u0:u1], c, rad)
-            t[~(t > NEAR)] = inf  # misses (nan) and hits behind the near plane
-            won = _commit(r, zb, ib, nb, bb, t, pid)
-            if won is not None:
-                P, rr, cc = won
-                nb[rr, cc] = (P - c.astype(np.float32)) * np.float32(1.0 / rad)
-        for pa, pb, rad, pid in prims.capsules:
-            bb = r.bbox(np.minimum(pa, pb) - rad, np.maximum(pa, pb) + rad)
-            if bb is None:
-                continue
-            v0, v1, u0, u1 = bb
-            t = _capsule_t(r.xu[None, u0:u1], r.yv[v0:v1, None], r.D2[v0:v1, u0:u1], pa, pb, rad)
-            won = _commit(r, zb, ib, nb, bb, t, pid)
-            if won is not None:
-                P, rr, cc = won
-                # normal: from the closest axis point
-                ba = (pb - pa).astype(np.float32)
-                pa32 = pa.astype(np.float32)
-                s = np.clip(((P - pa32) @ ba) / np.float32(ba @ ba), 0.0, 1.0)
-                nb[rr, cc] = (P - pa32 - s[:, None] * ba) * np.float32(1.0 / rad)
+        sph = [(c, rad, pid, bb) for c, rad, pid in prims.spheres
+               if (bb := r.bbox(c - rad, c + rad)) is not None]
+        if sph:
+            rays = _Rays.gather(r, [s[3] for s in sph])
+            co = _sphere_coefs([s[0] for s in sph], [s[1] for s in sph])
+            t_all = _sphere_t(rays.x, rays.y, rays.D2, co[:, rays.k])
+            t_all[~(t_all > NEAR)] = inf  # misses (nan) and hits behind the near plane
+            for (c, rad, pid, bb), t in zip(sph, rays.blocks(t_all), strict=True):
+                won = _commit(r, zb, ib, nb, bb, t, pid)
+                if won is not None:
+                    P, rr, cc = won
+                    nb[rr, cc] = (P - c.astype(np.float32)) * np.float32(1.0 / rad)
+        caps = [(pa, pb, rad, pid, bb) for pa, pb, rad, pid in prims.capsules
+                if (bb := r.bbox(np.minimum(pa, pb) - rad, np.maximum(pa, pb) + rad))
+                is not None]
+        if caps:
+            rays = _Rays.gather(r, [c[4] for c in caps])
+            t_all = _capsule_t(rays, caps)
+            for (pa, pb, rad, pid, bb), t in zip(caps, rays.blocks(t_all), strict=True):
+                won = _commit(r, zb, ib, nb, bb, t, pid)
+                if won is not None:
+                    P, rr, cc = won
+                    # normal: from the closest axis point
+                    ba = (pb - pa).astype(np.float32)
+                    pa32 = pa.astype(np.float32)
+                    s = np.clip(((P - pa32) @ ba) / np.float32(ba @ ba), 0.0, 1.0)
+                    nb[rr, cc] = (P - pa32 - s[:, None] * ba) * np.float32(1.0 / rad)
         for c, half, Rb, pid in prims.boxes:
             corners = c + (np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * half) @ Rb.T  # noqa: E501
             bb = r.bbox(corners.min(0), corners.max(0))
@@ -197,26 +238,31 @@ def render(r: Raster, prims: Prims) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return zb, ib, nb
 
 
-def _capsule_t(x: np.ndarray, y: np.ndarray, D2: np.ndarray, pa: np.ndarray, pb: np.ndarray,
-               rad: float) -> np.ndarray:
-    """Nearest hit Z of rays ``(x, y, 1)`` (x a row, y a column) with a capsule; inf if none.
+def _capsule_t(rays: _Rays, caps: list[tuple[np.ndarray, np.ndarray, float, int, tuple]]
+               ) -> np.ndarray:
+    """Nearest hit Z of each ray with its capsule ``caps[rays.k]`` (a, b, radius, ...); inf if none.
 
     Infinite cylinder first (iq's capsule intersection); where its hit lies beyond an
     end of the segment, the sphere of that end.
     """
-    ba = (pb - pa).astype(np.float32)
-    oa = (-pa).astype(np.float32)
-    baba = float(ba @ ba)
-    baoa = float(ba @ oa)
-    oaoa = float(oa @ oa)
-    bard = x * ba[0] + y * ba[1]
-    bard += ba[2]
-    rdoa = x * oa[0] + y * oa[1]
-    rdoa += oa[2]
-    a = F32(baba) * D2 - bard * bard
-    b = F32(baba) * rdoa
-    b -= F32(baoa) * bard
-    c = F32(baba * oaoa - baoa * baoa - rad * rad * baba)
+    co = []
+    for pa, pb, rad, *_ in caps:  # per capsule: ba, oa, |ba|^2, ba.oa, the quadratic's c
+        ba = (pb - pa).astype(np.float32)
+        oa = (-pa).astype(np.float32)
+        baba = float(ba @ ba)
+        baoa = float(ba @ oa)
+        oaoa = float(oa @ oa)
+        co.append((*ba.tolist(), *oa.tolist(), baba, baoa,
+                   float(F32(baba * oaoa - baoa * baoa - rad * rad * baba))))
+    ba0, ba1, ba2, oa0, oa1, oa2, baba, baoa, c = np.array(co, np.float32).T[:, rays.k]
+    x, y, D2 = rays.x, rays.y, rays.D2
+    bard = x * ba0 + y * ba1
+    bard += ba2
+    rdoa = x * oa0 + y * oa1
+    rdoa += oa2
+    a = baba * D2 - bard * bard
+    b = baba * rdoa
+    b -= baoa * bard
     h = b * b
     h -= a * c
     np.sqrt(h, out=h)  # nan where the infinite cylinder is missed (then so is the capsule)
@@ -224,16 +270,17 @@ def _capsule_t(x: np.ndarray, y: np.ndarray, D2: np.ndarray, pa: np.ndarray, pb:
     tb -= h
     tb /= a
     yy = bard * tb
-    yy += F32(baoa)
-    body = (yy > 0) & (yy < F32(baba)) & (a > 1e-12)
+    yy += baoa
+    body = (yy > 0) & (yy < baba) & (a > 1e-12)
     hit = ~np.isnan(h)
     t = np.where(body, tb, np.float32(np.inf))
     capa = hit & ~body & (yy <= 0)
-    capb = hit & ~body & (yy >= F32(baba))
-    if capa.any():
-        np.copyto(t, _sphere_t(x, y, D2, pa, rad), where=capa)
-    if capb.any():
-        np.copyto(t, _sphere_t(x, y, D2, pb, rad), where=capb)
+    capb = hit & ~body & (yy >= baba)
+    for cap, end in ((capa, 0), (capb, 1)):  # b's cap last: it wins where both apply
+        i = np.flatnonzero(cap)
+        if len(i):
+            co_end = _sphere_coefs([cp[end] for cp in caps], [cp[2] for cp in caps])
+            t[i] = _sphere_t(x[i], y[i], D2[i], co_end[:, rays.k[i]])
     t[~(t > NEAR)] = np.inf  # nan (cap missed) and behind the near plane
     return t
 
