@@ -88,6 +88,7 @@ class SceneRenderer:
         self.dark_lut[self.ball_ids] = True  # small/thin, fast: stereo often fails on it
         self.radii = [a.radii() for a in plan.actors]
         self._pre: dict[float, tuple[np.ndarray, list[dict[str, np.ndarray]]]] = {}
+        self._bases: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def precompute(self, times: np.ndarray) -> None:
         """Evaluate camera poses and every actor's skeleton at all ``times`` in one batch.
@@ -198,6 +199,12 @@ class SceneRenderer:
             self.tex.append((np.tile(lin, (k, k, 1)), np.tile(dn, (k, k, 1))))
 
     def _plane_basis(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Texture axes (e_a, e_b) and origin of plane ``i`` (computed once per plane)."""
+        if i not in self._bases:
+            self._bases[i] = self._compute_plane_basis(i)
+        return self._bases[i]
+
+    def _compute_plane_basis(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n, d, _ = self.plan.walls[i]
         ref = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
         ea = ref - (ref @ n) * n
