@@ -66,8 +66,12 @@ def closed_form(p0: np.ndarray, v0: np.ndarray, t: np.ndarray) -> tuple[np.ndarr
 
 
 def _rk4_one(p: list[float], v: list[float], k: float, n: int, h: float,
-             w: tuple[float, float, float]) -> tuple[list[list[float]], list[list[float]]]:
-    """Scalar RK4 of one flight (plain floats: far faster than numpy for 3-vectors)."""
+             w: tuple[float, float, float], path: bool = True
+             ) -> tuple[list[list[float]], list[list[float]]]:
+    """Scalar RK4 of one flight (plain floats: far faster than numpy for 3-vectors).
+
+    Returns every step's position and velocity, or only the last ones with ``path=False``.
+    """
     from math import sqrt
 
     px, py, pz = p
@@ -102,9 +106,10 @@ def _rk4_one(p: list[float], v: list[float], k: float, n: int, h: float,
         vx += h * (a1x + 2 * a2x + 2 * a3x + a4x) / 6.0
         vy += h * (a1y + 2 * a2y + 2 * a3y + a4y) / 6.0
         vz += h * (a1z + 2 * a2z + 2 * a3z + a4z) / 6.0
-        P.append([px, py, pz])
-        V.append([vx, vy, vz])
-    return P, V
+        if path:
+            P.append([px, py, pz])
+            V.append([vx, vy, vz])
+    return (P, V) if path else ([[px, py, pz]], [[vx, vy, vz]])
 
 
 def integrate(p0: np.ndarray, v0: np.ndarray, k: float, t_end: float, dt: float = 1e-3,
@@ -124,6 +129,16 @@ def integrate(p0: np.ndarray, v0: np.ndarray, k: float, t_end: float, dt: float 
     outs = [_rk4_one(a.tolist(), b.tolist(), float(k), n, float(dt), w)
             for a, b in zip(p0, v0, strict=True)]
     return ts, np.stack([np.array(o[0]) for o in outs], 1), np.stack([np.array(o[1]) for o in outs], 1)  # noqa: E501
+
+
+def end_position(p0: np.ndarray, v0: np.ndarray, k: float, t_end: float, dt: float = 1e-3,
+                 wind: np.ndarray | None = None) -> np.ndarray:
+    """Position at the end of :func:`integrate`'s flight (the same steps, no path kept)."""
+    n = max(1, int(np.ceil(t_end / dt - 1e-9)))
+    w = (0.0, 0.0, 0.0) if wind is None else tuple(float(x) for x in wind)
+    P, _ = _rk4_one(np.asarray(p0, float).tolist(), np.asarray(v0, float).tolist(), float(k),
+                    n, float(dt), w, path=False)
+    return np.array(P[0])
 
 
 def hermite(ts: np.ndarray, P: np.ndarray, V: np.ndarray,
@@ -164,16 +179,14 @@ def shoot(p0: np.ndarray, target: np.ndarray, T: float, k: float,
         return v
     eps = 1e-3
     batch = np.stack([v, v + [eps, 0, 0], v + [0, eps, 0], v + [0, 0, eps]])
-    _, P, _ = integrate(np.broadcast_to(p0, batch.shape), batch, k, T, dt, wind)
-    end = P[-1]
+    end = np.stack([end_position(p0, b, k, T, dt, wind) for b in batch])
     J = ((end[1:] - end[0]) / eps).T  # d(end)/d(v0), nearly constant: chord Newton
     r = target - end[0]
     for _ in range(iters):
         if np.linalg.norm(r) < 1e-6:
             break
         v = v + np.linalg.solve(J, r)
-        _, P, _ = integrate(p0, v, k, T, dt, wind)
-        r = target - P[-1]
+        r = target - end_position(p0, v, k, T, dt, wind)
     return v
 
 
