@@ -139,13 +139,12 @@ def integrate(smp: Samples, itg: Integrand) -> Grad:
     ds = [d for d, gd in enumerate(itg.g) if gd is not None]
     if ds:
         # all orders at once: ∂J/∂c = Σ_d Bᵀ_d (W g_d), chain = Σ_d (W g_d)·x_{d+1}
-        Wg = W[..., None] * (np.stack([itg.g[d] for d in ds]) if len(ds) > 1
-                             else itg.g[ds[0]][None])
-        Bd = smp.B[ds]  # (nd, M, K+1, 6)
-        nd = len(ds)
-        dc = np.swapaxes(Bd, 0, 1).reshape(M, nd * (K + 1), 6).transpose(0, 2, 1) @ \
-            np.swapaxes(Wg, 0, 1).reshape(M, nd * (K + 1), 3)
-        chain = np.einsum("dmjx,dmjx->mj", Wg, smp.x[[d + 1 for d in ds]])
+        Wg = np.stack([itg.g[d] for d in ds])
+        Wg *= W[..., None]
+        full = len(ds) == 3  # slices, not fancy-index copies
+        Bd = smp.B[:3] if full else smp.B[ds]  # (nd, M, K+1, 6)
+        dc = (np.swapaxes(Bd, -1, -2) @ Wg).sum(0)
+        chain = np.einsum("dmjx,dmjx->mj", Wg, smp.x[1:4] if full else smp.x[[d + 1 for d in ds]])
     else:
         dc = np.zeros((M, 6, 3))
         chain = np.zeros_like(W)

@@ -396,9 +396,14 @@ class UadPlanner:
         pts = p0 + dirs[:, None, :] * D[None, :, None]  # (8, 12, 3)
         # ‖d + D n‖² = ‖d‖² + 2D n·d + D² for every direction n, distance D, time, threat
         nd = np.einsum("ak,knl->anl", dirs, d)  # (8, n, L)
-        dist2 = (np.sum(d * d, 0)[None, None] + 2.0 * D[None, :, None, None] * nd[:, None]
-                 + (D * D)[None, :, None, None])
-        marg = (np.sqrt(np.maximum(dist2, 0.0)) - rad).min(axis=(2, 3))  # (8, 12)
+        # in one preallocated buffer: temporaries of this size cost a page fault each
+        buf = np.multiply(nd[:, None], (2.0 * D)[None, :, None, None])  # (8, 12, n, L)
+        buf += np.sum(d * d, 0)
+        buf += (D * D)[None, :, None, None]
+        np.maximum(buf, 0.0, out=buf)
+        np.sqrt(buf, out=buf)
+        buf -= rad
+        marg = buf.reshape(8, len(D), -1).min(axis=2)  # (8, 12)
         marg[pts[..., 2] < c.min_height_m] = -np.inf  # do not dodge into the floor
         clear = marg >= c.escape_margin
         first = np.where(clear.any(1), clear.argmax(1), len(D) - 1)
