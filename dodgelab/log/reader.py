@@ -135,7 +135,7 @@ class _Decoder:
 
     def add_schemas(self, schemas: dict[str, str]) -> None:
         """Use the definitions embedded in the bag (``{type: ros2msg text}``) first."""
-        self.embedded = embedded_typestore(tuple(sorted(schemas.items())))
+        self.embedded = embedded_typestore(tuple(schemas.items()))  # order: later wins
         self._store_for.clear()
 
     def store(self, msgtype: str) -> Typestore:
