@@ -127,8 +127,8 @@ class _Rays:
         xs, ys, ds, bounds, n = [], [], [], [], 0
         for v0, v1, u0, u1 in bbs:
             h, w = v1 - v0, u1 - u0
-            xs.append(np.tile(r.xu[u0:u1], h))
-            ys.append(np.repeat(r.yv[v0:v1], w))
+            xs.append(r.xr[v0:v1, u0:u1].ravel())
+            ys.append(r.yr[v0:v1, u0:u1].ravel())
             ds.append(r.D2[v0:v1, u0:u1].ravel())
             bounds.append((n, n + h * w, h, w))
             n += h * w
