@@ -130,3 +130,21 @@ def test_raw_transport(tmp_path: Path) -> None:
             d = np.frombuffer(m.data, "<u2").reshape(m.height, m.width)
             assert m.encoding == "16UC1" and (d > 0).mean() > 0.5
             break
+
+
+def test_synth_bench_times_one_opencv_thread_and_restores_it(tmp_path: Path) -> None:
+    import cv2
+
+    from dodgelab.bench import BenchContext
+    from dodgelab.bench.synth import bench_synth
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)
+    try:
+        res = bench_synth(BenchContext(scratch=tmp_path, quick=True))
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)
+    assert res["opencv_threads"] == 1 and res["n"] == 1
+    assert res["p50_ms"] > 0 and res["raw_transport_p50_ms"] > 0
+    assert res["mb_per_trial_compressed"] > 1

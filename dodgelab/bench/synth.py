@@ -9,7 +9,24 @@ from dodgelab.bench import BenchContext, benchmark, time_calls
 
 @benchmark("synth")
 def bench_synth(ctx: BenchContext) -> dict[str, Any]:
-    """Synthesise a 3 s hover trial (compressed transport) and a 3 s flight trial (raw)."""
+    """Synthesise a 3 s hover trial (compressed transport) and a 3 s flight trial (raw).
+
+    On one core, as the target says: OpenCV is held to one thread while timing (as in
+    ``synth --jobs N`` workers); its threads would otherwise borrow a second core.
+    """
+    import cv2
+
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        res = _bench_synth(ctx)
+    finally:
+        cv2.setNumThreads(threads)
+    res["opencv_threads"] = 1
+    return res
+
+
+def _bench_synth(ctx: BenchContext) -> dict[str, Any]:
     from dodgelab.synth.record import synth_trial
     from dodgelab.synth.scenario import Scenario
 
