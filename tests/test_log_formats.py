@@ -105,20 +105,25 @@ def test_topic_override_and_missing_role(tmp_path):
         rec.require(["rgb", "uav"])
 
 
-def test_embedded_definitions_win_mocap4r2_rigid_bodies(tmp_path):
-    """A type unknown to the stock store decodes through the definition in the bag."""
+def _rigid_bodies_store(body_def: str):
+    """A Humble store with mocap4r2 RigidBody defined as ``body_def``, its message
+    factory, and the RigidBody / RigidBodies classes."""
+    from dodgelab.log.msgs import MsgFactory
+
     ts = get_typestore(Stores.ROS2_HUMBLE)
     types = {}
-    types.update(get_types_from_msg(
-        "string rigid_body_name\ngeometry_msgs/Pose pose", "mocap4r2_msgs/msg/RigidBody"))
+    types.update(get_types_from_msg(body_def, "mocap4r2_msgs/msg/RigidBody"))
     types.update(get_types_from_msg(
         "std_msgs/Header header\nuint32 frame_number\nmocap4r2_msgs/RigidBody[] rigidbodies",
         "mocap4r2_msgs/msg/RigidBodies"))
     ts.register(types)
-    from dodgelab.log.msgs import MsgFactory
+    return (ts, MsgFactory(ts), ts.types["mocap4r2_msgs/msg/RigidBody"],
+            ts.types["mocap4r2_msgs/msg/RigidBodies"])
 
-    f = MsgFactory(ts)
-    RB, RBS = ts.types["mocap4r2_msgs/msg/RigidBody"], ts.types["mocap4r2_msgs/msg/RigidBodies"]
+
+def test_embedded_definitions_win_mocap4r2_rigid_bodies(tmp_path):
+    """A type unknown to the stock store decodes through the definition in the bag."""
+    ts, f, RB, RBS = _rigid_bodies_store("string rigid_body_name\ngeometry_msgs/Pose pose")
     path = tmp_path / "rb.mcap"
     with McapBagWriter(path, ts=ts) as w:
         for k in range(20):
@@ -214,17 +219,7 @@ def test_mocap_clock_offset_is_corrected_once(tmp_path, lag_ms):
 
 def _rigid_bodies_bag(path, body_def: str, name_field: str, offset: float, **extra):
     """mocap4r2 RigidBodies with RigidBody defined as ``body_def`` (``extra``: other fields)."""
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    types = {}
-    types.update(get_types_from_msg(body_def, "mocap4r2_msgs/msg/RigidBody"))
-    types.update(get_types_from_msg(
-        "std_msgs/Header header\nuint32 frame_number\nmocap4r2_msgs/RigidBody[] rigidbodies",
-        "mocap4r2_msgs/msg/RigidBodies"))
-    ts.register(types)
-    from dodgelab.log.msgs import MsgFactory
-
-    f = MsgFactory(ts)
-    RB, RBS = ts.types["mocap4r2_msgs/msg/RigidBody"], ts.types["mocap4r2_msgs/msg/RigidBodies"]
+    ts, f, RB, RBS = _rigid_bodies_store(body_def)
     with McapBagWriter(path, ts=ts) as w:
         for k in range(10):
             t = bf.T0 + k * 10_000_000
