@@ -24,8 +24,9 @@ Choices the paper leaves open (each a ``PlanningConfig`` parameter, provenance
   J_v fades out over the last 0.1 s of flight so the cost stays continuous.
 - The solve is capped (cold ``lbfgs_max_iterations``, warm
   ``lbfgs_warm_max_iterations``); only when the result still fails the risk test does
-  it continue (``lbfgs_extra_iterations``), and a warm start that still fails is
-  compared with a cold one and the safer plan kept.
+  it continue (``lbfgs_extra_iterations``). A warm start that still fails, with a risk
+  margin ``retry_margin_drop_m`` worse than the plan it refines (a new threat), is
+  compared with a cold start (``lbfgs_retry_max_iterations``) and the safer plan kept.
 """
 
 from __future__ import annotations
