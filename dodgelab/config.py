@@ -171,13 +171,17 @@ class PlanningConfig:
     lbfgs_warm_max_iterations: int = param(
         6, ASSUMED, "warm replan cap (~15 evaluations): each replan refines the last one")
     lbfgs_retry_max_iterations: int = param(
-        6, ASSUMED, "cap of the cold retry of a warm replan that still cuts an envelope (0: "
-        "no retry): the warm budget, as the next replan refines the winner (ablation30 "
-        "seed 2)", minimum=0)
+        20, ASSUMED, "cap of the cold retry of a warm replan that cuts an envelope (0: no "
+        "retry): the cold cap; 6 lost 4/336 more dodges on a grid tuning subset (seed 2)",
+        minimum=0)
     retry_margin_drop_m: float = param(
         0.05, ASSUMED, "the cold retry runs only when the warm replan's risk margin is this "
-        "much worse than its parent plan's: a new threat, not the same one a step later",
+        "much worse than its parent plan's: a new threat, not the same one a step later "
+        "(grid tuning subset, seed 2: 264 vs 267/336 dodges with 2.2x fewer evaluations)",
         minimum=0)
+    retry_every_failing_replan: bool = param(
+        False, ASSUMED, "True: the cold retry runs after every warm replan that fails the "
+        "risk test, whatever its parent's margin (retry_margin_drop_m ignored)")
     lbfgs_extra_iterations: int = param(
         0, ASSUMED, "more iterations when a capped solve still cuts an envelope: measured to "
         "buy no clearance (bench uad_replan_*, ablation30 seed 2), so none; the next replan "
@@ -218,7 +222,9 @@ class SimConfig:
     latency_plan_ms: float = param(
         2.0, ASSUMED, "fixed part of a replan (setup, sampling) in the latency model")
     latency_plan_per_eval_ms: float = param(
-        0.15, ASSUMED, "per cost evaluation, as measured by bench uad_replan_* on one core")
+        0.15, ASSUMED, "per cost evaluation of a compiled planner (GCOPTER solves comparable "
+        "problems in ms); this Python one measures ~0.4 ms (bench uad_replan_*), which "
+        "--latency measured uses")
     latency: str = param(
         "model", ASSUMED, "'model' (deterministic, from the costs above) or 'measured'")
     recorded_lookahead_s: float = param(

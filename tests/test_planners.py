@@ -285,8 +285,13 @@ def test_cold_retry_only_when_a_new_threat_cuts_the_warm_plan() -> None:
         kw = dict(warm=P1, memory=r0.memory, prev_margin=r0.margin_m)
         return pl.solve(t1, s1, ts, UAV, **kw), never.solve(t1, s1, ts, UAV, **kw), ts
 
-    same, same_never, _ = both(A)
+    same, same_never, ts1 = both(A)
     assert same.n_evals == same_never.n_evals
+    always = UadPlanner(dataclasses.replace(PlanningConfig(), retry_every_failing_replan=True),
+                        ThreatConfig())
+    assert same.margin_m < 0.0  # still at risk: the retry was skipped by the rule alone
+    assert always.solve(t1, s1, ts1, UAV, warm=P1, memory=r0.memory,
+                        prev_margin=r0.margin_m).n_evals > same.n_evals
     assert same.margin_m > r0.margin_m - pl.planning.retry_margin_drop_m
     tgt = P1.evaluate(0.6)  # where the dodge takes the UAV
     B = [throw(t1 - 0.02 + 0.005 * i, target=tgt, p0=(-1.0, 4.0, 1.6),

@@ -320,7 +320,7 @@ class UadPlanner:
         out = PlanResult(traj, float(min(res.f, best_f)), obj.n_evals, res.n_iter, res.status,
                          res.memory, risk.margin_m)
         if (is_warm and risk.at_risk and c.lbfgs_retry_max_iterations > 0
-                and (prev_margin is None
+                and (prev_margin is None or c.retry_every_failing_replan
                      or risk.margin_m < prev_margin - c.retry_margin_drop_m)):
             # the warm start sits in a basin that cuts an envelope: try a cold start and
             # keep the safer plan
