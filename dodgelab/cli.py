@@ -118,7 +118,7 @@ def _print_info(res: dict) -> None:
 def synth(
     out_dir: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
     suite: Annotated[str | None, typer.Option(
-        "--suite", help="Suite name (smoke, ablation30, grid, robustness, tracking) or a "
+        "--suite", help="Suite name (smoke, ablation30, grid, gridtune, robustness, tracking) or a "
                         "suite JSON file.")] = None,
     scenario: Annotated[Path | None, typer.Option(
         "--scenario", help="One scenario TOML file instead of a suite.")] = None,

@@ -183,9 +183,9 @@ class PlanningConfig:
         False, ASSUMED, "True: the cold retry runs after every warm replan that fails the "
         "risk test, whatever its parent's margin (retry_margin_drop_m ignored)")
     lbfgs_extra_iterations: int = param(
-        0, ASSUMED, "more iterations when a capped solve still cuts an envelope: measured to "
-        "buy no clearance (bench uad_replan_*, ablation30 seed 2), so none; the next replan "
-        "refines")
+        0, ASSUMED, "more iterations when a capped solve still cuts an envelope: 60 dodged "
+        "271 vs 264/336 on a grid tuning subset (seed 2; 10 gained, 3 lost, sign test p = "
+        "0.09) for 4.3x the evaluations, so none; the next replan refines", minimum=0)
     lbfgs_interpolate: bool = param(
         True, ASSUMED, "line search: safeguarded quadratic step in the bracket, not its middle")
     chi_f: float = param(1e4, ASSUMED, "penalty scale inside J_f (and J_c): GCOPTER chi = 1e4")

@@ -34,7 +34,7 @@ from dodgelab.synth.scenario import Scenario
 REPO = Path(__file__).resolve().parents[2]
 SUITE_DIR = REPO / "sample_logs" / "suites"
 SCHEMA_DIR = REPO / "schemas"
-SUITE_NAMES = ("smoke", "ablation30", "grid", "robustness", "tracking")
+SUITE_NAMES = ("smoke", "ablation30", "grid", "robustness", "tracking", "gridtune")
 
 
 def _schema(name: str) -> dict[str, Any]:
