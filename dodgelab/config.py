@@ -238,6 +238,10 @@ class ScoringConfig:
     collision_distance_m: float = param(
         0.4, PAPER, "a collision is d_min < 0.4 m (§IV-C)",
         minimum=0)
+    max_track_gap_s: float = param(
+        0.05, ASSUMED, "a longer sampling gap of the UAV or projectile track at the closest "
+        "approach flags the score: 6 samples at 120 Hz, 0.5 m of a 10 m/s ball",
+        minimum=0)
 
 
 @dataclass

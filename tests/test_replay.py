@@ -115,12 +115,15 @@ def test_outputs_read_back_and_rrd_verifies(tmp_path):
         assert r.returncode == 0, r.stderr
 
 
-def _copy_without(src: Path, dst: Path, drop: set[str]) -> Path:
+def _copy_without(src: Path, dst: Path, drop: set[str], when=None) -> Path:
+    """Copy ``src`` without the topics in ``drop`` (prefixes too); with ``when``, only
+    the messages of those topics for which ``when(log_time_ns)`` is true are dropped."""
     st = ScanState()
     msgs = list(scan_mcap(src, st))
     with McapBagWriter(dst) as w:
         for ch, m in msgs:
-            if ch.topic in drop or any(ch.topic.startswith(d) for d in drop):
+            if (ch.topic in drop or any(ch.topic.startswith(d) for d in drop)) and (
+                    when is None or when(m.log_time)):
                 continue
             w.write_raw(ch.topic, st.schemas[ch.schema_id].name, m.data, m.log_time)
     return dst
@@ -132,6 +135,30 @@ def test_log_without_projectile_truth_is_scored_unavailable(tmp_path):
     r = run_replay(log, planner="uad").result
     assert r["scoring"]["available"] is False and r["success"] is None
     assert r["d_min_m"] is None and "projectile" in r["scoring"]["reason"]
+
+
+def test_mocap_dropout_at_the_closest_approach_flags_the_score(tmp_path, results):
+    """A projectile-track gap at the closest approach is measured and flagged; the
+    intact log's gap is one mocap period."""
+    out = results[(LOGS[0].stem, "hover")]
+    intact = out.result
+    assert intact["scoring"]["gap_flagged"] is False
+    assert intact["scoring"]["track_gap_s"] <= 1.5 / 120
+    ball = [m.log_time for ch, m in scan_mcap(LOGS[0], ScanState())
+            if ch.topic == "/vrpn_mocap/ball/pose"]
+    t_c = out.trace.t0_ns + intact["events"]["closest_approach"] * 1e9  # log time = stamp
+    gone = [t for t in ball if abs(t - t_c) < 0.06e9]
+    assert len(gone) >= 10  # 120 Hz mocap around the closest approach
+    log = _copy_without(LOGS[0], tmp_path / "dropout.mcap", {"/vrpn_mocap/ball/pose"},
+                        when=lambda t: abs(t - t_c) < 0.06e9)
+    r = run_replay(log, planner="hover").result
+    kept = sorted(set(ball) - set(gone))
+    # the dropout, by a brute-force scan of the kept stamps
+    gap = max(b - a for a, b in zip(kept[:-1], kept[1:], strict=True)) * 1e-9
+    assert r["scoring"]["available"] is True and r["scoring"]["gap_flagged"] is True
+    assert abs(r["scoring"]["track_gap_s"] - gap) < 1e-5
+    assert "projectile track" in r["scoring"]["reason"]
+    assert r["success"] is False  # the hovering UAV is still hit
 
 
 class RaisingPlanner:

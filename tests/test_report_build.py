@@ -114,6 +114,22 @@ def test_report_states_command_versions_hash_unscored_and_baseline_label(report)
     assert "<table>" in html and 'src="figures/' not in html
 
 
+def test_report_counts_scores_that_bridge_a_mocap_gap(tmp_path):
+    res = fake_results()
+    flagged = [r for r in res if r["scoring"]["available"]][:3]
+    for r in res:
+        r["scoring"]["gap_flagged"] = r in flagged
+        r["scoring"]["track_gap_s"] = 0.2 if r in flagged else 1 / 120
+    build_report(res, tmp_path, "x", PLANNERS, None)
+    md = (tmp_path / "report.md").read_text()
+    assert "3 scored result(s) bridge a track gap" in md
+    rows = pd.read_csv(tmp_path / "trials.csv")
+    assert int(rows["scoring.gap_flagged"].sum()) == 3
+    plain = tmp_path / "plain"
+    build_report(fake_results(), plain, "x", PLANNERS, None)
+    assert "bridge a track gap" not in (plain / "report.md").read_text()
+
+
 def test_deterministic_bytes(report, tmp_path):
     build_report(fake_results(), tmp_path, "dodgelab report ablation x --planners uad",
                  PLANNERS, None)

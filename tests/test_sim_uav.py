@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from dodgelab.config import SimConfig
-from dodgelab.metrics.dodging import closest_approach, score, uav_projectile_distance
+from dodgelab.metrics.dodging import closest_approach, gap_at, score, uav_projectile_distance
 from dodgelab.sim.uav import UavModel
 
 
@@ -88,6 +88,30 @@ def test_score_threshold_and_unavailable():
     assert not s.available and s.d_min_m is None and "no projectile" in s.reason
     t, d = uav_projectile_distance(ut, up, pt, pp)
     np.testing.assert_allclose(d, np.hypot(1.0, 0.39))
+
+
+def test_gap_at_matches_a_brute_force_scan():
+    rng = np.random.default_rng(3)
+    ts = np.cumsum(rng.uniform(0.001, 0.2, 40))
+    for t in np.concatenate([rng.uniform(ts[0], ts[-1], 200), ts]):
+        holding = [b - a for a, b in zip(ts[:-1], ts[1:], strict=True) if a <= t <= b]
+        assert gap_at(ts, t) == max(holding)
+    assert gap_at(ts, ts[0] - 1.0) == 0.0 and gap_at(ts[:1], ts[0]) == 0.0
+
+
+def test_score_flags_a_gap_at_the_closest_approach():
+    ut = np.linspace(0.0, 1.0, 101)
+    up = np.zeros((101, 3))
+    pt = np.concatenate([np.linspace(0.0, 0.4, 41), np.linspace(0.6, 1.0, 41)])  # 0.2 s hole
+    pp = np.stack([2.0 * pt - 1.0, np.full_like(pt, 0.5), np.zeros_like(pt)], 1)
+    s = score(ut, up, pt, pp, 0.4, max_gap_s=0.05)
+    assert abs(s.d_min_m - 0.5) < 1e-12 and abs(s.t_closest_s - 0.5) < 1e-12
+    assert s.gap_flagged and abs(s.track_gap_s - 0.2) < 1e-12
+    assert "projectile track" in s.reason and s.success is True
+    dense = score(ut, up, ut, np.stack([2.0 * ut - 1.0, np.full_like(ut, 0.5),
+                                        np.zeros_like(ut)], 1), 0.4, max_gap_s=0.05)
+    assert not dense.gap_flagged and abs(dense.track_gap_s - 0.01) < 1e-12
+    assert dense.reason == ""
 
 
 def test_consecutive_runs_follow_the_replay_clock():

@@ -16,6 +16,8 @@ class DodgeScore:
     success: bool | None
     available: bool
     reason: str = ""
+    track_gap_s: float | None = None  # longest sample interval of either track at t_closest
+    gap_flagged: bool = False  # track_gap_s above the allowed gap: d_min bridges a dropout
 
 
 def interp_rows(tt: np.ndarray, T: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -64,13 +66,38 @@ def closest_approach(uav_t: np.ndarray, uav_p: np.ndarray, proj_t: np.ndarray,
     return float(dist[i]), float(ts[i] + s[i] * (ts[i + 1] - ts[i]))
 
 
+def gap_at(ts: np.ndarray, t: float) -> float:
+    """Length of the sampling interval of the sorted stamps ``ts`` that holds ``t`` (at a
+    sample: the longer of its two intervals); 0 for fewer than two stamps or outside."""
+    n = len(ts)
+    if n < 2 or t < ts[0] or t > ts[-1]:
+        return 0.0
+    i = int(np.searchsorted(ts, t, side="right"))  # ts[i-1] <= t < ts[i] (i = n at the end)
+    after = float(ts[i] - ts[i - 1]) if i < n else 0.0
+    before = float(ts[i - 1] - ts[i - 2]) if ts[i - 1] == t and i >= 2 else 0.0
+    return max(after, before)
+
+
 def score(uav_t: np.ndarray, uav_p: np.ndarray, proj_t: np.ndarray, proj_p: np.ndarray,
-          collision_distance_m: float) -> DodgeScore:
-    """d_min over the whole flight and success = d_min ≥ ``collision_distance_m`` (0.4 m)."""
+          collision_distance_m: float, max_gap_s: float = float("inf")) -> DodgeScore:
+    """d_min over the whole flight and success = d_min ≥ ``collision_distance_m`` (0.4 m).
+
+    d_min is exact for the two piecewise-linear tracks; where either track has a sampling
+    gap longer than ``max_gap_s`` at the closest approach (a mocap dropout), the score is
+    kept but flagged (``gap_flagged``, with the gap in ``reason``): between samples the
+    real path is unknown."""
     if len(proj_t) < 2:
         return DodgeScore(None, None, None, False,
                           "no projectile track (mocap ball or ground truth) in this log")
     if len(uav_t) < 2 or proj_t[-1] < uav_t[0] or proj_t[0] > uav_t[-1]:
         return DodgeScore(None, None, None, False, "UAV and projectile tracks do not overlap")
     d, t = closest_approach(uav_t, uav_p, proj_t, proj_p)
-    return DodgeScore(d, t, bool(d >= collision_distance_m), True)
+    g_proj, g_uav = gap_at(proj_t, t), gap_at(uav_t, t)
+    gap = max(g_proj, g_uav)
+    flagged = bool(gap > max_gap_s)
+    reason = ""
+    if flagged:
+        which = "projectile" if g_proj >= g_uav else "UAV"
+        reason = (f"d_min bridges a {gap:.3f} s gap in the {which} track at the closest "
+                  f"approach (more than scoring.max_track_gap_s = {max_gap_s:g} s)")
+    return DodgeScore(d, t, bool(d >= collision_distance_m), True, reason, gap, flagged)

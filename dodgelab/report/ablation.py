@@ -256,6 +256,11 @@ def _document(results: list[dict[str, Any]], rows: list[dict[str, Any]], arms: l
     counts = (f"{len(results)} result(s): {len(rows) - n_uns} scored, {n_uns} unscored "
               "(success null or scoring unavailable: counted separately and excluded from "
               f"every rate and mean), {n_err} with a replay error.")
+    gaps = [r for r in rows if r.get("scored") and r.get("scoring.gap_flagged")]
+    if gaps:
+        counts += (f" {len(gaps)} scored result(s) bridge a track gap at the closest approach "
+                   "longer than scoring.max_track_gap_s (a mocap dropout: `scoring.gap_flagged`"
+                   " and `scoring.track_gap_s` in trials.csv); they count as scored.")
     if skipped:
         counts += f" {skipped} result(s) of other planners/systems were left out."
     if dup:

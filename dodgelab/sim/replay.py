@@ -391,11 +391,12 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
                                   np.concatenate(sim_v)])
     else:
         flown_t, flown_p, flown_v = rec_t.copy(), rec_p.copy(), recorded.v.copy()
-    sc = score(flown_t, flown_p, proj_t, proj_p, cfg.scoring.collision_distance_m)
+    sc = score(flown_t, flown_p, proj_t, proj_p, cfg.scoring.collision_distance_m,
+               cfg.scoring.max_track_gap_s)
     if planner_error is not None:  # the flight was cut short: no honest d_min, but a
         # crashed planner did not dodge: it counts as a failure wherever scoring is possible
         sc = DodgeScore(None, None, False if sc.available else None, sc.available,
-                        planner_error)
+                        planner_error, sc.track_gap_s, sc.gap_flagged)
     dist_t, dist = uav_projectile_distance(flown_t, flown_p, proj_t, proj_p)
     events["closest_approach"] = sc.t_closest_s
     _truth_events(events, data, t0_ns)
@@ -431,7 +432,8 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
         "latency_mode": cfg.sim.latency,
         "scoring": {"available": sc.available, "reason": sc.reason or None,
                     "projectile_source": proj_source,
-                    "collision_distance_m": cfg.scoring.collision_distance_m},
+                    "collision_distance_m": cfg.scoring.collision_distance_m,
+                    "track_gap_s": _r(sc.track_gap_s), "gap_flagged": sc.gap_flagged},
         "d_min_m": _r(sc.d_min_m),
         "success": success,
         "error": planner_error,
