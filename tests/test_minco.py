@@ -12,7 +12,9 @@ from scipy.linalg import solve
 
 from dodgelab.planning.minco import Minco, T_to_tau, dT_dtau, tau_to_T
 
-VECTORS = Path(__file__).resolve().parents[2] / "shared" / "reference" / "minco-vectors.json"
+#: a copy of ``shared/reference/minco-vectors.json`` (so a clean clone runs the check)
+VECTORS = Path(__file__).resolve().parent / "data" / "minco-vectors.json"
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "reference" / "minco-vectors.json"
 
 
 def rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -22,9 +24,10 @@ def rel(a: np.ndarray, b: np.ndarray) -> float:
 
 @pytest.fixture(scope="module")
 def vectors() -> dict:
-    if not VECTORS.is_file():
-        pytest.skip(f"{VECTORS} not present")
-    return json.loads(VECTORS.read_text())["cases"]
+    data = json.loads(VECTORS.read_text())
+    if SHARED.is_file():  # the copy is the shared reference, unchanged
+        assert json.loads(SHARED.read_text()) == data
+    return data["cases"]
 
 
 @pytest.mark.parametrize("case", ["A", "B"])
