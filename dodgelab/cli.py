@@ -112,6 +112,19 @@ def _print_info(res: dict) -> None:
                 out.print(f"{role}: {', '.join(im['sizes'])} {', '.join(im['encodings'])}{extra}")
         for role, e in res["images"].get("errors", {}).items():
             out.print(f"[red]{role}[/]: {e}")
+        mt = res.get("mount")
+        if mt and mt["root_frame"] is None:
+            out.print(f"[red]camera mount[/]: tf_static has no chain to the camera frame "
+                      f"{mt['camera_frame']}; frames get no camera pose")
+        elif mt:
+            out.print(f"camera mount: {mt['root_frame']} -> {mt['camera_frame']}, "
+                      f"translation {mt['translation_m']} m, from "
+                      f"{mt['tf_static_messages']} tf_static message(s)")
+            if mt["late"]:
+                out.print(f"[yellow]warning:[/] the last tf_static message comes "
+                          f"{mt['last_tf_static_after_first_image_s']:.3f} s after the first "
+                          "image, later than log.tf_static_wait_ms: earlier frames use a "
+                          "partial mount")
 
 
 @app.command(epilog="Example: dodgelab synth --suite smoke --seed 1 --out /tmp/smoke --jobs 2")

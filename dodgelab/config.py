@@ -52,6 +52,10 @@ class LogConfig:
         100.0, ASSUMED, "a mocap gap longer than 10 samples at 100 Hz is a dropout, not motion")
     keypoint_tolerance_ms: float = param(
         5.0, ASSUMED, "recorded keypoints carry the stamp of the image they were computed on")
+    tf_static_wait_ms: float = param(
+        2000.0, ASSUMED, "frames wait up to this long (log time) for the tf_static messages "
+        "the bag counts: static publishers start with the recording, not before the camera",
+        minimum=0)
     mocap_offset_ms: float = param(
         0.0, ASSUMED, "added to mocap stamps; no correction unless measured (info prints a hint)")
     typestore: str = param(

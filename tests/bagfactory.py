@@ -65,17 +65,27 @@ def depth_m(i: int) -> np.ndarray:
 
 def messages(n_frames: int = 10, rgb_encoding: str = "rgb8", depth_encoding: str = "16UC1",
              compressed: str | None = None, prefix: str = "/camera/camera",
-             ts=None, mocap_lag_ns: int = 0):
+             ts=None, mocap_lag_ns: int = 0, tf_split_ns: int | None = None):
     """Yield (topic, msgtype, log_ns, msg) in log-time order.
 
     ``mocap_lag_ns``: the mocap clock runs behind the camera's by this much (a pose taken
-    at true time t is stamped t - lag).
+    at true time t is stamped t - lag). ``tf_split_ns``: the mount comes as two
+    tf_static messages, as a real rig publishes it — the camera driver's
+    camera_link -> optical frame (rotation only) at the start and the UAV's
+    uav -> camera_link (translation only) this much later, composing to the same mount.
     """
     f = MsgFactory(ts or base_typestore())
     out = []
-    tf = f.tf_message([f.transform_stamped(T0, "uav", "camera_color_optical_frame",
-                                           P_UAV_CAM, q_uav_cam())])
-    out.append(("/tf_static", TF_MESSAGE, T0, tf))
+    if tf_split_ns is None:
+        tf = f.tf_message([f.transform_stamped(T0, "uav", "camera_color_optical_frame",
+                                               P_UAV_CAM, q_uav_cam())])
+        out.append(("/tf_static", TF_MESSAGE, T0, tf))
+    else:
+        out.append(("/tf_static", TF_MESSAGE, T0, f.tf_message([f.transform_stamped(
+            T0, "camera_link", "camera_color_optical_frame", np.zeros(3), q_uav_cam())])))
+        t1 = T0 + tf_split_ns
+        out.append(("/tf_static", TF_MESSAGE, t1, f.tf_message([f.transform_stamped(
+            t1, "uav", "camera_link", P_UAV_CAM, np.array([0, 0, 0, 1.0]))])))
     for k in range(0, n_frames * 4 + 8):  # mocap at 120 Hz
         t = T0 + k * 8_333_333
         out.append(("/vrpn_mocap/uav/pose", POSE_STAMPED, t,

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from dodgelab.config import LogConfig
 from dodgelab.errors import MissingRoleError
 from dodgelab.log import ROLES, open_recording
 from dodgelab.log.inspect import info
@@ -35,6 +36,44 @@ def _check_frames(data, n=10, depth_exact=True):
             assert f.keypoints.persons[0].uv[3, 0] == 33.0
     assert set(data.tracks) == {"uav", "wrist", "projectile"}
     assert data.camera is not None and data.camera.fx == 50.0
+
+
+def test_camera_mount_waits_for_the_whole_static_tree(tmp_path):
+    """The UAV's mount arrives 0.2 s after the driver's optical frame (and after the
+    first images): every frame still gets the composed mount, none the partial one."""
+    p = bf.write_mcap(tmp_path / "split.mcap", tf_split_ns=200_000_000)
+    data = open_recording(p).read()
+    _check_frames(data)
+    assert "tf_mount_changes" not in data.stats
+    np.testing.assert_allclose(data.T_uav_cam[:3, 3], bf.P_UAV_CAM, atol=1e-12)
+
+
+def test_a_mount_later_than_the_wait_is_reported(tmp_path):
+    p = bf.write_mcap(tmp_path / "late.mcap", n_frames=30, tf_split_ns=600_000_000)
+    data = open_recording(p, config=LogConfig(tf_static_wait_ms=200.0)).read()
+    ch = data.stats["tf_mount_changes"]
+    assert len(ch) == 1 and abs(ch[0]["shift_m"] - np.linalg.norm(bf.P_UAV_CAM)) < 1e-6
+    n = ch[0]["after_frames"]
+    # the frames whose 0.2 s wait ended before the UAV's mount arrived (0.6 s) went out
+    # with the driver's optical frame alone
+    stamps = np.array([f.stamp_ns for f in data.frames])
+    assert n == int(np.sum(stamps + 200_000_000 < bf.T0 + 600_000_000)) == 12
+    for f in data.frames[:n]:
+        np.testing.assert_allclose(f.T_world_cam[:3, 3], bf.uav_pos(f.stamp_ns), atol=1e-9)
+    for f in data.frames[n:]:
+        np.testing.assert_allclose(f.T_world_cam[:3, 3], bf.uav_pos(f.stamp_ns)
+                                   + bf.P_UAV_CAM, atol=1e-9)
+
+
+def test_info_check_reports_the_mount_and_a_late_tf_static(tmp_path):
+    p = bf.write_mcap(tmp_path / "late.mcap", n_frames=30, tf_split_ns=600_000_000)
+    mt = info(open_recording(p), check=True)["mount"]
+    assert mt["root_frame"] == "uav" and mt["camera_frame"] == "camera_color_optical_frame"
+    np.testing.assert_allclose(mt["translation_m"], bf.P_UAV_CAM, atol=1e-6)
+    assert mt["tf_static_messages"] == 2 and not mt["late"]
+    assert abs(mt["last_tf_static_after_first_image_s"] - 0.59) < 1e-6  # images from 10 ms
+    late = info(open_recording(p, config=LogConfig(tf_static_wait_ms=200.0)), check=True)
+    assert late["mount"]["late"] is True
 
 
 def test_bare_mcap_all_roles(tmp_path):

@@ -8,6 +8,7 @@ import numpy as np
 
 from dodgelab.errors import DodgelabError
 from dodgelab.log import decode
+from dodgelab.log.poses import chain_transform, matrix
 from dodgelab.log.reader import IMAGE_ROLES, Recording
 from dodgelab.log.topics import ROLES, TopicRef
 
@@ -32,7 +33,10 @@ def info(rec: Recording, check: bool = False) -> dict[str, Any]:
 
     With ``check`` every message of every mapped role is decoded to numpy and the
     result gains ``check`` (``{role: {decoded, failed}}``), image sizes/encodings and
-    the depth valid fraction.
+    the depth valid fraction, and ``mount``: the camera mount the static tree gives
+    (root frame, camera frame, translation) and when its last ``tf_static`` message
+    came relative to the first image (a late one is reported: frames wait for it at
+    most ``log.tf_static_wait_ms``).
     """
     log_t: dict[str, list[int]] = {}
     hdr_t: dict[str, list[int]] = {}
@@ -100,19 +104,25 @@ def info(rec: Recording, check: bool = False) -> dict[str, Any]:
         sc = rec.scenario
         out["scenario"] = {k: sc[k] for k in sorted(sc) if not isinstance(sc[k], (dict, list))}
     if check:
-        out["check"], out["images"] = _check(rec)
+        out["check"], out["images"], out["mount"] = _check(rec)
         state = rec.scan_state
         out["damage"]["damaged"] = bool(state and state.damaged)
         out["damage"]["summary"] = state.summary_line() if state else ""
     return out
 
 
-def _check(rec: Recording) -> tuple[dict[str, dict[str, int]], dict[str, Any]]:
-    """Decode every message of every mapped role to numpy; count successes and failures."""
+def _check(rec: Recording) -> tuple[dict[str, dict[str, int]], dict[str, Any],
+                                    dict[str, Any] | None]:
+    """Decode every message of every mapped role to numpy; count successes and failures;
+    rebuild the camera mount from every ``tf_static`` message."""
     res: dict[str, dict[str, int]] = {r: {"decoded": 0, "failed": 0} for r in rec.roles}
     images: dict[str, Any] = {}
     errors: dict[str, str] = {}
     roles_of = rec.role_of()
+    edges: dict[str, tuple[str, np.ndarray]] = {}
+    tf_log: list[int] = []
+    first_image: int | None = None
+    cam_frame: str | None = None
     for m in rec.messages(set(roles_of)):
         for role, body in roles_of[m.topic]:
             try:
@@ -120,6 +130,15 @@ def _check(rec: Recording) -> tuple[dict[str, dict[str, int]], dict[str, Any]]:
                     raise m.msg
                 _decode_role(role, body, m.msg, m.topic, images)
                 res[role]["decoded"] += 1
+                if role == "tf_static":
+                    tf_log.append(m.log_ns)
+                    for tr in m.msg.transforms:  # type: ignore[attr-defined]
+                        edges[tr.child_frame_id.lstrip("/")] = (
+                            tr.header.frame_id.lstrip("/"), matrix(*decode.pose(tr)[1:]))
+                elif role in IMAGE_ROLES and first_image is None:
+                    first_image = m.log_ns
+                elif role == "camera_info" and cam_frame is None:
+                    cam_frame = str(m.msg.header.frame_id).lstrip("/")  # type: ignore[attr-defined]
             except (DodgelabError, Exception) as exc:  # noqa: BLE001 - counted, reported
                 res[role]["failed"] += 1
                 errors.setdefault(role, str(exc)[:200])
@@ -132,7 +151,28 @@ def _check(rec: Recording) -> tuple[dict[str, dict[str, int]], dict[str, Any]]:
             im["encodings"] = sorted(im["encodings"])
     if errors:
         images["errors"] = errors
-    return res, images
+    return res, images, _mount(rec, edges, cam_frame, tf_log, first_image)
+
+
+def _mount(rec: Recording, edges: dict[str, tuple[str, np.ndarray]], cam_frame: str | None,
+           tf_log: list[int], first_image: int | None) -> dict[str, Any] | None:
+    if "tf_static" not in rec.roles:
+        return None
+    found = None
+    for cf in (cam_frame, "camera_color_optical_frame", "camera_link"):
+        if cf and (ch := chain_transform(edges, cf)) is not None:
+            found = (cf, ch)
+            break
+    late = (max(tf_log) - first_image) * 1e-9 if tf_log and first_image is not None else None
+    out: dict[str, Any] = {
+        "tf_static_messages": len(tf_log),
+        "last_tf_static_after_first_image_s": None if late is None else round(late, 6),
+        "late": bool(late is not None and late * 1e3 > rec.config.tf_static_wait_ms),
+        "camera_frame": found[0] if found else cam_frame,
+        "root_frame": found[1][0] if found else None,
+        "translation_m": [round(float(x), 6) for x in found[1][1][:3, 3]] if found else None,
+    }
+    return out
 
 
 def _decode_role(role: str, body: str | None, msg: object, topic: str,

@@ -406,7 +406,11 @@ class Recording:
 
         Poses, keypoints and ground truth seen during the pass are accumulated into
         ``sink`` (see :meth:`read`). Frames are buffered only until the UAV track and
-        keypoints covering their stamp have arrived, so memory stays bounded.
+        keypoints covering their stamp have arrived, and until every ``tf_static``
+        message the bag's index counts has been read (at most ``log.tf_static_wait_ms``
+        of log time), so the camera mount is the whole static tree's; memory stays
+        bounded. A mount that still changes after frames were emitted is reported in
+        ``sink.stats["tf_mount_changes"]``.
         ``decode_rgb=False`` pairs colour with depth but leaves ``frame.rgb`` None (when
         nothing downstream looks at the pixels, e.g. recorded keypoints without Rerun).
         """
@@ -428,6 +432,11 @@ class Recording:
         pose_p: dict[str, list[np.ndarray]] = {r: [] for r in POSE_ROLES}
         pose_q: dict[str, list[np.ndarray]] = {r: [] for r in POSE_ROLES}
         tf_edges: dict[str, tuple[str, np.ndarray]] = {}
+        tf_topic = TopicRef.parse(self.roles["tf_static"]).topic \
+            if "tf_static" in self.roles else None
+        tf_expected = self.counts.get(tf_topic, 0) if tf_topic else 0
+        tf_wait = int(cfg.tf_static_wait_ms * 1e6)
+        tf_state = {"seen": 0, "dirty": False, "used": False}
         pend_rgb: list[tuple[int, Any]] = []
         pend_depth: list[tuple[int, Any]] = []
         ready: list[tuple[int, Any, Any]] = []  # paired (stamp, rgb, depth)
@@ -445,6 +454,8 @@ class Recording:
         def frame_ready(stamp: int, final: bool) -> bool:
             if final:
                 return True
+            if tf_state["seen"] < tf_expected and last_log < stamp + tf_wait:
+                return False  # the static tree is not complete yet
             if has_uav and (not pose_t["uav"] or pose_t["uav"][-1] < stamp) \
                     and last_log < stamp + 500_000_000:
                 return False
@@ -467,8 +478,7 @@ class Recording:
                     f"{depth.shape[0]} differ: depth must be aligned to colour "
                     "(align_depth.enable:=true); map the aligned topic with --topic depth=...")
             T_wc = None
-            if sink.T_uav_cam is None and tf_edges:
-                sink.T_uav_cam = _uav_cam(tf_edges, cam_frame)
+            update_mount(stamp)
             if has_uav and pose_t["uav"] and sink.T_uav_cam is not None:
                 # interpolate from the samples around the stamp only (O(1) per frame)
                 ts_u = pose_t["uav"]
@@ -479,6 +489,7 @@ class Recording:
                                        int(cfg.pose_max_gap_ms * 1e6))
                 if ok[0]:
                     T_wc = matrix(p[0], q[0]) @ sink.T_uav_cam
+                    tf_state["used"] = True
             kp = None
             if has_kp and kp_stamps:  # the nearest keypoint message within the tolerance
                 j = bisect.bisect_left(kp_stamps, stamp)
@@ -490,6 +501,22 @@ class Recording:
                           T_world_cam=T_wc, keypoints=kp, index=index)
             index += 1
             return f
+
+        def update_mount(stamp: int | None) -> None:
+            """Recompute the camera mount after new static edges; a change after frames
+            were emitted with the old mount is recorded (stamp None: after the pass)."""
+            if not tf_state["dirty"]:
+                return
+            tf_state["dirty"] = False
+            new = _uav_cam(tf_edges, cam_frame)
+            old = sink.T_uav_cam
+            if new is None or (old is not None and np.array_equal(new, old)):
+                return
+            if old is not None and tf_state["used"]:
+                st.setdefault("tf_mount_changes", []).append(
+                    {"after_frames": index, "stamp_ns": stamp,
+                     "shift_m": round(float(np.linalg.norm(new[:3, 3] - old[:3, 3])), 6)})
+            sink.T_uav_cam = new
 
         def pair() -> None:
             if not has_depth:
@@ -520,7 +547,11 @@ class Recording:
 
         for m in self.messages(wanted):
             last_log = m.log_ns
+            if m.topic == tf_topic:
+                tf_state["seen"] += 1
             for role, body in roles_of.get(m.topic, []):
+                if role == "tf_static":
+                    tf_state["dirty"] = True
                 if isinstance(m.msg, Exception):
                     st["failed"][role] = st["failed"].get(role, 0) + 1
                     continue
@@ -535,6 +566,7 @@ class Recording:
                 st["decoded"][role] = st["decoded"].get(role, 0) + 1
                 if role == "camera_info" and cam_frame is None and sink.camera is not None:
                     cam_frame = sink.camera.frame_id
+                    tf_state["dirty"] = True  # the mount is looked up from this frame
                 if self.t0_ns is None and role in ("rgb", "depth", "uav"):
                     self.t0_ns = _stamp_of(m.msg)
             pair()
@@ -548,8 +580,7 @@ class Recording:
                 sink.tracks[r] = make_track(r, np.asarray(pose_t[r]),
                                             pose_p[r], pose_q[r])
         sink.keypoints[:] = [kp_by_stamp[s] for s in kp_stamps]
-        if sink.T_uav_cam is None and tf_edges:
-            sink.T_uav_cam = _uav_cam(tf_edges, cam_frame)
+        update_mount(None)
         if self.scan_state is not None:
             st["damage"] = self.scan_state.summary_line()
         gt.finalize()
