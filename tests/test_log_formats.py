@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from dodgelab.config import LogConfig
+from dodgelab.config import Config, LogConfig
 from dodgelab.errors import MissingRoleError
 from dodgelab.log import ROLES, open_recording
 from dodgelab.log.inspect import info
 from dodgelab.log.writer import McapBagWriter
+from dodgelab.sim.replay import run_replay
 
 
 def _check_frames(data, n=10, depth_exact=True):
@@ -63,6 +64,10 @@ def test_a_mount_later_than_the_wait_is_reported(tmp_path):
     for f in data.frames[n:]:
         np.testing.assert_allclose(f.T_world_cam[:3, 3], bf.uav_pos(f.stamp_ns)
                                    + bf.P_UAV_CAM, atol=1e-9)
+    cfg = Config()
+    cfg.log.tf_static_wait_ms = 200.0
+    rec = run_replay(p, planner="hover", config=cfg).result["recording"]
+    assert rec["frames_before_final_mount"] == n  # the replay result says so too
 
 
 def test_info_check_reports_the_mount_and_a_late_tf_static(tmp_path):

@@ -460,7 +460,11 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
                        "detected": bool(events["projectile_first_detected"] is not None)
                        if baseline else bool(trace.candidates)},
         "recording": {"frames": len(records), "damage": data.stats.get("damage") or None,
-                      "duration_s": _r(t_end - t_start)},
+                      "duration_s": _r(t_end - t_start),
+                      # frames emitted before a late tf_static changed the camera mount
+                      "frames_before_final_mount": max(
+                          (c["after_frames"] for c in data.stats.get("tf_mount_changes", [])),
+                          default=0)},
     }
     timing = {"trial": trial, "planner": planner,
               "wall_s": time.perf_counter() - wall0, "read_and_perceive_s": wall_read,
