@@ -112,6 +112,63 @@ def test_garbled_record_header_resyncs(bag, tmp_path):
     assert n > 0.7 * _messages_in_complete_chunks(bag.read_bytes(), len(data))
 
 
+@pytest.mark.parametrize("bad_length", [1 << 40, 17, "off_by_8"])
+def test_garbled_chunk_length_in_a_complete_file_is_corruption_not_truncation(
+        bag, tmp_path, bad_length):
+    """A chunk's length field is garbled but the file has its footer: not a truncation.
+    The summary's chunk index gives the real length, so every message is still read."""
+    orig = bag.read_bytes()
+    data = bytearray(orig)
+    chunks = [(p, e) for p, op, e in _records(orig) if op == 0x06]
+    pos, end = chunks[3]
+    n = end - pos - 9 + 8 if bad_length == "off_by_8" else bad_length
+    struct.pack_into("<Q", data, pos + 1, n)
+    t = tmp_path / "badlen.mcap"
+    t.write_bytes(bytes(data))
+    st = ScanState()
+    got = [(c.topic, m.log_time, bytes(m.data)) for c, m in scan_mcap(t, st)]
+    ref_st = ScanState()
+    ref = [(c.topic, m.log_time, bytes(m.data)) for c, m in scan_mcap(bag, ref_st)]
+    assert got == ref and st.complete
+    assert [(d.kind, d.offset) for d in st.damage] == [("garbled_length", pos)]
+    assert "truncated" not in st.summary_line() and "garbled length" in st.summary_line()
+    with pytest.raises(DamagedRecordingError, match="corrupt data"):
+        list(scan_mcap(t, ScanState(), strict=True))
+
+
+def test_garbled_length_without_a_chunk_index_resyncs(bag, tmp_path):
+    """With the footer intact but no index entry to trust (summary cut away by a
+    garbled summary_start), a record length past the end is corruption and the scan
+    resynchronises on the next chunk."""
+    orig = bag.read_bytes()
+    data = bytearray(orig)
+    chunks = [(p, e) for p, op, e in _records(orig) if op == 0x06]
+    pos, end = chunks[3]
+    struct.pack_into("<Q", data, pos + 1, 1 << 40)
+    struct.pack_into("<Q", data, len(data) - 8 - 29 + 9, 0)  # footer: "no summary"
+    t = tmp_path / "noindex.mcap"
+    t.write_bytes(bytes(data))
+    st = ScanState()
+    n = sum(1 for _ in scan_mcap(t, st))
+    assert st.damage[0].kind == "corrupt_chunk" and st.damage[0].offset == pos
+    assert "garbled length" in st.damage[0].detail and "truncated" not in st.summary_line()
+    # everything but the one chunk is read
+    lost = _messages_in_complete_chunks(orig, end) - _messages_in_complete_chunks(orig, pos)
+    assert n == _messages_in_complete_chunks(orig, len(orig)) - lost
+
+
+def test_garbled_length_in_a_truncated_file_is_a_truncation(bag, tmp_path):
+    orig = bag.read_bytes()
+    data = bytearray(orig[: int(len(orig) * 0.8)])
+    pos, _ = [(p, e) for p, op, e in _records(orig) if op == 0x06][3]
+    struct.pack_into("<Q", data, pos + 1, 1 << 40)
+    t = tmp_path / "trunc_badlen.mcap"
+    t.write_bytes(bytes(data))
+    st = ScanState()
+    sum(1 for _ in scan_mcap(t, st))
+    assert st.damage[-1].kind == "truncated" and st.damage[-1].offset == pos
+
+
 def test_cli_exit_codes_on_damage(bag, tmp_path):
     data = bag.read_bytes()
     t = tmp_path / "trunc.mcap"

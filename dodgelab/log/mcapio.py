@@ -41,7 +41,8 @@ MAGIC = b"\x89MCAP0\r\n"
 
 @dataclass
 class Damage:
-    """One problem found while scanning: ``kind`` is ``truncated`` or ``corrupt_chunk``."""
+    """One problem found while scanning: ``kind`` is ``truncated``, ``corrupt_chunk`` or
+    ``garbled_length`` (a chunk read with the length its index gives)."""
 
     kind: str
     offset: int
@@ -78,6 +79,11 @@ class ScanState:
         if bad:
             offs = ", ".join(str(d.offset) for d in bad[:5])
             parts.append(f"{len(bad)} corrupt chunk(s) skipped at byte(s) {offs}")
+        fixed = [d for d in self.damage if d.kind == "garbled_length"]
+        if fixed:
+            offs = ", ".join(str(d.offset) for d in fixed[:5])
+            parts.append(f"{len(fixed)} chunk(s) with a garbled length field at byte(s) {offs},"
+                         " read with the chunk index's length")
         if not parts:
             return ""
         return "; ".join(parts) + f"; recovered {self.messages} complete message(s)"
@@ -187,11 +193,13 @@ def _chunk_records(data: bytes) -> list[Schema | Channel | Message]:
     return out
 
 
-def _plausible_chunk(mm: mmap.mmap, pos: int, size: int) -> bool:
-    """Does a Chunk record plausibly start at ``pos``? (for resynchronising)"""
+def _plausible_chunk(mm: mmap.mmap, pos: int, size: int, length: int | None = None) -> bool:
+    """Does a Chunk record (of ``length``, default: its length field) plausibly start at
+    ``pos``? (for resynchronising)"""
     if pos + 9 + 32 > size or mm[pos] != 0x06:
         return False
-    (length,) = struct.unpack_from("<Q", mm, pos + 1)
+    if length is None:
+        (length,) = struct.unpack_from("<Q", mm, pos + 1)
     if pos + 9 + length > size or length < 32:
         return False
     (clen,) = struct.unpack_from("<I", mm, pos + 9 + 28)
@@ -204,15 +212,52 @@ def _plausible_chunk(mm: mmap.mmap, pos: int, size: int) -> bool:
     return 32 + clen + 8 + dlen == length
 
 
+_FOOTER_LEN = 9 + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
+
+
+def _footer_ok(mm: mmap.mmap, size: int) -> bool:
+    """Does the file end with a Footer record and the closing magic (not truncated)?"""
+    f = size - 8 - _FOOTER_LEN
+    return (f >= 8 and mm[size - 8:size] == MAGIC and mm[f] == 0x02
+            and struct.unpack_from("<Q", mm, f + 1)[0] == 20)
+
+
+def _chunk_lengths(mm: mmap.mmap, size: int) -> dict[int, int]:
+    """``{chunk_start_offset: chunk_length}`` from the summary's Chunk Index records
+    (whole record lengths, opcode and length field included); empty when the file has
+    no intact footer or summary."""
+    if not _footer_ok(mm, size):
+        return {}
+    f = size - 8 - _FOOTER_LEN
+    (start,) = struct.unpack_from("<Q", mm, f + 9)
+    if start < 8 or start >= f:
+        return {}
+    out: dict[int, int] = {}
+    pos = start
+    while pos + 9 <= f:
+        op = mm[pos]
+        (length,) = struct.unpack_from("<Q", mm, pos + 1)
+        if pos + 9 + length > f:
+            return {}  # a garbled summary: trust none of it
+        if op == 0x08 and length >= 32:
+            off, n = struct.unpack_from("<QQ", mm, pos + 9 + 16)
+            if 8 <= off < start and n >= 9 + 32 and off + n <= start:
+                out[off] = n
+        pos += 9 + length
+    return out
+
+
 def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None,
               strict: bool = False) -> Iterator[tuple[Channel, Message]]:
     """Yield ``(channel, message)`` for every complete message (of ``topics`` if given).
 
     ``state`` is filled as the scan goes (schemas, channels, metadata, damage). The
     record framing is walked here (opcode, length) so that every problem has an exact
-    byte offset: a record running past the end is a truncation; an unknown opcode or a
-    chunk that fails to decompress or to match its CRC is corruption, after which the
-    scan resynchronises on the next plausible chunk.
+    byte offset: a record running past the end of a file without its footer is a
+    truncation; an unknown opcode, a garbled record length or a chunk that fails to
+    decompress or to match its CRC is corruption, after which the scan resynchronises
+    on the next plausible chunk. A chunk whose length field disagrees with the
+    summary's chunk index is read with the index's length (its CRC still decides).
     """
     path = Path(path)
     size = state.file_size = path.stat().st_size
@@ -243,6 +288,18 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         if mm[:8] != MAGIC:
             raise NotARecordingError(f"{path} is not an MCAP file (bad magic)")
+        indexed = _chunk_lengths(mm, size)
+        footer = _footer_ok(mm, size)
+
+        def resync(p: int) -> int:
+            """The next offset after ``p`` where a chunk plausibly starts (or the end)."""
+            nxt = p + 1
+            while nxt < size and not _plausible_chunk(mm, nxt, size):
+                nxt = mm.find(b"\x06", nxt + 1)
+                if nxt < 0:
+                    return size
+            return min(nxt, size)
+
         pos = 8
         while pos < size:
             if pos + 9 > size:
@@ -254,26 +311,35 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
             (length,) = struct.unpack_from("<Q", mm, pos + 1)
             kind = _RECORDS.get(op)
             end = pos + 9 + length
+            if op == 0x06 and pos in indexed and end != pos + indexed[pos]:
+                damage("garbled_length", pos, f"chunk length field garbled ({length} bytes, "
+                       f"the chunk index says {indexed[pos] - 9}); read with the index's")
+                length = indexed[pos] - 9
+                end = pos + indexed[pos]
             if kind is not None and end > size:
-                state.stopped_at = pos
-                damage("truncated", pos, "file ends inside a record: no summary or footer")
-                break
+                if not footer:
+                    state.stopped_at = pos
+                    damage("truncated", pos, "file ends inside a record: no summary or "
+                           "footer")
+                    break
+                nxt = resync(pos)
+                damage("corrupt_chunk", pos, f"record length {length} runs past the end of "
+                       f"a file that has its footer: a garbled length; skipped {nxt - pos} "
+                       "bytes")
+                pos = nxt
+                continue
             if kind is None:
-                nxt = pos + 1
-                while nxt < size and not _plausible_chunk(mm, nxt, size):
-                    nxt = mm.find(b"\x06", nxt + 1)
-                    if nxt < 0:
-                        nxt = size
-                        break
+                nxt = resync(pos)
                 damage("corrupt_chunk", pos, f"garbled record (opcode 0x{op:02x}); skipped "
                        f"{nxt - pos} bytes")
                 pos = nxt
                 continue
             if kind is Chunk:
-                if not _plausible_chunk(mm, pos, size):
+                if not _plausible_chunk(mm, pos, size, length):
+                    nxt = pos + indexed[pos] if pos in indexed else resync(pos)
                     damage("corrupt_chunk", pos, "chunk header inconsistent with its length; "
-                           "chunk skipped")
-                    pos = end
+                           f"skipped {nxt - pos} bytes")
+                    pos = nxt
                     continue
                 try:
                     head, data = read_chunk(mm, pos, end, zstd)
