@@ -36,7 +36,7 @@ from dodgelab.config import BaselineConfig, Config, PlanningConfig
 from dodgelab.perception.ball import LABEL, BallThreat
 from dodgelab.planning import costs
 from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsParams, minimize
-from dodgelab.planning.minco import Minco, dT_dtau
+from dodgelab.planning.minco import Minco
 from dodgelab.planning.trajectory import Trajectory
 from dodgelab.planning.uad import PlanResult, QTVector
 from dodgelab.types import UavState
@@ -164,32 +164,12 @@ class Lu2022Objective(QTVector):
         self.n_evals = 0
 
 
-    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        self.n_evals += 1
-        c, b = self.cfg, self.bl
-        n = 3 * (self.M - 1)
-        if not np.all(np.isfinite(x)):
-            return float("inf"), np.zeros_like(x)
-        q, T = self.split(x)
-        m = self.minco
-        m.set(q, T)
-        E, dc, dT = costs.cost_s(m.coeffs, T)  # J_s
-        wf = c.w_f * c.chi_f
-        smp = costs.sample(m.coeffs, T, c.samples_per_piece)
-        itg = costs.feasibility_integrand(smp, c.v_max, c.a_max, c.smoothing_mu, wf)  # J_f
+    def integrand(self, smp: costs.Samples, itg: costs.Integrand) -> costs.Integrand:
+        b = self.bl
         if self.tracks:  # J_b: cubic clearance penalty
             itg = itg + clearance_integrand(smp, self.t0, self.tracks,
                                             b.clearance_m + b.plan_margin_m, b.k_sigma, b.w_c)
-        Jp, dcp, dTp = costs.integrate(smp, itg)
-        Jc, _, dTc = costs.cost_cover(m.coeffs, T, self.T_cover, self.T_max, c.smoothing_mu)
-        J = c.w_s * E + c.w_t * float(np.sum(T)) + Jp + wf * Jc
-        dc = c.w_s * dc + dcp
-        dT = c.w_s * dT + dTp + wf * dTc + c.w_t
-        dq, dTt = m.propagate(dc, dT)
-        g = np.empty_like(x)
-        g[:n] = dq.ravel()
-        g[n:] = dTt * dT_dtau(x[n:])
-        return float(J), g
+        return itg
 
 
 # ---------------------------------------------------------------------------- planner

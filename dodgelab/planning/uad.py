@@ -87,9 +87,18 @@ class PlanResult:
 
 
 class QTVector:
-    """The optimisation vector x = [q (M-1)×3 row-major, τ (M)] of a MINCO objective."""
+    """A MINCO objective over x = [q (M-1)×3 row-major, τ (M)] (eq. 6's frame).
+
+    ``__call__`` assembles ω_s J_s + ω_t ΣT + the sampled integrands + the coverage
+    term and propagates the gradient to (q, τ); a subclass adds its own sampled terms
+    in :meth:`integrand` (UAD: J_o, J_d, J_v; the baseline: its clearance cost)."""
 
     M: int
+    minco: Minco
+    cfg: PlanningConfig
+    T_cover: float
+    T_max: float
+    n_evals: int
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q (M-1, 3), T (M,)) from the optimisation vector."""
@@ -99,6 +108,37 @@ class QTVector:
     def join(self, q: np.ndarray, T: np.ndarray) -> np.ndarray:
         """The optimisation vector for waypoints ``q`` and durations ``T``."""
         return np.concatenate([np.asarray(q, float).ravel(), T_to_tau(T)])
+
+    def integrand(self, smp: costs.Samples, itg: costs.Integrand) -> costs.Integrand:
+        """``itg`` (J_f's) plus the subclass's own sampled terms."""
+        return itg
+
+    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        self.n_evals += 1
+        c = self.cfg
+        n = 3 * (self.M - 1)
+        if not np.all(np.isfinite(x)):
+            return float("inf"), np.zeros_like(x)
+        q, T = self.split(x)
+        m = self.minco
+        m.set(q, T)
+        E, dc, dT = jerk_energy(m.coeffs, T, m.Tpow)  # J_s
+        wf = c.w_f * c.chi_f
+        smp = costs.sample(m.coeffs, T, c.samples_per_piece, m.Tpow)
+        itg = costs.feasibility_integrand(smp, c.v_max, c.a_max, c.smoothing_mu, wf)  # J_f
+        Jp, dcp, dTp = costs.integrate(smp, self.integrand(smp, itg))
+        Jc, _, dTc = costs.cost_cover(m.coeffs, T, self.T_cover, self.T_max, c.smoothing_mu)
+        Tu = float(np.sum(T))
+        J = c.w_s * E + c.w_t * Tu + Jp + wf * Jc  # eq. 6
+        dc *= c.w_s
+        dc += dcp
+        dT *= c.w_s
+        dT += dTp + wf * dTc + c.w_t
+        dq, dTt = m.propagate(dc, dT)
+        g = np.empty_like(x)
+        g[:n] = dq.ravel()
+        g[n:] = dTt * dT_dtau(x[n:])
+        return float(J), g
 
 
 class UadObjective(QTVector):
@@ -137,19 +177,8 @@ class UadObjective(QTVector):
                "J_v": c.w_v * c.chi_v * costs.cost_v(co, T, K, self.threats, c.epsilon)[0]}
         return out
 
-    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        self.n_evals += 1
+    def integrand(self, smp: costs.Samples, itg: costs.Integrand) -> costs.Integrand:
         c = self.cfg
-        n = 3 * (self.M - 1)
-        if not np.all(np.isfinite(x)):
-            return float("inf"), np.zeros_like(x)
-        q, T = self.split(x)
-        m = self.minco
-        m.set(q, T)
-        E, dc, dT = jerk_energy(m.coeffs, T, m.Tpow)  # J_s
-        wf = c.w_f * c.chi_f
-        smp = costs.sample(m.coeffs, T, c.samples_per_piece, m.Tpow)
-        itg = costs.feasibility_integrand(smp, c.v_max, c.a_max, c.smoothing_mu, wf)  # J_f
         if self.obstacles:  # J_o
             itg = itg + costs.obstacle_integrand(smp, self.obstacles, c.obstacle_clearance_m,
                                                  c.smoothing_mu, c.w_o * c.chi_o)
@@ -157,19 +186,7 @@ class UadObjective(QTVector):
             itg = itg + costs.threat_integrand(smp, self.threats, c.w_d * c.chi_d,
                                                c.w_v * c.chi_v, c.epsilon,
                                                gap=c.sample_gap_factor, v_max=c.v_max)
-        Jp, dcp, dTp = costs.integrate(smp, itg)
-        Jc, _, dTc = costs.cost_cover(m.coeffs, T, self.T_cover, self.T_max, c.smoothing_mu)
-        Tu = float(np.sum(T))
-        J = c.w_s * E + c.w_t * Tu + Jp + wf * Jc  # eq. 6
-        dc *= c.w_s
-        dc += dcp
-        dT *= c.w_s
-        dT += dTp + wf * dTc + c.w_t
-        dq, dTt = m.propagate(dc, dT)
-        g = np.empty_like(x)
-        g[:n] = dq.ravel()
-        g[n:] = dTt * dT_dtau(x[n:])
-        return float(J), g
+        return itg
 
 
 class UadPlanner:
