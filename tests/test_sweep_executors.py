@@ -93,3 +93,29 @@ def test_real_replays_local_vs_dask(tmp_path):
     b = run_sweep(SMOKE_LOGS[:1], grid, ["uad"], tmp_path / "d", executor="dask", jobs=2)
     assert a.failed == b.failed == 0
     assert line_set(a.path) == line_set(b.path)
+
+
+def test_a_trial_that_raises_becomes_an_unscored_result_in_every_runner(tmp_path):
+    """batch, report and sweep share one guard: user errors keep their type, bugs are
+    'internal error', both unscored with the trial's identity; the rest go through."""
+    from dodgelab.report.ablation import _replay_one
+    from dodgelab.sim.batch import guarded
+    from dodgelab.sweep import SweepTask, run_task
+
+    def bad_input():
+        raise UsageError("no such thing")
+
+    def bug():
+        raise ZeroDivisionError("oops")
+
+    r = guarded(bad_input, "t1", "t1.mcap", "papt-uad", "uad", "0" * 16, {"a": 1}, 7)
+    assert r["error"] == "UsageError: no such thing" and r["success"] is None
+    assert (r["trial"], r["seed"], r["factors"]) == ("t1", 7, {"a": 1})
+    r = guarded(bug, "t1", "t1.mcap", "papt-uad", "uad", "0" * 16, {})
+    assert r["error"] == "internal error ZeroDivisionError: oops"
+    assert guarded(lambda: {"ok": 1}, "t", "l", "s", "p", "h", {}) == {"ok": 1}
+    missing = str(tmp_path / "gone.mcap")
+    res = run_task(SweepTask("k", missing, "gone", "uad", {"threat.beta": 1.0}, {}, 3, {}))
+    assert res["error"].startswith("InputNotFoundError") and res["key"] == "k"
+    res = _replay_one((missing, str(tmp_path / "run"), "gone", "papt-uad", "uad", {}, {}))
+    assert res["error"].startswith("InputNotFoundError") and res["success"] is None

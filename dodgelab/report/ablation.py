@@ -482,22 +482,15 @@ def _replay_one(args: tuple) -> dict[str, Any]:
     """Worker: one trial, one arm, into its run folder (plain-data arguments)."""
     log, run_dir, trial, system, planner, cfg_dict, factors = args
     from dodgelab.config import apply_overrides
-    from dodgelab.sim.batch import replay_to_dir
+    from dodgelab.sim.batch import guarded, replay_to_dir
 
     cfg = apply_overrides(Config(), cfg_dict)
     kw: dict[str, Any] = {"planner": planner, "config": cfg, "rerun": False,
                           "factors": factors, "trial": trial}
     if system != T.DEFAULT_SYSTEM:
         kw["system"] = system
-    try:
-        return replay_to_dir(Path(log), Path(run_dir), **kw)
-    except DodgelabError as exc:
-        msg = f"{type(exc).__name__}: {exc}"
-    except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the report
-        msg = f"internal error {type(exc).__name__}: {exc}"
-    from dodgelab.sim.batch import failure_result
-
-    return failure_result(trial, Path(log).name, system, planner, cfg.hash(), factors, msg)
+    return guarded(lambda: replay_to_dir(Path(log), Path(run_dir), **kw), trial,
+                   Path(log).name, system, planner, cfg.hash(), factors)
 
 
 def planned_arms(planners: Sequence[str], systems: Sequence[str] | None

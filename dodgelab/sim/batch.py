@@ -155,17 +155,26 @@ def _run_one(args: tuple) -> dict[str, Any]:
 
     cfg = apply_overrides(Config(), cfg_dict)
     out_dir = out_root / spec.trial
+    return guarded(lambda: replay_to_dir(
+        spec.log, out_dir, planner=planner, keypoints=keypoints, config=cfg, topics=topics,
+        seed=seed, rerun=rerun, strict=strict, keypoint_options=kopts, factors=spec.factors,
+        trial=spec.trial, system=system),
+        spec.trial, spec.log.name, system, planner, cfg.hash(), spec.factors, seed)
+
+
+def guarded(replay: Callable[[], dict[str, Any]], trial: str, log: str, system: str,
+            planner: str | None, config_hash: str, factors: dict[str, Any], seed: int = 0
+            ) -> dict[str, Any]:
+    """``replay()``'s result, or, when it raises (a user-causable error or a bug), the
+    :func:`failure_result` saying so: one broken trial never stops a batch, report or
+    sweep."""
     try:
-        return replay_to_dir(spec.log, out_dir, planner=planner, keypoints=keypoints, config=cfg,
-                             topics=topics, seed=seed, rerun=rerun, strict=strict,
-                             keypoint_options=kopts, factors=spec.factors, trial=spec.trial,
-                             system=system)
+        return replay()
     except DodgelabError as exc:
         msg = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the batch
         msg = f"internal error {type(exc).__name__}: {exc}"
-    return failure_result(spec.trial, spec.log.name, system, planner, cfg.hash(), spec.factors,
-                          msg, seed)
+    return failure_result(trial, log, system, planner, config_hash, factors, msg, seed)
 
 
 def failure_result(trial: str, log: str, system: str, planner: str | None, config_hash: str,

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from dodgelab.config import Config, apply_overrides, parse_assignment
-from dodgelab.errors import ConfigError, DodgelabError, UsageError
+from dodgelab.errors import ConfigError, UsageError
 from dodgelab.sweep.executors import EXECUTORS, iter_dask, iter_local
 from dodgelab.sweep.jsonl import ResultLog
 
@@ -164,21 +164,14 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     A trial that fails (a user-causable error or a bug) gives an unscored result with
     its ``error``, so one broken trial does not stop the sweep.
     """
-    from dodgelab.sim.batch import failure_result
+    from dodgelab.sim.batch import guarded
     from dodgelab.sim.replay import run_replay
 
     cfg = apply_overrides(apply_overrides(Config(), task.base), nest(task.params))
-    try:
-        result = run_replay(task.log, planner=task.planner, config=cfg, seed=task.seed,
-                            trial=task.trial).result
-    except DodgelabError as exc:
-        result = failure_result(task.trial, Path(task.log).name, "papt-uad", task.planner,
-                                cfg.hash(), task.factors, f"{type(exc).__name__}: {exc}",
-                                task.seed)
-    except Exception as exc:  # noqa: BLE001 - one broken trial must not stop the sweep
-        result = failure_result(task.trial, Path(task.log).name, "papt-uad", task.planner,
-                                cfg.hash(), task.factors,
-                                f"internal error {type(exc).__name__}: {exc}", task.seed)
+    result = guarded(lambda: run_replay(task.log, planner=task.planner, config=cfg,
+                                        seed=task.seed, trial=task.trial).result,
+                     task.trial, Path(task.log).name, "papt-uad", task.planner, cfg.hash(),
+                     task.factors, task.seed)
     if task.factors:
         result["factors"] = dict(task.factors)
     result["params"] = dict(task.params)
