@@ -51,7 +51,7 @@ def _topics(items: list[str] | None) -> dict[str, str]:
     return parse_topic_overrides(items)
 
 
-@app.command(epilog="Example: dodgelab info sample_logs/smoke/smoke_000.mcap --check")
+@app.command(epilog="Example: dodgelab info sample_logs/smoke/smoke-0000.mcap --check")
 def info(
     log: Annotated[Path, typer.Argument(help="A .mcap, a rosbag2 folder or a ROS 1 .bag.")],
     json_out: Annotated[bool, typer.Option("--json", help="Print machine-readable JSON.")] = False,
@@ -75,6 +75,16 @@ def info(
         _print_info(res)
     if res["damage"]["damaged"]:
         err.print(f"[yellow]warning:[/] {log}: {res['damage']['summary']}")
+    bad = {r: c["failed"] for r, c in res.get("check", {}).items() if c["failed"]}
+    if bad:
+        from dodgelab.errors import EncodingError
+
+        first = next(iter(res["images"].get("errors", {}).values()), "")
+        raise EncodingError(
+            f"{log}: messages failed to decode: "
+            + ", ".join(f"{r} {n}/{n + res['check'][r]['decoded']}" for r, n in bad.items())
+            + (f" (first error: {first})" if first else "")
+            + "; check the roles' topics (--topic ROLE=TOPIC) and encodings")
 
 
 def _print_info(res: dict) -> None:
@@ -204,6 +214,7 @@ def replay(
     Writes DIR/result.json, DIR/outputs.mcap and DIR/replay.rrd for one log; for several
     logs, a folder or a suite, one folder per trial plus DIR/results.jsonl.
     """
+    from dodgelab.planning.registry import check_planner
     from dodgelab.sim.batch import collect_trials, replay_batch, replay_to_dir
 
     extra = list(sets or [])
@@ -220,6 +231,7 @@ def replay(
     cfg = _config(config, extra)
     kopts = _keypoint_options(keypoints, pose_model, det_model)
     specs = collect_trials(list(logs))
+    check_planner(planner, system, cfg)
     if len(specs) == 1 and len(logs) == 1 and not logs[0].is_dir() \
             and logs[0].suffix != ".json":
         res = replay_to_dir(specs[0].log, out_dir, planner=planner, keypoints=keypoints,
@@ -228,7 +240,7 @@ def replay(
                             system=system)
         _print_results([res])
         out.print(f"results in {out_dir}/ (result.json, outputs.mcap"
-                  f"{', replay.rrd' if rerun else ''}); view: rerun {out_dir}/replay.rrd")
+                  + (f", replay.rrd); view: rerun {out_dir}/replay.rrd" if rerun else ")"))
         if res.get("error"):
             from dodgelab.errors import TrialsFailedError
 
@@ -278,6 +290,13 @@ def _print_results(results: list[dict]) -> None:
                   {True: "yes", False: "no", None: "n/a"}[r.get("success")],
                   _fmt(ev.get("risk_detected")), _fmt(ev.get("release")), note[:60])
     out.print(t)
+    for r in results:
+        dmg = (r.get("recording") or {}).get("damage")
+        if dmg:
+            err.print(f"[yellow]warning:[/] {r['trial']}: damaged recording, scored on what "
+                      f"was recovered: {dmg}")
+        if (r.get("scoring") or {}).get("gap_flagged"):
+            err.print(f"[yellow]warning:[/] {r['trial']}: {r['scoring']['reason']}")
     scored = [r for r in results if r.get("success") is not None and not r.get("error")]
     if len(results) > 1 and scored:
         n = sum(1 for r in scored if r["success"])

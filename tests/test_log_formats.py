@@ -81,6 +81,15 @@ def test_info_check_reports_the_mount_and_a_late_tf_static(tmp_path):
     assert late["mount"]["late"] is True
 
 
+def test_info_check_fails_when_messages_do_not_decode(tmp_path):
+    p = bf.write_mcap(tmp_path / "a.mcap")
+    dl = [sys.executable, "-m", "dodgelab.cli", "info", str(p), "--check"]
+    assert subprocess.run(dl, capture_output=True, check=False).returncode == 0
+    r = subprocess.run(dl + ["--topic", "wrist=/camera/camera/color/camera_info"],
+                       capture_output=True, text=True, check=False)
+    assert r.returncode == 7 and "wrist 10/10" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_bare_mcap_all_roles(tmp_path):
     p = bf.write_mcap(tmp_path / "a.mcap")
     rec = open_recording(p)

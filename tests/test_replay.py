@@ -198,6 +198,44 @@ def test_cli_replay_single_and_folder(tmp_path):
     assert r.returncode == 3 and "Traceback" not in r.stderr
 
 
+def test_failing_commands_leave_no_output_behind(tmp_path):
+    """Bad input: one line, a documented non-zero exit, and no output folder at all."""
+    dl = [sys.executable, "-m", "dodgelab.cli"]
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(bytes(range(256)) * 40)
+    cases = [
+        (["replay", str(LOGS[0]), "--planner", "nosuch"], 2, "unknown planner"),
+        (["replay", str(LOGS[0]), "--system", "nosys"], 2, "--system"),
+        (["replay", str(junk)], 4, "not a recording"),
+        (["replay", str(LOGS[0]), "--topic", "uav=/no/such"], 6, "no such topic"),
+        (["replay", str(SMOKE), "--planner", "nosuch"], 2, "unknown planner"),
+        (["report", "ablation", str(SMOKE), "--planners", "uad,nosuch"], 2, "unknown planner"),
+        (["sweep", str(SMOKE), "--param", "threat.beta=1", "--planners", "nosuch"], 2,
+         "unknown planner"),
+    ]
+    for i, (args, code, words) in enumerate(cases):
+        out = tmp_path / f"out{i}"
+        r = subprocess.run(dl + args + ["--out", str(out)], capture_output=True, text=True,
+                           check=False)
+        assert r.returncode == code, (args, r.stderr)
+        assert words in r.stderr and "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert not out.exists(), args
+
+
+def test_cli_replay_warns_of_a_damaged_log_and_rrd_only_when_written(tmp_path):
+    data = LOGS[0].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.9)])
+    r = subprocess.run([sys.executable, "-m", "dodgelab.cli", "replay", str(cut), "--out",
+                        str(tmp_path / "o"), "--no-rerun"], capture_output=True, text=True,
+                       check=False)
+    assert r.returncode == 0, r.stderr
+    assert "warning:" in r.stderr and "damaged recording" in r.stderr
+    assert "truncated at byte" in " ".join(r.stderr.split())
+    assert "replay.rrd" not in r.stdout and not (tmp_path / "o" / "replay.rrd").exists()
+
+
 def test_replans_are_sequential_and_plans_activate_in_order(results):
     for log in LOGS:
         plans = results[(log.stem, "uad")].trace.plans

@@ -109,3 +109,14 @@ def get_planner(name: str, config: Config | None = None) -> Planner:
     config = config or Config()
     make = getattr(cls, "from_config", None)
     return make(config) if callable(make) else cls(config)
+
+
+def check_planner(planner: str | None, system: str, config: Config | None = None) -> None:
+    """Raise (UsageError / UnknownPlannerError) unless ``system`` is known and ``planner``
+    (default: the system's own) can be built: commands call it before writing anything."""
+    from dodgelab.errors import UsageError
+    from dodgelab.sim.replay import SYSTEMS
+
+    if system not in SYSTEMS:
+        raise UsageError(f"--system {system!r}: choose one of {', '.join(sorted(SYSTEMS))}")
+    get_planner(planner or SYSTEMS[system], config)

@@ -112,6 +112,14 @@ def report_ablation(
     if not inputs and not from_results:
         raise UsageError("give INPUT recordings/folders/suite.json, or --from-results FILE")
     cfg = _load_config(config, sets)
+    if inputs:  # replays may be needed: fail now, before any output, on a bad name
+        from dodgelab.planning.registry import check_planner
+
+        for system in sy or ["papt-uad"]:
+            check_planner(None, system, cfg)
+        if sy is None or "papt-uad" in sy:
+            for p in pl:
+                check_planner(p, "papt-uad", cfg)
     prog, update = _progress_bar("replay")
     with prog:  # type: ignore[attr-defined]
         path = run_ablation(list(inputs or []), pl, sy, out_dir,
@@ -154,10 +162,13 @@ def sweep(
     skipped, never duplicated. Report on it with `dodgelab report ablation --from-results
     OUT/results.jsonl`.
     """
+    from dodgelab.planning.registry import check_planner
     from dodgelab.sweep import run_sweep
 
     pl = _split_list(planners, "--planners")
     cfg = _load_config(config, sets)
+    for p in pl:
+        check_planner(p, "papt-uad", cfg)
     prog, update = _progress_bar("sweep")
     with prog:  # type: ignore[attr-defined]
         res = run_sweep(list(inputs), list(param or []), pl, out_dir, executor=executor,
@@ -166,7 +177,10 @@ def sweep(
     out.print(f"{res.ran} run, {res.skipped} already done, {res.total} in the grid "
               f"({res.failed} failed) -> {res.path}")
     if res.failed:
-        err.print(f"[yellow]warning:[/] {res.failed} run(s) failed; their lines carry 'error'")
+        from dodgelab.errors import TrialsFailedError
+
+        raise TrialsFailedError(f"{res.failed} run(s) failed; their lines in {res.path} carry "
+                                "'error'")
 
 
 def register(app: typer.Typer) -> None:

@@ -67,7 +67,6 @@ def replay_to_dir(log: Path, out_dir: Path, planner: str | None = None,
     from dodgelab.sim.replay import run_replay
 
     cfg = config or Config()
-    out_dir.mkdir(parents=True, exist_ok=True)
     outcome = run_replay(log, planner=planner, keypoints=keypoints, config=cfg, topics=topics,
                          seed=seed, keep_frames=rerun, strict=strict,
                          keypoint_options=keypoint_options, trial=trial, system=system)
@@ -75,6 +74,7 @@ def replay_to_dir(log: Path, out_dir: Path, planner: str | None = None,
     if factors:
         result["factors"] = factors
     validate_result(result)
+    out_dir.mkdir(parents=True, exist_ok=True)  # only once there is something to write
     write_outputs_mcap(outcome.trace, out_dir / "outputs.mcap")
     if rerun:
         from dodgelab.export.rerun import write_rrd
