@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 import subprocess
 import sys
+from pathlib import Path
 
 import bagfactory as bf
 import pytest
@@ -52,6 +53,35 @@ def _messages_in_complete_chunks(data: bytes, cut: int) -> int:
     return n
 
 
+def _messages_in_cut_chunk(data: bytes, cut: int) -> int:
+    """Messages of the chunk that ``cut`` falls in whose records end inside what the
+    compressed prefix decompresses to (the chunk's framing walked independently)."""
+    import io
+
+    import zstandard
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+
+    for pos, op, end in _records(data):
+        if op == 0x06 and pos < cut < end:
+            ch = Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9:end])))
+            full = zstandard.ZstdDecompressor().decompress(
+                ch.data, max_output_size=ch.uncompressed_size)
+            start = end - len(ch.data)  # the payload is the record's tail
+            if cut <= start:
+                return 0
+            got = len(zstandard.ZstdDecompressor().decompressobj().decompress(
+                data[start:cut]))
+            n, p = 0, 0
+            while p + 9 <= len(full):
+                (ln,) = struct.unpack_from("<Q", full, p + 1)
+                if p + 9 + ln <= got and full[p] == 0x05:
+                    n += 1
+                p += 9 + ln
+            return n
+    return 0
+
+
 @pytest.mark.parametrize("fraction", [0.3, 0.5, 0.9, 0.999])
 def test_truncated_recovers_every_complete_message(bag, tmp_path, fraction):
     data = bag.read_bytes()
@@ -59,8 +89,12 @@ def test_truncated_recovers_every_complete_message(bag, tmp_path, fraction):
     t = tmp_path / "trunc.mcap"
     t.write_bytes(data[:cut])
     st = ScanState()
-    n = sum(1 for _ in scan_mcap(t, st))
-    assert n == _messages_in_complete_chunks(data, cut)
+    msgs = [(c.topic, m.log_time, bytes(m.data)) for c, m in scan_mcap(t, st)]
+    n = len(msgs)
+    # every message of the complete chunks, plus those whole in the cut chunk's prefix
+    assert n == _messages_in_complete_chunks(data, cut) + _messages_in_cut_chunk(data, cut)
+    full = {(c.topic, m.log_time, bytes(m.data)) for c, m in scan_mcap(bag, ScanState())}
+    assert set(msgs) <= full  # nothing invented, nothing garbled
     assert st.damage and st.damage[0].kind == "truncated" and not st.complete
     assert st.damage[0].offset <= cut
     assert "recovered" in st.summary_line() and str(n) in st.summary_line()
@@ -70,6 +104,28 @@ def test_truncated_recovers_every_complete_message(bag, tmp_path, fraction):
         assert res["damage"]["damaged"] and res["damage"]["recovered_messages"] == n
     with pytest.raises(DamagedRecordingError, match="truncated"):
         list(open_recording(t, strict=True).messages())
+
+
+SMOKE0 = Path(__file__).resolve().parents[1] / "sample_logs" / "smoke" / "smoke-0000.mcap"
+
+
+@pytest.mark.skipif(not SMOKE0.is_file(), reason="sample logs missing")
+@pytest.mark.parametrize("fraction", [0.5, 0.9])
+def test_truncation_inside_a_big_zstd_chunk_keeps_its_whole_messages(tmp_path, fraction):
+    """A copy cut inside a ~1 MB zstd chunk (the recorder's chunk size): the messages of
+    its decompressible start come back too, byte for byte."""
+    data = SMOKE0.read_bytes()
+    cut = int(len(data) * fraction)
+    t = tmp_path / "trunc.mcap"
+    t.write_bytes(data[:cut])
+    st = ScanState()
+    msgs = [(c.topic, m.log_time, bytes(m.data)) for c, m in scan_mcap(t, st)]
+    extra = _messages_in_cut_chunk(data, cut)
+    assert extra > 50
+    assert len(msgs) == _messages_in_complete_chunks(data, cut) + extra
+    full = {(c.topic, m.log_time, bytes(m.data)) for c, m in scan_mcap(SMOKE0, ScanState())}
+    assert set(msgs) <= full
+    assert f"{extra} complete message(s) read from its start" in st.summary_line()
 
 
 def test_corrupt_chunk_skipped_and_reported(bag, tmp_path):

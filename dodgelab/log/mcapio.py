@@ -169,18 +169,25 @@ _COMPRESSIONS = (b"zstd", b"lz4", b"")
 _MSG_HEAD = struct.Struct("<HIQQ")
 
 
-def _chunk_records(data: bytes) -> list[Schema | Channel | Message]:
-    """Split a decompressed chunk into records; message payloads are zero-copy views."""
+def _chunk_records(data: bytes, prefix: bool = False) -> list[Schema | Channel | Message]:
+    """Split a decompressed chunk into records; message payloads are zero-copy views.
+
+    ``prefix``: ``data`` is the start of a chunk cut by a truncation; the records that
+    end inside it are returned and the incomplete last one is dropped."""
     out: list[Schema | Channel | Message] = []
     view = memoryview(data)
     pos, n = 0, len(data)
     while pos < n:
         if pos + 9 > n:
+            if prefix:
+                break
             raise ValueError("chunk ends inside a record header")
         op = data[pos]
         (length,) = struct.unpack_from("<Q", data, pos + 1)
         start, end = pos + 9, pos + 9 + length
         if end > n:
+            if prefix:
+                break
             raise ValueError("chunk record runs past the chunk")
         if op == 0x05:
             cid, seq, log_time, pub = _MSG_HEAD.unpack_from(data, start)
@@ -191,6 +198,33 @@ def _chunk_records(data: bytes) -> list[Schema | Channel | Message]:
             out.append(Schema.read(body) if op == 0x03 else Channel.read(body))
         pos = end
     return out
+
+
+def _cut_chunk(mm: mmap.mmap, pos: int, size: int) -> list[Schema | Channel | Message]:
+    """The complete records at the start of a Chunk record cut off by the end of the
+    file (a truncated copy): what its compressed prefix decompresses to, as far as
+    whole records go. Empty when even the chunk header is cut, the compression is not
+    zstd or none, or the prefix does not decompress."""
+    if pos + 9 + 32 > size:
+        return []
+    (clen,) = struct.unpack_from("<I", mm, pos + 9 + 28)
+    if clen > 8 or pos + 9 + 32 + clen + 8 > size:
+        return []
+    head = _chunk_head(mm, pos)
+    with memoryview(mm) as whole, whole[head.data_start:size] as payload:
+        try:
+            if head.compression == "zstd":
+                data = zstandard.ZstdDecompressor().decompressobj().decompress(payload)
+            elif head.compression == "":
+                data = bytes(payload)
+            else:
+                return []
+        except zstandard.ZstdError:
+            return []
+    try:
+        return _chunk_records(data[: head.uncompressed_size], prefix=True)
+    except Exception:  # noqa: BLE001 - an unparsable prefix recovers nothing
+        return []
 
 
 def _plausible_chunk(mm: mmap.mmap, pos: int, size: int, length: int | None = None) -> bool:
@@ -319,8 +353,25 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
             if kind is not None and end > size:
                 if not footer:
                     state.stopped_at = pos
-                    damage("truncated", pos, "file ends inside a record: no summary or "
-                           "footer")
+                    inner = _cut_chunk(mm, pos, size) if kind is Chunk else []
+                    n_cut = 0
+                    for r in inner:
+                        if isinstance(r, Message):
+                            n_cut += 1
+                            if want(r.channel_id):
+                                heapq.heappush(heap, (r.log_time, seq, r.channel_id, r))
+                                seq += 1
+                        elif isinstance(r, Schema):
+                            state.schemas[r.id] = r
+                        else:
+                            state.channels[r.id] = r
+                    if kind is Chunk:
+                        damage("truncated", pos, f"file ends inside a chunk, {n_cut} complete "
+                               "message(s) read from its start (not CRC-checked); no summary "
+                               "or footer")
+                    else:
+                        damage("truncated", pos, "file ends inside a record: no summary or "
+                               "footer")
                     break
                 nxt = resync(pos)
                 damage("corrupt_chunk", pos, f"record length {length} runs past the end of "
