@@ -90,7 +90,7 @@ def report_ablation(
         show_default=False)] = None,
     out_dir: Annotated[Path, typer.Option(
         "--out", help="Report folder: report.md, report.html, trials.csv/.parquet, "
-                      "summary.csv, figures/, and runs/<planner>/<trial>/ for new replays.")
+                      "summary.csv, figures/, and runs/PLANNER/TRIAL/ for new replays.")
     ] = Path("reports/ablation"),
     from_results: Annotated[list[Path] | None, typer.Option(
         "--from-results", help="Existing results: a results.jsonl (from `replay` or "
