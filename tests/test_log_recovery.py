@@ -82,14 +82,21 @@ def _messages_in_cut_chunk(data: bytes, cut: int) -> int:
     return 0
 
 
-@pytest.mark.parametrize("fraction", [0.3, 0.5, 0.9, 0.999])
-def test_truncated_recovers_every_complete_message(bag, tmp_path, fraction):
-    data = bag.read_bytes()
+def _cut_and_scan(src: Path, tmp_path: Path, fraction: float):
+    """A copy of ``src`` cut at ``fraction`` of its bytes, scanned: (original bytes, cut
+    offset, the copy, its ScanState, its messages as (topic, log_time, payload))."""
+    data = src.read_bytes()
     cut = int(len(data) * fraction)
     t = tmp_path / "trunc.mcap"
     t.write_bytes(data[:cut])
     st = ScanState()
     msgs = [(c.topic, m.log_time, bytes(m.data)) for c, m in scan_mcap(t, st)]
+    return data, cut, t, st, msgs
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.5, 0.9, 0.999])
+def test_truncated_recovers_every_complete_message(bag, tmp_path, fraction):
+    data, cut, t, st, msgs = _cut_and_scan(bag, tmp_path, fraction)
     n = len(msgs)
     # every message of the complete chunks, plus those whole in the cut chunk's prefix
     assert n == _messages_in_complete_chunks(data, cut) + _messages_in_cut_chunk(data, cut)
@@ -114,12 +121,7 @@ SMOKE0 = Path(__file__).resolve().parents[1] / "sample_logs" / "smoke" / "smoke-
 def test_truncation_inside_a_big_zstd_chunk_keeps_its_whole_messages(tmp_path, fraction):
     """A copy cut inside a ~1 MB zstd chunk (the recorder's chunk size): the messages of
     its decompressible start come back too, byte for byte."""
-    data = SMOKE0.read_bytes()
-    cut = int(len(data) * fraction)
-    t = tmp_path / "trunc.mcap"
-    t.write_bytes(data[:cut])
-    st = ScanState()
-    msgs = [(c.topic, m.log_time, bytes(m.data)) for c, m in scan_mcap(t, st)]
+    data, cut, _t, st, msgs = _cut_and_scan(SMOKE0, tmp_path, fraction)
     extra = _messages_in_cut_chunk(data, cut)
     assert extra > 50
     assert len(msgs) == _messages_in_complete_chunks(data, cut) + extra

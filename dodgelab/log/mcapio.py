@@ -334,6 +334,23 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
                     return size
             return min(nxt, size)
 
+        def take(records: list[Schema | Channel | Message]) -> int:
+            """Queue a chunk's messages (log-time heap) and learn its schemas and
+            channels; returns how many messages it held."""
+            nonlocal seq
+            n = 0
+            for r in records:
+                if isinstance(r, Message):
+                    n += 1
+                    if want(r.channel_id):
+                        heapq.heappush(heap, (r.log_time, seq, r.channel_id, r))
+                        seq += 1
+                elif isinstance(r, Schema):
+                    state.schemas[r.id] = r
+                else:
+                    state.channels[r.id] = r
+            return n
+
         pos = 8
         while pos < size:
             if pos + 9 > size:
@@ -353,18 +370,7 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
             if kind is not None and end > size:
                 if not footer:
                     state.stopped_at = pos
-                    inner = _cut_chunk(mm, pos, size) if kind is Chunk else []
-                    n_cut = 0
-                    for r in inner:
-                        if isinstance(r, Message):
-                            n_cut += 1
-                            if want(r.channel_id):
-                                heapq.heappush(heap, (r.log_time, seq, r.channel_id, r))
-                                seq += 1
-                        elif isinstance(r, Schema):
-                            state.schemas[r.id] = r
-                        else:
-                            state.channels[r.id] = r
+                    n_cut = take(_cut_chunk(mm, pos, size)) if kind is Chunk else 0
                     if kind is Chunk:
                         damage("truncated", pos, f"file ends inside a chunk, {n_cut} complete "
                                "message(s) read from its start (not CRC-checked); no summary "
@@ -408,15 +414,7 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
                         continue
                     state.messages += 1
                     yield state.channels[cid], m
-                for r in inner:
-                    if isinstance(r, Message):
-                        if want(r.channel_id):
-                            heapq.heappush(heap, (r.log_time, seq, r.channel_id, r))
-                            seq += 1
-                    elif isinstance(r, Schema):
-                        state.schemas[r.id] = r
-                    else:
-                        state.channels[r.id] = r
+                take(inner)
                 continue
             body = ReadDataStream(io.BytesIO(mm[pos + 9:end]))
             try:
