@@ -8,8 +8,7 @@ import numpy as np
 
 from dodgelab.errors import DodgelabError
 from dodgelab.log import decode
-from dodgelab.log.poses import chain_transform, matrix
-from dodgelab.log.reader import IMAGE_ROLES, Recording
+from dodgelab.log.reader import IMAGE_ROLES, Recording, add_static_edges, camera_mount
 from dodgelab.log.topics import ROLES, TopicRef
 
 
@@ -128,13 +127,10 @@ def _check(rec: Recording) -> tuple[dict[str, dict[str, int]], dict[str, Any],
             try:
                 if isinstance(m.msg, Exception):
                     raise m.msg
-                _decode_role(role, body, m.msg, m.topic, images)
+                _decode_role(role, body, m.msg, m.topic, images, edges)
                 res[role]["decoded"] += 1
                 if role == "tf_static":
                     tf_log.append(m.log_ns)
-                    for tr in m.msg.transforms:  # type: ignore[attr-defined]
-                        edges[tr.child_frame_id.lstrip("/")] = (
-                            tr.header.frame_id.lstrip("/"), matrix(*decode.pose(tr)[1:]))
                 elif role in IMAGE_ROLES and first_image is None:
                     first_image = m.log_ns
                 elif role == "camera_info" and cam_frame is None:
@@ -158,25 +154,23 @@ def _mount(rec: Recording, edges: dict[str, tuple[str, np.ndarray]], cam_frame: 
            tf_log: list[int], first_image: int | None) -> dict[str, Any] | None:
     if "tf_static" not in rec.roles:
         return None
-    found = None
-    for cf in (cam_frame, "camera_color_optical_frame", "camera_link"):
-        if cf and (ch := chain_transform(edges, cf)) is not None:
-            found = (cf, ch)
-            break
+    found = camera_mount(edges, cam_frame)
     late = (max(tf_log) - first_image) * 1e-9 if tf_log and first_image is not None else None
     out: dict[str, Any] = {
         "tf_static_messages": len(tf_log),
         "last_tf_static_after_first_image_s": None if late is None else round(late, 6),
         "late": bool(late is not None and late * 1e3 > rec.config.tf_static_wait_ms),
         "camera_frame": found[0] if found else cam_frame,
-        "root_frame": found[1][0] if found else None,
-        "translation_m": [round(float(x), 6) for x in found[1][1][:3, 3]] if found else None,
+        "root_frame": found[1] if found else None,
+        "translation_m": [round(float(x), 6) for x in found[2][:3, 3]] if found else None,
     }
     return out
 
 
 def _decode_role(role: str, body: str | None, msg: object, topic: str,
-                 images: dict[str, Any]) -> None:
+                 images: dict[str, Any], edges: dict[str, tuple[str, np.ndarray]]) -> None:
+    """Decode one message of ``role`` to numpy (raises when it cannot be): image notes go
+    to ``images``, tf_static transforms into the static tree ``edges``."""
     if role == "rgb":
         a = decode.color_image(msg, topic)
         _note(images, role, a, msg)
@@ -187,9 +181,10 @@ def _decode_role(role: str, body: str | None, msg: object, topic: str,
         im["pixels"] = im.get("pixels", 0) + int(d.size)
     elif role == "camera_info":
         decode.camera_info(msg)
-    elif role == "tf_static":
-        for tr in msg.transforms:  # type: ignore[attr-defined]
-            decode.pose(tr)
+    elif role == "tf_static":  # decoded into the static tree, all of it or none
+        new: dict[str, tuple[str, np.ndarray]] = {}
+        add_static_edges(new, msg)
+        edges.update(new)
     elif role in ("uav", "wrist", "projectile"):
         if body is not None:
             if not any(n == body for n, _p, _q in decode.rigid_bodies(msg)):

@@ -258,10 +258,8 @@ def _footer_ok(mm: mmap.mmap, size: int) -> bool:
 
 def _chunk_lengths(mm: mmap.mmap, size: int) -> dict[int, int]:
     """``{chunk_start_offset: chunk_length}`` from the summary's Chunk Index records
-    (whole record lengths, opcode and length field included); empty when the file has
-    no intact footer or summary."""
-    if not _footer_ok(mm, size):
-        return {}
+    (whole record lengths, opcode and length field included) of a file whose footer is
+    intact (:func:`_footer_ok`); empty when it has no summary or a garbled one."""
     f = size - 8 - _FOOTER_LEN
     (start,) = struct.unpack_from("<Q", mm, f + 9)
     if start < 8 or start >= f:
@@ -322,8 +320,8 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         if mm[:8] != MAGIC:
             raise NotARecordingError(f"{path} is not an MCAP file (bad magic)")
-        indexed = _chunk_lengths(mm, size)
         footer = _footer_ok(mm, size)
+        indexed = _chunk_lengths(mm, size) if footer else {}
 
         def resync(p: int) -> int:
             """The next offset after ``p`` where a chunk plausibly starts (or the end)."""

@@ -508,7 +508,8 @@ class Recording:
             if not tf_state["dirty"]:
                 return
             tf_state["dirty"] = False
-            new = _uav_cam(tf_edges, cam_frame)
+            mount = camera_mount(tf_edges, cam_frame)
+            new = mount[2] if mount is not None else None
             old = sink.T_uav_cam
             if new is None or (old is not None and np.array_equal(new, old)):
                 return
@@ -598,9 +599,7 @@ class Recording:
             if sink.camera is None:
                 sink.camera = decode.camera_info(msg)
         elif role == "tf_static":
-            for tr in msg.transforms:
-                T = matrix(*decode.pose(tr)[1:])
-                tf_edges[tr.child_frame_id.lstrip("/")] = (tr.header.frame_id.lstrip("/"), T)
+            add_static_edges(tf_edges, msg)
         elif role in POSE_ROLES:
             if body is not None:
                 t = decode.stamp_ns(msg.header) + offset_ns
@@ -645,11 +644,22 @@ def _stamp_of(msg: Any) -> int | None:
     return decode.stamp_ns(hdr) if hdr is not None else None
 
 
-def _uav_cam(edges: dict[str, tuple[str, np.ndarray]], cam_frame: str | None
-             ) -> np.ndarray | None:
-    for cf in [cam_frame, "camera_color_optical_frame", "camera_link"]:
+def add_static_edges(edges: dict[str, tuple[str, np.ndarray]], tf_message: Any) -> None:
+    """Add a TFMessage's transforms to ``edges`` (child frame -> (parent, T_parent_child));
+    a later transform of the same child wins."""
+    for tr in tf_message.transforms:
+        T = matrix(*decode.pose(tr)[1:])
+        edges[tr.child_frame_id.lstrip("/")] = (tr.header.frame_id.lstrip("/"), T)
+
+
+def camera_mount(edges: dict[str, tuple[str, np.ndarray]], cam_frame: str | None
+                 ) -> tuple[str, str, np.ndarray] | None:
+    """``(camera frame, root frame, T_root_camera)`` of the static tree ``edges``: the
+    chain from ``cam_frame`` (camera_info's frame_id), else from the RealSense names;
+    None when none of them is in the tree. The root is the mocap body's frame."""
+    for cf in (cam_frame, "camera_color_optical_frame", "camera_link"):
         if cf and (res := chain_transform(edges, cf)) is not None:
-            return res[1]
+            return cf, res[0], res[1]
     return None
 
 

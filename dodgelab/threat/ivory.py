@@ -40,6 +40,18 @@ def is_finite_candidate(c: ReleaseCandidate) -> bool:
     return bool(np.all(np.isfinite(vals))) and c.survival_s > 0.0
 
 
+def _candidate_arrays(cands: Sequence[ReleaseCandidate], vec: Callable[[object], object]
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p0 (N, 3), v0 (N, 3), [t_l, T_s, created] (N, 3)) of ``cands``, each release
+    vector passed through ``vec`` first (raises TypeError/ValueError on a malformed one)."""
+    N = len(cands)
+    p0 = np.array([vec(c.p0) for c in cands], dtype=float).reshape(N, 3)
+    v0 = np.array([vec(c.v0) for c in cands], dtype=float).reshape(N, 3)
+    sc = np.array([(c.t_release_s, c.survival_s, c.created_s) for c in cands],
+                  dtype=float).reshape(N, 3)
+    return p0, v0, sc
+
+
 def surviving(candidates: Sequence[ReleaseCandidate], t_p: float) -> list[ReleaseCandidate]:
     """Candidates with t_l < t_p < t_l + T_s (eq. 7); non-finite ones are dropped."""
     return [c for c in candidates
@@ -100,19 +112,11 @@ class ThreatSet:
     def build(candidates: Sequence[ReleaseCandidate], t_p: float, cfg: ThreatConfig,
               spatial: bool = True) -> ThreatSet:
         """Keep the candidates surviving at ``t_p`` (eq. 7); ``spatial=False`` sets R ≡ 0."""
-        N = len(candidates)
         try:  # every candidate well-formed: one array pass
-            p0 = np.array([c.p0 for c in candidates], dtype=float).reshape(N, 3)
-            v0 = np.array([c.v0 for c in candidates], dtype=float).reshape(N, 3)
-            sc = np.array([(c.t_release_s, c.survival_s, c.created_s) for c in candidates],
-                          dtype=float).reshape(N, 3)
+            p0, v0, sc = _candidate_arrays(candidates, lambda x: x)
         except (TypeError, ValueError):  # some malformed: the per-candidate test
-            live_c = surviving(candidates, t_p)
-            N = len(live_c)
-            p0 = np.array([np.asarray(c.p0, float).reshape(3) for c in live_c]).reshape(N, 3)
-            v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in live_c]).reshape(N, 3)
-            sc = np.array([(c.t_release_s, c.survival_s, c.created_s) for c in live_c],
-                          dtype=float).reshape(N, 3)
+            p0, v0, sc = _candidate_arrays(surviving(candidates, t_p),
+                                           lambda x: np.asarray(x, float).reshape(3))
         tl, Ts = sc[:, 0], sc[:, 1]
         keep = (np.isfinite(p0).all(1) & np.isfinite(v0).all(1) & np.isfinite(sc).all(1)
                 & (Ts > 0.0) & (tl < t_p) & (t_p < tl + Ts))  # eq. 7 and is_finite_candidate
