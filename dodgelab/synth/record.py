@@ -119,10 +119,11 @@ def _jpeg(ts: Any, f: MsgFactory, t_ns: int, rgb: np.ndarray, quality: int) -> A
 
 def _cdepth(f: MsgFactory, t_ns: int, depth_mm: np.ndarray, level: int,
             deflate: str = "isal") -> Any:
-    """compressedDepth message: the 12-byte header (zeros) and a 16-bit PNG."""
+    """compressedDepth message: the 12-byte header (zeros) and a 16-bit PNG (``deflate``
+    is 'isal' or 'zlib', checked by :func:`synth_trial`)."""
     if deflate == "isal":
         png = np.frombuffer(encode_png16(depth_mm, level), np.uint8)
-    elif deflate == "zlib":
+    else:
         # libpng via OpenCV. zlib RLE strategy: on terraced stereo depth it is both
         # faster and smaller than the default. Row filters: libpng's "fast" set
         # (none/sub/up, chosen per row) instead of all five: ~30 % less encode time for
@@ -135,8 +136,6 @@ def _cdepth(f: MsgFactory, t_ns: int, depth_mm: np.ndarray, level: int,
             cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FAST_FILTERS])
         assert ok
         png = np.frombuffer(buf.tobytes(), np.uint8)
-    else:
-        raise ConfigError(f"synth.png_deflate = {deflate!r}; use 'isal' or 'zlib'")
     data = np.concatenate([np.zeros(12, np.uint8), png])
     return f.T[M.COMPRESSED_IMAGE](header=f.header(t_ns, CAM_FRAME),
                                    format="16UC1; compressedDepth png", data=data)
