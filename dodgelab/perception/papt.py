@@ -35,53 +35,15 @@ from dodgelab.perception.depth import (
     back_project,
     window_depth,
 )
+from dodgelab.threat.ballistic import predict as predict
+from dodgelab.threat.ballistic import predict_velocity as predict_velocity
+from dodgelab.threat.ballistic import survival_time
 from dodgelab.types import LEFT_WRIST, RIGHT_WRIST, Keypoints2D, ReleaseCandidate, RgbdFrame
 
 N_JOINTS = 17
 SPLINE_PENALTIES = ("jumps", "jerk")
 TRACKED_JOINTS: tuple[int, ...] = (LEFT_WRIST, RIGHT_WRIST)
 STAGES: tuple[str, ...] = ("depth", "lift", "spline", "candidates")
-
-
-# --------------------------------------------------------------------------- ballistics
-
-
-def predict(p0: np.ndarray, v0: np.ndarray, t: np.ndarray | float, g: float = 9.81) -> np.ndarray:
-    """Eq. 2 position p_pro(t) = p0 + v0 t + g t^2 / 2, ``g = [0, 0, -g]``; t since release.
-
-    ``p0, v0`` (..., 3) and ``t`` broadcast against ``p0[..., 0]``; returns (..., 3).
-    """
-    p0, v0 = np.asarray(p0, float), np.asarray(v0, float)
-    t = np.asarray(t, float)[..., None]
-    p = p0 + v0 * t
-    return p + np.array([0.0, 0.0, -0.5 * g]) * t * t
-
-
-def predict_velocity(v0: np.ndarray, t: np.ndarray | float, g: float = 9.81) -> np.ndarray:
-    """Eq. 2 velocity v_pro(t) = v0 + g t (broadcast as in :func:`predict`)."""
-    t = np.asarray(t, float)[..., None]
-    return np.asarray(v0, float) + np.array([0.0, 0.0, -g]) * t
-
-
-def survival_time(
-    p0: np.ndarray, v0: np.ndarray, floor_z: float, g: float = 9.81, horizon: float = 2.0
-) -> np.ndarray:
-    """T_s: time from release until eq. 2 reaches ``z = floor_z``, capped at ``horizon``.
-
-    Closed form: the later root of z0 + vz t - g t^2/2 = floor_z. Already below the floor
-    gives 0. Vectorised over leading axes of ``p0, v0`` (..., 3).
-    """
-    p0, v0 = np.asarray(p0, float), np.asarray(v0, float)
-    h = p0[..., 2] - floor_z
-    vz = v0[..., 2]
-    if g > 0:
-        with np.errstate(invalid="ignore"):
-            ts = (vz + np.sqrt(np.maximum(vz * vz + 2.0 * g * h, 0.0))) / g
-    else:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ts = np.where(vz < 0, -h / vz, np.inf)
-    ts = np.where(h < 0, 0.0, ts)
-    return np.minimum(ts, horizon)
 
 
 # --------------------------------------------------------------------- smoothing spline
