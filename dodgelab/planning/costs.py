@@ -272,7 +272,8 @@ def threat_integrand(smp: Samples, threats: ThreatSet, w_d: float, w_v: float,
     theta = tau[:S, None] + threats.dt  # (S, L)
     V0 = threats.v0T  # (3, L)
     Vh = V0[:2]  # horizontal release velocity = horizontal v_pro
-    # d = p_UAV − (p0 + v0 θ − ½ g θ² e_z); (3, S) inputs made contiguous: broadcasting
+    # d = p_UAV − (p0 + v0 θ − ½ g θ² e_z), eq. 2 (threat.ballistic.predict) inlined;
+    # (3, S) inputs made contiguous: broadcasting
     # strided views costs 4x
     xs = np.ascontiguousarray(smp.x[:2].reshape(2, -1, 3)[:, :S].transpose(0, 2, 1))
     d = xs[0][:, :, None] - threats.p0T[:, None, :]

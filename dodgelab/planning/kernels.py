@@ -533,6 +533,7 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
                 d0 = px[s] - ax - vx * th
                 d1 = py[s] - ay - vy * th
                 d2 = pz[s] - az - vz * th + (0.5 * g) * (th * th)
+                # eq. 2 inlined (threat.ballistic.predict / predict_velocity)
                 n = max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-12)
                 vpz = vz - g * th
                 if wd != 0.0:

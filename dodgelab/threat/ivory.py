@@ -18,18 +18,31 @@ import numpy as np
 from numba import njit
 
 from dodgelab.config import ThreatConfig
+from dodgelab.threat.ballistic import predict, predict_velocity
 from dodgelab.types import ReleaseCandidate
 
 
+def radius(theta: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
+    """R(θ) = αθ² + βθ + γ (eq. 3, in Horner form); θ is time since release (s).
+
+    The one writing of eq. 3: the compiled kernels inline the same Horner form and
+    ``tests/test_ballistic.py`` checks them against it."""
+    return (alpha * theta + beta) * theta + gamma
+
+
+def radius_rate(theta: np.ndarray, alpha: float, beta: float) -> np.ndarray:
+    """dR/dθ = 2αθ + β (derivative of eq. 3)."""
+    return 2.0 * alpha * theta + beta
+
+
 def ivory_radius(theta: np.ndarray, cfg: ThreatConfig) -> np.ndarray:
-    """R(θ) = αθ² + βθ + γ (eq. 3); θ is time since release (s)."""
-    theta = np.asarray(theta, dtype=float)
-    return (cfg.alpha * theta + cfg.beta) * theta + cfg.gamma
+    """R(θ) of eq. 3 with the configured α, β, γ."""
+    return radius(np.asarray(theta, dtype=float), cfg.alpha, cfg.beta, cfg.gamma)
 
 
 def ivory_radius_rate(theta: np.ndarray, cfg: ThreatConfig) -> np.ndarray:
-    """dR/dθ = 2αθ + β."""
-    return 2.0 * cfg.alpha * np.asarray(theta, dtype=float) + cfg.beta
+    """dR/dθ with the configured α, β."""
+    return radius_rate(np.asarray(theta, dtype=float), cfg.alpha, cfg.beta)
 
 
 def _finite3(x: object) -> bool:
@@ -158,22 +171,19 @@ class ThreatSet:
 
     def radius(self, theta: np.ndarray) -> np.ndarray:
         """R(θ) with this set's coefficients (eq. 3)."""
-        return (self.alpha * theta + self.beta) * theta + self.gamma
+        return radius(theta, self.alpha, self.beta, self.gamma)
 
     def radius_rate(self, theta: np.ndarray) -> np.ndarray:
         """dR/dθ."""
-        return 2.0 * self.alpha * theta + self.beta
+        return radius_rate(theta, self.alpha, self.beta)
 
     def state(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predicted position and velocity at θ (..., L) after release (eq. 2), each (3, ..., L)."""
         theta = np.asarray(theta, dtype=float)
-        p = self.p0.T.reshape((3,) + (1,) * (theta.ndim - 1) + (self.L,)) + \
-            self.v0.T.reshape((3,) + (1,) * (theta.ndim - 1) + (self.L,)) * theta
-        v = np.broadcast_to(self.v0.T.reshape((3,) + (1,) * (theta.ndim - 1) + (self.L,)),
-                            (3,) + theta.shape).copy()
-        p[2] -= 0.5 * self.gravity * theta * theta
-        v[2] -= self.gravity * theta
-        return p, v
+        p = predict(self.p0, self.v0, theta, self.gravity)  # (..., L, 3)
+        v = predict_velocity(self.v0, theta, self.gravity)
+        return (np.ascontiguousarray(np.moveaxis(p, -1, 0)),
+                np.ascontiguousarray(np.moveaxis(v, -1, 0)))
 
 
 @dataclass(frozen=True)
@@ -207,7 +217,8 @@ def _min_margin(pu: np.ndarray, rel: np.ndarray, p0: np.ndarray, v0: np.ndarray,
                 dt: np.ndarray, Ts: np.ndarray, coef: np.ndarray
                 ) -> tuple[float, int, int]:  # pragma: no cover - compiled
     # min over (time i, threat l) of ‖p_uav(t_p + rel_i) − p_pro(rel_i + Δt_l)‖ − R − R_s,
-    # threats already landed skipped; the first minimum in (i, l) order
+    # threats already landed skipped; the first minimum in (i, l) order. p_pro is eq. 2
+    # (threat.ballistic.predict) and R eq. 3 (radius), inlined
     alpha, beta, gamma, R_s, g = coef[0], coef[1], coef[2], coef[3], coef[4]
     best = np.inf
     bi = -1
