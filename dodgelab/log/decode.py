@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 
 from dodgelab.errors import EncodingError
@@ -86,6 +85,8 @@ def _compressed_color(msg: Any, topic: str) -> np.ndarray:
     if not any(k in fmt for k in ("jpeg", "jpg", "png")) and fmt not in ("",):
         raise EncodingError(f"{topic}: unknown CompressedImage format {msg.format!r}; "
                             "supported: jpeg, png")
+    import cv2  # only compressed images need it (kept off the start-up path)
+
     img = cv2.imdecode(buf, cv2.IMREAD_COLOR)  # BGR
     if img is None:
         raise EncodingError(f"{topic}: CompressedImage ({msg.format}) data does not decode")
@@ -100,6 +101,8 @@ def depth_image(msg: Any, topic: str = "") -> np.ndarray:
         if "compresseddepth" in fmt:
             return _compressed_depth(msg.format, buf, topic)
         if "png" in fmt:
+            import cv2  # only compressed images need it
+
             raw = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
         else:
             raise EncodingError(f"{topic}: depth CompressedImage format {msg.format!r} unknown; "
@@ -137,6 +140,8 @@ def _compressed_depth(fmt: str, buf: np.ndarray, topic: str) -> np.ndarray:
                             "supported: 16UC1 (mm), 32FC1 (inverse-depth quantised)")
     if len(buf) <= 12:
         raise EncodingError(f"{topic}: compressedDepth message shorter than its header")
+    import cv2  # only compressed images need it
+
     raw = cv2.imdecode(buf[12:], cv2.IMREAD_UNCHANGED)  # after the 12-byte header
     if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
         raise EncodingError(f"{topic}: compressedDepth data does not decode to one 16-bit "

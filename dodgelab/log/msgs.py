@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 from rosbags.typesys.store import Typestore
 
@@ -79,6 +78,8 @@ class MsgFactory:
     def compressed_image(self, t_ns: int, frame_id: str, rgb: np.ndarray,
                          fmt: str = "jpeg") -> Any:
         """sensor_msgs/CompressedImage (``jpeg`` or ``png``) from an RGB array."""
+        import cv2  # only compressed images need it (kept off the start-up path)
+
         ok, buf = cv2.imencode("." + ("jpg" if fmt == "jpeg" else fmt),
                                cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         assert ok
@@ -88,6 +89,8 @@ class MsgFactory:
 
     def compressed_depth(self, t_ns: int, frame_id: str, depth_mm: np.ndarray) -> Any:
         """``compressedDepth`` CompressedImage: 12-byte header then a 16-bit PNG."""
+        import cv2
+
         ok, buf = cv2.imencode(".png", depth_mm.astype(np.uint16))
         assert ok
         header = np.zeros(12, np.uint8)  # format enum + 2 float32 (unused for 16UC1)

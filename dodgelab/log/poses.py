@@ -4,9 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from dodgelab.detlinalg import matmul
 from dodgelab.quaternion import quat_to_matrix, slerp
 from dodgelab.types import PoseTrack
+
+
+def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`dodgelab.detlinalg.matmul` (fixed summation order, no BLAS), imported at
+    first use: numba stays off the start-up path of commands that never chain poses."""
+    from dodgelab import detlinalg
+
+    return detlinalg.matmul(a, b)
 
 
 def matrix(p: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:

@@ -27,7 +27,6 @@ import numpy as np
 from rosbags.typesys.store import Typestore
 
 from dodgelab.config import LogConfig
-from dodgelab.detlinalg import matmul
 from dodgelab.errors import (
     DamagedRecordingError,
     DodgelabError,
@@ -38,9 +37,9 @@ from dodgelab.errors import (
 )
 from dodgelab.log import decode
 from dodgelab.log.mcapio import ScanState, read_metadata, scan_mcap, summary_of
-from dodgelab.log.poses import chain_transform, interpolate, make_track, matrix
+from dodgelab.log.poses import chain_transform, interpolate, make_track, matmul, matrix
 from dodgelab.log.topics import GT_PREFIX, RIGID_BODIES, ROLES, TopicRef, detect_roles
-from dodgelab.log.typestore import base_typestore, embedded_typestore
+from dodgelab.log.typestore import base_typestore, check_store_name, embedded_typestore
 from dodgelab.types import CameraModel, Keypoints2D, PoseTrack, RgbdFrame
 
 POSE_ROLES = ("uav", "wrist", "projectile")
@@ -128,8 +127,9 @@ class RecordingData:
 class _Decoder:
     """Deserialise raw messages with the bag's embedded definitions, falling back to a store."""
 
-    def __init__(self, fallback: Typestore) -> None:
-        self.fallback = fallback
+    def __init__(self, store_name: str) -> None:
+        check_store_name(store_name)  # a bad name fails at open, not at first decode
+        self.store_name = store_name
         self.embedded: Typestore | None = None
         self._store_for: dict[str, Typestore] = {}
 
@@ -137,6 +137,12 @@ class _Decoder:
         """Use the definitions embedded in the bag (``{type: ros2msg text}``) first."""
         self.embedded = embedded_typestore(tuple(schemas.items()))  # order: later wins
         self._store_for.clear()
+
+    @property
+    def fallback(self) -> Typestore:
+        """The stock store (built on first use: a bag that embeds its definitions never
+        needs it, and building it imports every stock ROS distribution)."""
+        return base_typestore(self.store_name)
 
     def store(self, msgtype: str) -> Typestore:
         ts = self._store_for.get(msgtype)
@@ -193,7 +199,7 @@ class Recording:
         self.counts: dict[str, int] = {}
         self.metadata: dict[str, dict[str, str]] = {}
         self.scan_state: ScanState | None = None
-        self._decoder = _Decoder(base_typestore(config.typestore))
+        self._decoder = _Decoder(config.typestore)
         self._rigid_bodies: dict[str, list[str]] = {}
         # channel and schema records from each file's summary: a scan that loses the
         # chunk holding them (corruption) still knows every channel

@@ -34,11 +34,16 @@ def dodgelab_msg_texts() -> dict[str, str]:
     return out
 
 
+def check_store_name(name: str) -> None:
+    """Raise :class:`ConfigError` unless ``name`` is a stock store :func:`base_typestore` knows."""
+    if name not in _STORES:
+        raise ConfigError(f"log.typestore {name!r} unknown; use one of {', '.join(_STORES)}")
+
+
 @functools.lru_cache(maxsize=4)
 def base_typestore(name: str = "ros2_humble") -> Typestore:
     """The stock store ``name`` with dodgelab_msgs registered (cached; do not mutate)."""
-    if name not in _STORES:
-        raise ConfigError(f"log.typestore {name!r} unknown; use one of {', '.join(_STORES)}")
+    check_store_name(name)
     ts = get_typestore(_STORES[name])
     types: dict = {}
     for msgtype, text in dodgelab_msg_texts().items():
