@@ -33,14 +33,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from dodgelab.log import cdr
 from dodgelab.log import msgs as M  # noqa: N812
 from dodgelab.log.writer import McapBagWriter
 from dodgelab.sim.trace import ReplayTrace
-from dodgelab.threat.ivory import ThreatSet, is_finite_candidate
+from dodgelab.threat.ballistic import predict
+from dodgelab.threat.ivory import is_finite_candidate, radius
 from dodgelab.types import ReleaseCandidate
 
 FRAME = "world"
@@ -101,21 +102,19 @@ def gravity_of(trace: ReplayTrace) -> float:
 def sample_candidate(trace: ReplayTrace, c: ReleaseCandidate, step_s: float) -> CandidateSamples:
     """Sample candidate ``c`` over θ ∈ [0, T_s] every ``step_s`` (end point included).
 
-    Uses the threat model's own ballistic prediction and ivory radius
-    (:class:`dodgelab.threat.ivory.ThreatSet`) with ``trace.ivory``/``safety_radius_m``.
+    Uses the threat model's own ballistic prediction (eq. 2, :mod:`dodgelab.threat.ballistic`)
+    and ivory radius (eq. 3, :func:`dodgelab.threat.ivory.radius`) with
+    ``trace.ivory``/``safety_radius_m``.
     """
     Ts = max(float(c.survival_s), 0.0)
     n = max(2, int(math.ceil(Ts / step_s - 1e-9)) + 1)
     theta = np.minimum(np.arange(n) * step_s, Ts)
     a, b, g = trace.ivory
-    ts = ThreatSet(t_p=float(c.t_release_s), dt=np.zeros(1),
-                   p0=np.asarray(c.p0, float).reshape(1, 3),
-                   v0=np.asarray(c.v0, float).reshape(1, 3), Ts=np.array([Ts]),
-                   alpha=float(a), beta=float(b), gamma=float(g),
-                   R_s=float(trace.safety_radius_m), gravity=gravity_of(trace))
-    p, _ = ts.state(theta[:, None])  # (3, n, 1)
-    return CandidateSamples(t_s=float(c.t_release_s) + theta, positions=p[:, :, 0].T.copy(),
-                            radii=ts.radius(theta) + ts.R_s)
+    p = predict(np.asarray(c.p0, float).reshape(3), np.asarray(c.v0, float).reshape(3),
+                theta, gravity_of(trace))  # (n, 3)
+    return CandidateSamples(t_s=float(c.t_release_s) + theta, positions=p,
+                            radii=radius(theta, float(a), float(b), float(g))
+                            + float(trace.safety_radius_m))
 
 
 def pose_indices(t: np.ndarray, max_hz: float = MAX_POSE_HZ) -> np.ndarray:
@@ -133,28 +132,27 @@ def _ns(t0_ns: int, t_s: float) -> int:
     return max(0, int(t0_ns) + round(float(t_s) * 1e9))
 
 
-def _envelope_markers(f: M.MsgFactory, trace: ReplayTrace, stamp_ns: int, log_s: float,
-                      k: int, c: ReleaseCandidate) -> list[Any]:
+def _envelope_markers(arr: cdr.MarkerArrayWriter, trace: ReplayTrace, stamp_ns: int,
+                      log_s: float, k: int, c: ReleaseCandidate) -> None:
     life_s = float(c.t_release_s) + float(c.survival_s) - log_s
     if not (life_s > 0.0 and math.isfinite(life_s)):
-        return []
+        return
     life_ns = max(1, round(life_s * 1e9))
     line = sample_candidate(trace, c, TRAJ_STEP_S)
-    out = [f.marker(stamp_ns, "trajectory", k, 4, points=line.positions, scale=(0.02, 0, 0),
-                    rgba=_TRAJ_RGBA, lifetime_ns=life_ns, frame_id=FRAME)]
+    arr.add(stamp_ns, "trajectory", k, 4, points=line.positions, scale=(0.02, 0, 0),
+            rgba=_TRAJ_RGBA, lifetime_ns=life_ns, frame_id=FRAME)
     sph = sample_candidate(trace, c, SPHERE_STEP_S)
-    for j, (p, r) in enumerate(zip(sph.positions, sph.radii, strict=True)):
-        d = 2.0 * float(r)
-        out.append(f.marker(stamp_ns, f"envelope/{k}", j, 2, position=p, scale=(d, d, d),
-                            rgba=_SPHERE_RGBA, lifetime_ns=life_ns, frame_id=FRAME))
-    return out
+    for j, (p, r) in enumerate(zip(sph.positions, sph.radii.tolist(), strict=True)):
+        d = 2.0 * r
+        arr.add(stamp_ns, f"envelope/{k}", j, 2, position=p, scale=(d, d, d),
+                rgba=_SPHERE_RGBA, lifetime_ns=life_ns, frame_id=FRAME)
 
 
-def ball_messages(trace: ReplayTrace, f: M.MsgFactory) -> list[tuple[int, str, Any]]:
-    """``(log_time_ns, topic, msg)`` of the baseline's tracks and predictions (module doc);
-    empty for a trace without ball threats."""
+def ball_messages(trace: ReplayTrace) -> list[tuple[int, str, bytes]]:
+    """``(log_time_ns, topic, CDR bytes)`` of the baseline's tracks and predictions
+    (module doc); empty for a trace without ball threats."""
     t0 = int(trace.t0_ns)
-    out: list[tuple[int, str, Any]] = []
+    out: list[tuple[int, str, bytes]] = []
     life = round(BALL_LIFETIME_S * 1e9)
     for rec in trace.perception:
         ths = [th for th in rec.threats if getattr(th, "track_p", None) is not None]
@@ -162,59 +160,66 @@ def ball_messages(trace: ReplayTrace, f: M.MsgFactory) -> list[tuple[int, str, A
             continue
         stamp, log = _ns(t0, rec.t_s), _ns(t0, rec.t_visible_s)
         d = 0.067  # tennis ball
-        out.append((log, T_BALL_TRACKS, f.marker_array([
-            f.marker(stamp, "track", int(th.track_id), 2, position=np.asarray(th.track_p, float),
-                     scale=(d, d, d), rgba=_BALL_RGBA, lifetime_ns=life, frame_id=FRAME)
-            for th in ths])))
-        out.append((log, T_BALL_PREDICTIONS, f.marker_array([
-            f.marker(stamp, "prediction", int(th.track_id), 4, points=np.asarray(th.p, float),
-                     scale=(0.015, 0, 0), rgba=_BALL_RGBA, lifetime_ns=life, frame_id=FRAME)
-            for th in ths])))
+        tracks, preds = cdr.MarkerArrayWriter(), cdr.MarkerArrayWriter()
+        for th in ths:
+            tracks.add(stamp, "track", int(th.track_id), 2,
+                       position=np.asarray(th.track_p, float), scale=(d, d, d),
+                       rgba=_BALL_RGBA, lifetime_ns=life, frame_id=FRAME)
+        for th in ths:
+            preds.add(stamp, "prediction", int(th.track_id), 4, points=np.asarray(th.p, float),
+                      scale=(0.015, 0, 0), rgba=_BALL_RGBA, lifetime_ns=life, frame_id=FRAME)
+        out.append((log, T_BALL_TRACKS, tracks.bytes()))
+        out.append((log, T_BALL_PREDICTIONS, preds.bytes()))
     return out
 
 
-def _messages(trace: ReplayTrace, f: M.MsgFactory) -> list[tuple[int, int, int, str, Any]]:
-    """``(log_time_ns, topic rank, sequence, topic, msg)`` for every output message."""
+def _messages(trace: ReplayTrace) -> list[tuple[int, int, int, str, bytes]]:
+    """``(log_time_ns, topic rank, sequence, topic, CDR bytes)`` for every output message,
+    encoded straight from the trace's arrays (:mod:`dodgelab.log.cdr`)."""
     t0 = int(trace.t0_ns)
-    out: list[tuple[int, int, int, str, Any]] = []
+    out: list[tuple[int, int, int, str, bytes]] = []
 
-    def add(log_ns: int, topic: str, msg: Any) -> None:
-        out.append((log_ns, _RANK[topic], len(out), topic, msg))
+    def add(log_ns: int, topic: str, data: bytes) -> None:
+        out.append((log_ns, _RANK[topic], len(out), topic, data))
 
     k = 0
     for rec in trace.perception:
         stamp, log = _ns(t0, rec.t_s), _ns(t0, rec.t_visible_s)
         if rec.joints:
-            add(log, T_JOINTS, f.joints3d(stamp, list(rec.joints), frame_id=FRAME))
+            add(log, T_JOINTS, cdr.encode_joints3d(stamp, list(rec.joints), frame_id=FRAME))
         cands = [c for c in rec.new_candidates if is_finite_candidate(c)]
         if cands:
-            add(log, T_CANDIDATES, f.candidates(stamp, t0, cands, trace.ivory, frame_id=FRAME))
-            markers: list[Any] = []
+            add(log, T_CANDIDATES, cdr.encode_candidates(stamp, t0, cands, trace.ivory,
+                                                         frame_id=FRAME))
+            arr = cdr.MarkerArrayWriter()
             for c in cands:
-                markers += _envelope_markers(f, trace, stamp, rec.t_visible_s, k, c)
+                _envelope_markers(arr, trace, stamp, rec.t_visible_s, k, c)
                 k += 1
-            add(log, T_ENVELOPES, f.marker_array(markers))
+            add(log, T_ENVELOPES, arr.bytes())
     for plan in trace.plans:
         if not plan.accepted:
             continue
-        stamps = np.array([_ns(t0, s) for s in np.asarray(plan.stamps_s, float)], np.int64)
+        stamps = [_ns(t0, s) for s in np.asarray(plan.stamps_s, float)]
         add(_ns(t0, plan.t_active_s), T_PLAN,
-            f.path(_ns(t0, plan.t_s), np.asarray(plan.positions, float), stamps, FRAME))
+            cdr.encode_path(_ns(t0, plan.t_s), np.asarray(plan.positions, float), stamps, FRAME))
     sim_t = np.asarray(trace.sim_t, float)
     sim_p = np.asarray(trace.sim_p, float)
-    for i in pose_indices(sim_t):
+    q_id = _Q_ID.tolist()
+    for i in pose_indices(sim_t).tolist():
         t_ns = _ns(t0, sim_t[i])
-        add(t_ns, T_UAV_POSE, f.pose_stamped(t_ns, FRAME, sim_p[i], _Q_ID))
-    for t, d in zip(np.asarray(trace.distance_t, float), np.asarray(trace.distance, float),
-                    strict=True):
-        add(_ns(t0, t), T_DISTANCE, f.float64(float(d)))
+        w = cdr.CdrWriter()
+        w.pose_stamped(t_ns, FRAME, sim_p[i].tolist(), q_id)
+        add(t_ns, T_UAV_POSE, w.bytes())
+    for t, d in zip(np.asarray(trace.distance_t, float).tolist(),
+                    np.asarray(trace.distance, float).tolist(), strict=True):
+        add(_ns(t0, t), T_DISTANCE, cdr.encode_float64(d))
     events = sorted((float(t), name) for name, t in trace.events.items()
                     if t is not None and math.isfinite(t))
     for t, name in events:
         t_ns = _ns(t0, t)
-        add(t_ns, T_EVENTS, f.event(t_ns, name, f"t={t:.6f}s"))
-    for log_ns, topic, msg in ball_messages(trace, f):
-        add(log_ns, topic, msg)
+        add(t_ns, T_EVENTS, cdr.encode_event(t_ns, name, f"t={t:.6f}s"))
+    for log_ns, topic, data in ball_messages(trace):
+        add(log_ns, topic, data)
     out.sort(key=lambda m: m[:3])
     return out
 
@@ -228,9 +233,8 @@ def write_outputs_mcap(trace: ReplayTrace, path: Path) -> Path:
     name and renamed, and is byte-identical for the same trace.
     """
     path = Path(path)
-    f = M.MsgFactory()
-    msgs = _messages(trace, f)
-    with McapBagWriter(path, ts=f.ts) as w:
+    msgs = _messages(trace)
+    with McapBagWriter(path) as w:
         ball = any(m[3] in dict(BALL_TOPICS) for m in msgs)
         for topic, msgtype in TOPICS + (BALL_TOPICS if ball else ()):
             w.channel(topic, msgtype)
@@ -242,5 +246,5 @@ def write_outputs_mcap(trace: ReplayTrace, path: Path) -> Path:
         })
         types = dict(TOPICS + BALL_TOPICS)
         for log_ns, _, _, topic, msg in msgs:
-            w.write(topic, types[topic], msg, log_ns)
+            w.write_raw(topic, types[topic], msg, log_ns)
     return path
