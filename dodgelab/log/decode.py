@@ -8,6 +8,7 @@ inconsistent with the header raise :class:`~dodgelab.errors.EncodingError`.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -186,8 +187,10 @@ def camera_info(msg: Any) -> CameraModel:
 def finite_pose(p: np.ndarray, q: np.ndarray) -> bool:
     """A usable pose sample: finite position and a finite, non-degenerate quaternion
     (mocap drivers publish NaN or a zero quaternion while a body is lost)."""
-    return bool(np.all(np.isfinite(p)) and np.all(np.isfinite(q))
-                and float(np.dot(q, q)) > 1e-6)
+    ps = np.asarray(p, float).reshape(-1).tolist()
+    qs = np.asarray(q, float).reshape(-1).tolist()
+    return (all(math.isfinite(x) for x in ps) and all(math.isfinite(x) for x in qs)
+            and sum(x * x for x in qs) > 1e-6)
 
 
 def compressed_size(data: Any) -> tuple[int, int] | None:

@@ -15,7 +15,6 @@ Example::
 
 from __future__ import annotations
 
-import bisect
 import json
 import struct
 from collections.abc import Iterator
@@ -37,7 +36,7 @@ from dodgelab.errors import (
 )
 from dodgelab.log import decode
 from dodgelab.log.mcapio import ScanState, read_metadata, scan_mcap, summary_of
-from dodgelab.log.poses import chain_transform, interpolate, make_track, matmul, matrix
+from dodgelab.log.poses import chain_transform, matrix
 from dodgelab.log.topics import GT_PREFIX, RIGID_BODIES, ROLES, TopicRef, detect_roles
 from dodgelab.log.typestore import base_typestore, check_store_name, embedded_typestore
 from dodgelab.types import CameraModel, Keypoints2D, PoseTrack, RgbdFrame
@@ -426,232 +425,12 @@ class Recording:
         ``decode_rgb=False`` pairs colour with depth but leaves ``frame.rgb`` None (when
         nothing downstream looks at the pixels, e.g. recorded keypoints without Rerun).
         """
-        cfg = self.config
-        tol = int(cfg.pair_tolerance_ms * 1e6)
-        kp_tol = int(cfg.keypoint_tolerance_ms * 1e6)
-        offset_ns = int(cfg.mocap_offset_ms * 1e6)
-        roles_of = self.role_of()
-        wanted = set(roles_of)
-        if not images:
-            wanted -= {TopicRef.parse(self.roles[r]).topic for r in IMAGE_ROLES
-                       if r in self.roles}
-        sink = sink if sink is not None else empty_data()
-        st = sink.stats
-        st.setdefault("decoded", {})
-        st.setdefault("failed", {})
-        st.setdefault("unpaired", 0)
-        pose_t: dict[str, list[int]] = {r: [] for r in POSE_ROLES}
-        pose_p: dict[str, list[np.ndarray]] = {r: [] for r in POSE_ROLES}
-        pose_q: dict[str, list[np.ndarray]] = {r: [] for r in POSE_ROLES}
-        tf_edges: dict[str, tuple[str, np.ndarray]] = {}
-        tf_topic = TopicRef.parse(self.roles["tf_static"]).topic \
-            if "tf_static" in self.roles else None
-        tf_expected = self.counts.get(tf_topic, 0) if tf_topic else 0
-        tf_wait = int(cfg.tf_static_wait_ms * 1e6)
-        tf_state = {"seen": 0, "dirty": bool(cfg.camera_mount), "used": False}
-        pend_rgb: list[tuple[int, Any]] = []
-        pend_depth: list[tuple[int, Any]] = []
-        ready: list[tuple[int, Any, Any]] = []  # paired (stamp, rgb, depth)
-        kp_stamps: list[int] = []
-        kp_by_stamp: dict[int, Keypoints2D] = {}
-        has_depth = "depth" in self.roles and images
-        has_rgb = "rgb" in self.roles and images
-        has_uav = "uav" in self.roles
-        has_kp = "keypoints" in self.roles
-        index = 0
-        gt = sink.gt
-        last_log = 0
-        cam_frame = None
+        from dodgelab.log.frames import FrameAssembler  # it builds on this module
 
-        def frame_ready(stamp: int, final: bool) -> bool:
-            if final:
-                return True
-            if tf_state["seen"] < tf_expected and last_log < stamp + tf_wait:
-                return False  # the static tree is not complete yet
-            if has_uav and (not pose_t["uav"] or pose_t["uav"][-1] < stamp) \
-                    and last_log < stamp + 500_000_000:
-                return False
-            return not (has_kp and (not kp_stamps or kp_stamps[-1] < stamp - kp_tol)
-                        and last_log < stamp + 500_000_000)
-
-        def emit(stamp: int, rgb_msg: Any, depth_msg: Any) -> RgbdFrame:
-            nonlocal index
-            rgb = decode.color_image(rgb_msg, self.roles.get("rgb", "")) \
-                if rgb_msg is not None and decode_rgb else None
-            depth = decode.depth_image(depth_msg, self.roles.get("depth", "")) \
-                if depth_msg is not None else None
-            if rgb is not None:
-                shape = rgb.shape[:2]
-            elif rgb_msg is not None and hasattr(rgb_msg, "height"):
-                shape = (int(rgb_msg.height), int(rgb_msg.width))
-            elif rgb_msg is not None:  # compressed colour not decoded: its header's size
-                shape = decode.compressed_size(rgb_msg.data)
-            else:
-                shape = None
-            if shape is not None and depth is not None and shape != depth.shape:
-                raise EncodingError(
-                    f"colour {shape[1]}x{shape[0]} and depth {depth.shape[1]}x"
-                    f"{depth.shape[0]} differ: depth must be aligned to colour "
-                    "(align_depth.enable:=true); map the aligned topic with --topic depth=...")
-            T_wc = None
-            update_mount(stamp)
-            if has_uav and pose_t["uav"] and sink.T_uav_cam is not None:
-                # interpolate from the samples around the stamp only (O(1) per frame)
-                ts_u = pose_t["uav"]
-                k = bisect.bisect_left(ts_u, stamp)
-                lo, hi = max(0, k - 4), min(len(ts_u), k + 4)
-                tr = make_track("uav", ts_u[lo:hi], pose_p["uav"][lo:hi], pose_q["uav"][lo:hi])
-                p, q, ok = interpolate(tr, np.array([stamp]),
-                                       int(cfg.pose_max_gap_ms * 1e6))
-                if ok[0]:
-                    T_wc = matmul(matrix(p[0], q[0]), sink.T_uav_cam)
-                    tf_state["used"] = True
-            kp = None
-            if has_kp and kp_stamps:  # the nearest keypoint message within the tolerance
-                j = bisect.bisect_left(kp_stamps, stamp)
-                near = [k for k in (j - 1, j) if 0 <= k < len(kp_stamps)]
-                best = min(near, key=lambda k: abs(kp_stamps[k] - stamp))
-                if abs(kp_stamps[best] - stamp) <= kp_tol:
-                    kp = kp_by_stamp[kp_stamps[best]]
-            f = RgbdFrame(stamp_ns=stamp, rgb=rgb, depth_m=depth, camera=sink.camera,
-                          T_world_cam=T_wc, keypoints=kp, index=index)
-            index += 1
-            return f
-
-        def update_mount(stamp: int | None) -> None:
-            """Recompute the camera mount after new static edges; a change after frames
-            were emitted with the old mount is recorded (stamp None: after the pass)."""
-            if not tf_state["dirty"]:
-                return
-            tf_state["dirty"] = False
-            mount = camera_mount(with_config_mount(tf_edges, cfg, cam_frame), cam_frame)
-            new = mount[2] if mount is not None else None
-            old = sink.T_uav_cam
-            if new is None or (old is not None and np.array_equal(new, old)):
-                return
-            if old is not None and tf_state["used"]:
-                st.setdefault("tf_mount_changes", []).append(
-                    {"after_frames": index, "stamp_ns": stamp,
-                     "shift_m": round(float(np.linalg.norm(new[:3, 3] - old[:3, 3])), 6)})
-            sink.T_uav_cam = new
-
-        def pair() -> None:
-            if not has_depth:
-                ready.extend((s, m, None) for s, m in pend_rgb)
-                pend_rgb.clear()
-                return
-            if not has_rgb:
-                ready.extend((s, None, m) for s, m in pend_depth)
-                pend_depth.clear()
-                return
-            while pend_rgb and pend_depth:
-                (sr, mr), (sd, md) = pend_rgb[0], pend_depth[0]
-                if abs(sr - sd) <= tol:
-                    ready.append((sr, mr, md))
-                    pend_rgb.pop(0)
-                    pend_depth.pop(0)
-                elif sr < sd:
-                    pend_rgb.pop(0)
-                    st["unpaired"] += 1
-                else:
-                    pend_depth.pop(0)
-                    st["unpaired"] += 1
-
-        def flush(final: bool) -> Iterator[RgbdFrame]:
-            while ready and frame_ready(ready[0][0], final):
-                s, mr, md = ready.pop(0)
-                try:
-                    f = emit(s, mr, md)
-                except EncodingError as exc:
-                    topics = "/".join(TopicRef.parse(self.roles[r]).topic for r in IMAGE_ROLES
-                                      if r in self.roles)
-                    raise _at(exc, topics, s, "header stamp") from None
-                yield f
-
-        for m in self.messages(wanted):
-            last_log = m.log_ns
-            if m.topic == tf_topic:
-                tf_state["seen"] += 1
-            for role, body in roles_of.get(m.topic, []):
-                if role == "tf_static":
-                    tf_state["dirty"] = True
-                if isinstance(m.msg, Exception):
-                    st["failed"][role] = st["failed"].get(role, 0) + 1
-                    continue
-                try:
-                    self._absorb(role, body, m, sink, gt, pose_t, pose_p, pose_q, tf_edges,
-                                 pend_rgb, pend_depth, kp_stamps, kp_by_stamp, offset_ns)
-                except EncodingError as exc:
-                    raise _at(exc, m.topic, m.log_ns) from None
-                except Exception:  # noqa: BLE001 - one malformed message: count it, go on
-                    st["failed"][role] = st["failed"].get(role, 0) + 1
-                    continue
-                st["decoded"][role] = st["decoded"].get(role, 0) + 1
-                if role == "camera_info" and cam_frame is None and sink.camera is not None:
-                    cam_frame = sink.camera.frame_id
-                    tf_state["dirty"] = True  # the mount is looked up from this frame
-                if self.t0_ns is None and role in ("rgb", "depth", "uav"):
-                    self.t0_ns = _stamp_of(m.msg)
-            pair()
-            yield from flush(False)
-        pend_rgb_left = len(pend_rgb) + len(pend_depth)
-        st["unpaired"] += pend_rgb_left if has_rgb and has_depth else 0
-        pair()
-        yield from flush(True)
-        for r in POSE_ROLES:
-            if pose_t[r]:
-                sink.tracks[r] = make_track(r, np.asarray(pose_t[r]),
-                                            pose_p[r], pose_q[r])
-            elif r in st.get("nonfinite_poses", {}):
-                b = st["nonfinite_poses"][r]
-                raise _at(EncodingError(f"{b['topic']}: every {r} pose is NaN/inf or has a "
-                                        f"zero quaternion ({b['count']} messages)"),
-                          b["topic"], b["first_log_ns"])
-        sink.keypoints[:] = [kp_by_stamp[s] for s in kp_stamps]
-        update_mount(None)
-        if self.scan_state is not None:
-            st["damage"] = self.scan_state.summary_line()
-        gt.finalize()
-
-    def _absorb(self, role, body, m, sink, gt, pose_t, pose_p, pose_q, tf_edges,
-                pend_rgb, pend_depth, kp_stamps, kp_by_stamp, offset_ns: int = 0) -> None:
-        """Add one message to the pass state; mocap stamps get ``log.mocap_offset_ms`` here
-        (once), so every later lookup is on the camera's clock."""
-        msg = m.msg
-        if role == "rgb":
-            pend_rgb.append((decode.stamp_ns(msg.header), msg))
-        elif role == "depth":
-            pend_depth.append((decode.stamp_ns(msg.header), msg))
-        elif role == "camera_info":
-            if sink.camera is None:
-                sink.camera = decode.camera_info(msg)
-        elif role == "tf_static":
-            add_static_edges(tf_edges, msg)
-        elif role in POSE_ROLES:
-            if body is not None:
-                t = decode.stamp_ns(msg.header) + offset_ns
-                samples = [(t, p, q) for name, p, q in decode.rigid_bodies(msg) if name == body]
-            else:
-                t, p, q = decode.pose(msg)
-                samples = [(t + offset_ns, p, q)]
-            for t, p, q in samples:
-                if not decode.finite_pose(p, q):  # a lost body: a gap, counted
-                    bad = sink.stats.setdefault("nonfinite_poses", {})
-                    if role not in bad:
-                        bad[role] = {"count": 0, "first_log_ns": int(m.log_ns),
-                                     "topic": m.topic}
-                    bad[role]["count"] += 1
-                    continue
-                pose_t[role].append(t)
-                pose_p[role].append(p)
-                pose_q[role].append(q)
-        elif role == "keypoints":
-            kp = decode.keypoints2d(msg)
-            if kp.stamp_ns not in kp_by_stamp:
-                bisect.insort(kp_stamps, kp.stamp_ns)
-            kp_by_stamp[kp.stamp_ns] = kp
-        elif role.startswith(GT_PREFIX):
-            gt.absorb(role, msg)
+        asm = FrameAssembler(self, images=images, sink=sink, decode_rgb=decode_rgb)
+        for m in self.messages(asm.wanted):
+            yield from asm.push(m)
+        yield from asm.finish()
 
     def read(self, images: bool = True, decode_rgb: bool = True) -> RecordingData:
         """Read the whole recording in one pass (see :meth:`iter_frames`)."""
