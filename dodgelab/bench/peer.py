@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from dodgelab.bench import BenchContext, benchmark
-from dodgelab.bench.read import _read_fps, raw_copy, sample_trial
+from dodgelab.bench.read import _read_fps, raw_trial
 
 
 def _peer(path: Path) -> tuple[float, int]:
@@ -43,9 +43,7 @@ def _peer(path: Path) -> tuple[float, int]:
 @benchmark("read_peer")
 def bench_read_peer(ctx: BenchContext) -> dict[str, Any]:
     """Decode every message of a raw-transport smoke trial: dodgelab vs mcap + mcap_ros2."""
-    src = sample_trial(ctx)
-    raw = raw_copy(src, ctx.scratch / "read" / (src.stem + "_raw.mcap"))
-    reps = 2 if ctx.quick else 5
+    src, raw, reps = raw_trial(ctx)
     ours = _read_fps(raw, reps)
     peer = [_peer(raw) for _ in range(reps)]
     best = min(s for s, _ in peer)

@@ -22,6 +22,13 @@ def sample_trial(ctx: BenchContext) -> Path:
     return files[0]
 
 
+def raw_trial(ctx: BenchContext) -> tuple[Path, Path, int]:
+    """(committed smoke trial, its raw-transport copy in the scratch folder, repetitions)."""
+    src = sample_trial(ctx)
+    raw = raw_copy(src, ctx.scratch / "read" / (src.stem + "_raw.mcap"))
+    return src, raw, 2 if ctx.quick else 5
+
+
 def raw_copy(src: Path, dst: Path) -> Path:
     """Re-encode ``src``'s colour/depth as raw rgb8/16UC1 Image topics (the rig default)."""
     from dodgelab.log import open_recording
@@ -88,9 +95,7 @@ def _rosbags_raw(path: Path, reps: int) -> tuple[float, int]:
 @benchmark("read")
 def bench_read(ctx: BenchContext) -> dict[str, Any]:
     """Decode every RGB-D frame (+ poses, keypoints) of a smoke trial; raw and as committed."""
-    src = sample_trial(ctx)
-    raw = raw_copy(src, ctx.scratch / "read" / (src.stem + "_raw.mcap"))
-    reps = 2 if ctx.quick else 5
+    src, raw, reps = raw_trial(ctx)
     ours = _read_fps(raw, reps)
     committed = _read_fps(src, max(1, reps // 2))
     rb_s, nbytes = _rosbags_raw(raw, reps)

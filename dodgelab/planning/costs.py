@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dodgelab.planning import kernels
 from dodgelab.planning.minco import FALLING, jerk_energy, powers
 from dodgelab.threat.ivory import ThreatSet
 
@@ -391,14 +392,9 @@ def cost_v(coeffs: np.ndarray, T: np.ndarray, K: int, threats: ThreatSet, eps: f
     return integrate(smp, threat_integrand(smp, threats, 0.0, 1.0, eps, taper))
 
 
-def _phi(x: float, mu: float) -> tuple[float, float]:
-    """Scalar smoothed L1 (see :func:`smoothed_l1`)."""
-    if x <= 0.0:
-        return 0.0, 0.0
-    if x >= mu:
-        return x - 0.5 * mu, 1.0
-    r = x / mu
-    return (mu - 0.5 * x) * r * r * r, (3.0 - 2.0 * r) * r * r
+#: Scalar smoothed L1 (see :func:`smoothed_l1`) of the duration bounds: the Python source
+#: of the compiled kernel's ``_phi_div``, written once there.
+_phi = kernels._phi_div.py_func
 
 
 def cost_cover(coeffs: np.ndarray, T: np.ndarray, T_cover: float, T_max: float,

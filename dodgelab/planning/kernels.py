@@ -275,7 +275,7 @@ def phi(x: float, mu: float) -> tuple[float, float]:  # pragma: no cover - compi
 
 @_jit
 def _phi_div(x: float, mu: float) -> tuple[float, float]:  # pragma: no cover - compiled
-    # costs._phi (the duration bounds): r = x / mu
+    # smoothed L1 of the duration bounds (costs._phi is this function's Python source)
     if x <= 0.0:
         return 0.0, 0.0
     if x >= mu:
