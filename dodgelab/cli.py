@@ -392,7 +392,8 @@ def replay(
     Writes DIR/result.json, DIR/outputs.mcap and DIR/replay.rrd for one log; for several
     logs, a folder or a suite, one folder per trial plus DIR/results.jsonl.
     """
-    from dodgelab.sim.batch import collect_trials, replay_batch, replay_to_dir
+    from dodgelab.runner import replay_batch
+    from dodgelab.sim.batch import collect_trials, replay_to_dir
     from dodgelab.systems import check_planner
 
     extra = list(sets or [])
@@ -847,7 +848,7 @@ def config_cmd(
 
 
 def _register_plugins() -> None:
-    from dodgelab.report.cli import register
+    from dodgelab.runner_cli import register
 
     register(app)
 

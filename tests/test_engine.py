@@ -216,3 +216,16 @@ def test_core_layers_import_nothing_above_them(layer: str) -> None:
             if m.startswith(above):
                 bad.append(f"{f.relative_to(ROOT)} imports {m}")
     assert not bad, "\n".join(bad)
+
+
+def test_report_reads_no_recording_and_runs_no_replay() -> None:
+    """``report/`` is results in, documents out: no reader, no replay, no runner, nowhere in
+    its files (lazy imports included)."""
+    forbidden = ("dodgelab.log", "dodgelab.sim.replay", "dodgelab.sim.batch", "dodgelab.runner",
+                 "dodgelab.sweep", "dodgelab.systems", "dodgelab.planning", "dodgelab.synth",
+                 "dodgelab.cli")
+    bad = [f"{f.relative_to(ROOT)} imports {m}" for f in sorted((PKG / "report").rglob("*.py"))
+           for m in sorted(_all_imports(f)) if m.startswith(forbidden)]
+    assert not bad, "\n".join(bad)
+    # and the walker sees lazy imports: the runner's lazy import of the replay is found
+    assert "dodgelab.sim.replay" in _all_imports(PKG / "runner.py")

@@ -16,7 +16,8 @@ from dodgelab.config import Config
 from dodgelab.log.mcapio import ScanState, scan_mcap
 from dodgelab.log.writer import McapBagWriter
 from dodgelab.metrics.result import build_result
-from dodgelab.sim.batch import collect_trials, replay_batch, replay_to_dir, validate_result
+from dodgelab.runner import replay_batch
+from dodgelab.sim.batch import collect_trials, replay_to_dir, validate_result
 from dodgelab.sim.replay import run_replay as _run_replay
 
 

@@ -201,17 +201,17 @@ def test_no_results_is_a_usage_error(tmp_path):
         build_report(fake_results(), tmp_path, "cmd", ["nonexistent"], ["papt-uad"])
 
 
-def test_paths_figure_from_outputs_mcap(tmp_path):
+def test_paths_figure_from_the_run_trace(tmp_path):
     from test_export_outputs import make_trace
 
-    from dodgelab.export.outputs_mcap import write_outputs_mcap
+    from dodgelab.export.view import write_trace_npz
 
     res = [r for r in fake_results() if r["trial"] == "grid-0005"
            and r["planner"] in ("uad", "lu2022")]
     for r in res:
         run = tmp_path / "runs" / r["planner"] / r["trial"]
         run.mkdir(parents=True)
-        write_outputs_mcap(make_trace(seed=len(r["planner"])), run / "outputs.mcap")
+        write_trace_npz(make_trace(seed=len(r["planner"])), run / "trace.npz")
     runs = {(T.arm_of(r).label, r["trial"]): tmp_path / "runs" / r["planner"] / r["trial"]
             for r in res}
     build_report(res, tmp_path / "rep", "cmd", ["uad"], None, runs=runs)

@@ -11,7 +11,7 @@ from reportfake import fake_results
 from typer.testing import CliRunner
 
 from dodgelab.errors import DodgelabError, UsageError
-from dodgelab.report.cli import register
+from dodgelab.runner_cli import register
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from dodgelab.errors import UsageError
-from dodgelab.report.ablation import run_ablation
+from dodgelab.runner import run_ablation
 
 SMOKE = Path(__file__).resolve().parents[1] / "sample_logs" / "smoke"
 pytestmark = pytest.mark.skipif(not sorted(SMOKE.glob("*.mcap")),

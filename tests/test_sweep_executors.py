@@ -9,8 +9,8 @@ import pytest
 from sweepfake import fake_runner
 
 from dodgelab.errors import UsageError
+from dodgelab.runner import dask_available
 from dodgelab.sweep import run_sweep
-from dodgelab.sweep.executors import dask_available
 
 SMOKE = Path(__file__).resolve().parents[1] / "sample_logs" / "smoke"
 SMOKE_LOGS = sorted(SMOKE.glob("*.mcap"))
@@ -98,9 +98,8 @@ def test_real_replays_local_vs_dask(tmp_path):
 def test_a_trial_that_raises_becomes_an_unscored_result_in_every_runner(tmp_path):
     """batch, report and sweep share one guard: user errors keep their type, bugs are
     'internal error', both unscored with the trial's identity; the rest go through."""
-    from dodgelab.report.ablation import _replay_one
+    from dodgelab.runner import TrialTask, run_task
     from dodgelab.sim.batch import guarded
-    from dodgelab.sweep import SweepTask, run_task
 
     def bad_input():
         raise UsageError("no such thing")
@@ -115,7 +114,9 @@ def test_a_trial_that_raises_becomes_an_unscored_result_in_every_runner(tmp_path
     assert r["error"] == "internal error ZeroDivisionError: oops"
     assert guarded(lambda: {"ok": 1}, "t", "l", "s", "p", "h", {}) == {"ok": 1}
     missing = str(tmp_path / "gone.mcap")
-    res = run_task(SweepTask("k", missing, "gone", "uad", {"threat.beta": 1.0}, {}, 3, {}))
+    res = run_task(TrialTask("k", missing, "gone", "uad", {"threat.beta": 1.0}, {}, 3, {},
+                             keyed=True))
     assert res["error"].startswith("InputNotFoundError") and res["key"] == "k"
-    res = _replay_one((missing, str(tmp_path / "run"), "gone", "papt-uad", "uad", {}, {}))
+    res = run_task(TrialTask("k", missing, "gone", "uad", out_dir=str(tmp_path / "run")))
     assert res["error"].startswith("InputNotFoundError") and res["success"] is None
+    assert not (tmp_path / "run").exists()

@@ -13,7 +13,8 @@ import pytest
 from rerun.chunk import RrdReader
 
 from dodgelab.export.view import read_trace_npz, write_trace_npz
-from dodgelab.sim.batch import TrialSpec, replay_batch
+from dodgelab.runner import replay_batch
+from dodgelab.sim.batch import TrialSpec
 from dodgelab.sim.replay import run_replay
 
 ROOT = Path(__file__).resolve().parents[1]

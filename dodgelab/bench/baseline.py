@@ -27,7 +27,12 @@ import numpy as np
 from dodgelab.bench import BenchContext, benchmark, time_calls
 from dodgelab.config import BaselineConfig
 from dodgelab.perception.ball import BallPerception
-from dodgelab.perception.ball_detector import ColourBallDetector, box_depth, size_consistent
+from dodgelab.perception.ball_detector import (
+    LABEL,
+    ColourBallDetector,
+    box_depth,
+    size_consistent,
+)
 from dodgelab.types import CameraModel, RgbdFrame
 
 _CAM = CameraModel(640, 480, np.array([[380.0, 0, 320.0], [0, 380.0, 240.0], [0, 0, 1]]))
@@ -72,8 +77,7 @@ def bench_ball_frame(ctx: BenchContext) -> dict[str, Any]:
     d = time_calls(lambda: det(frames[len(frames) // 2].rgb), n=10 if ctx.quick else 100)
     out["detector_p50_ms"] = d["p50_ms"]
     out["tracked_fraction"] = state["tracked"] / max(1, out["n"] + 1)
-    out["label"] = "reimplemented from the published description; detector replaced by a " \
-                   "colour-and-shape detector"
+    out["label"] = LABEL
     return out
 
 

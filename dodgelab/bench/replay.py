@@ -37,7 +37,7 @@ def bench_replay_trial(ctx: BenchContext) -> dict[str, Any]:
 
 @benchmark("replay_trial_rerun")
 def bench_replay_trial_rerun(ctx: BenchContext) -> dict[str, Any]:
-    """The same replay writing replay.rrd too; ``ratio_vs_no_rerun`` is the issue's figure."""
+    """The same replay writing replay.rrd too; ``ratio_vs_no_rerun`` is the cost of the .rrd."""
     res = _bench(ctx, rerun=True)
     base = _bench(ctx, rerun=False)
     res["ratio_vs_no_rerun"] = round(res["p50_ms"] / base["p50_ms"], 3)

@@ -1,4 +1,4 @@
-"""``rtmpose_prepost``: RTMPose pre- and post-processing around the network (issue 3, item 7).
+"""``rtmpose_prepost``: RTMPose pre- and post-processing around the network.
 
 Per frame (640x480 RGB, two people from a YOLOX-with-NMS detector): detector letterbox
 and box decoding, for each person the aspect-fixed affine crop + normalisation and the

@@ -3,8 +3,8 @@
 The same scene (a hovering UAV, one throw at 1.2 s, the thrower idle afterwards) is
 synthesised at 2.5, 10 and 40 s (2.5 and 10 s with ``--quick``) and replayed in-process
 with ``uad`` (recorded keypoints, no output files). ``realtime_factor`` = trial length /
-replay wall time per length; ``ratio_longest_vs_shortest`` is the issue's figure (flat
-within 20 %: ≥ 0.8).
+replay wall time per length; ``ratio_longest_vs_shortest`` is the target figure
+(flat within 20 %: ≥ 0.8).
 """
 
 from __future__ import annotations

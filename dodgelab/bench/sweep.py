@@ -36,8 +36,8 @@ def _skip(why: str) -> dict[str, Any]:
 @benchmark("sweep_throughput")
 def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
     """Trials/s of a sweep with 1 and 2 Dask workers on the smoke logs, and the ratio."""
+    from dodgelab.runner import dask_available
     from dodgelab.sweep import run_sweep
-    from dodgelab.sweep.executors import dask_available
 
     logs = sorted((ctx.sample_logs / "smoke").glob("*.mcap"))
     if not logs:

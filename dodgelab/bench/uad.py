@@ -1,4 +1,4 @@
-"""Benchmarks of one UAD replan (issue 4): M = 5 pieces, K = 16, L = 40 candidates.
+"""Benchmarks of one UAD replan: M = 5 pieces, K = 16, L = 40 candidates.
 
 Scenario: a UAV hovering at (0, 0, 1.5) m; a throw from 4.5 m away aimed at it at
 about 6 m/s. PAPT-like candidates: 40 releases over the last 0.2 s, each with its

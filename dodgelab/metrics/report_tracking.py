@@ -145,7 +145,7 @@ def run_tracking_metrics(
     t_release_s: float | None = None,
     mocap_max_gap_s: float = 0.1,
 ) -> dict[str, Any]:
-    """§IV-B figures of a recording as a JSON-able dict (keys in the module's issue #3).
+    """§IV-B figures of a recording as a JSON-able dict.
 
     ``tracks['wrist']`` is the reference (the fixture marker, offset included in the
     error); ``tracks['projectile']`` (or ``'ball'``) enables the prediction error; ``gt``

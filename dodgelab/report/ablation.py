@@ -1,14 +1,12 @@
 """``dodgelab report ablation``: results -> tables, grids, figures, Markdown/HTML/CSV/Parquet.
 
-Two layers:
-
-* :func:`build_report` — pure from a list of result dicts (``result.json`` / sweep
-  lines): no replays. It writes ``report.md``, ``report.html`` (self-contained),
-  ``figures/*.png``, ``trials.csv``, ``trials.parquet`` and ``summary.csv``. Same
-  results -> byte-identical tables, CSV and figures.
-* :func:`run_ablation` — replays what is missing (per trial into
-  ``OUT/runs/<planner>/<trial>/``, reusing a ``result.json`` there whose config hash,
-  planner and system match), then calls :func:`build_report`.
+Results in, documents out: :func:`build_report` takes a list of result dicts
+(``result.json`` / sweep lines) and writes ``report.md``, ``report.html``
+(self-contained), ``figures/*.png``, ``trials.csv``, ``trials.parquet`` and
+``summary.csv``. Same results -> byte-identical tables, CSV and figures. It reads no
+recording and runs no replay: the only other input is the ``trace.npz`` of a run folder
+(the top-down paths figure). Replaying what is missing first is
+:func:`dodgelab.runner.run_ablation`.
 """
 
 from __future__ import annotations
@@ -17,8 +15,7 @@ import contextlib
 import json
 import math
 import platform
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -26,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from dodgelab.config import Config
 from dodgelab.errors import ConfigError, DodgelabError, InputNotFoundError, UsageError
+from dodgelab.fileio import atomic_write
 from dodgelab.report import figures as F  # noqa: N812
 from dodgelab.report import tables as T  # noqa: N812
 from dodgelab.report.html import (
@@ -71,7 +68,7 @@ def load_results(paths: Sequence[Path]) -> tuple[list[dict[str, Any]], dict[tupl
     """Results from ``results.jsonl`` files, ``result.json`` files or folders of them.
 
     Returns the results (in file order) and the run folders found for them:
-    ``{(arm label, trial): folder with outputs.mcap}`` (``replay`` batch layout:
+    ``{(arm label, trial): folder with trace.npz}`` (``replay`` batch layout:
     ``DIR/results.jsonl`` next to ``DIR/<trial>/``).
     """
     results: list[dict[str, Any]] = []
@@ -102,7 +99,7 @@ def load_results(paths: Sequence[Path]) -> tuple[list[dict[str, Any]], dict[tupl
                                       "'planner')")
                 results.append(r)
                 run = f.parent / str(r["trial"]) if f.suffix == ".jsonl" else f.parent
-                if (run / "outputs.mcap").is_file() and _same_run(run / "result.json", r):
+                if (run / "trace.npz").is_file() and _same_run(run / "result.json", r):
                     runs.setdefault((T.arm_of(r).label, str(r["trial"])), run)
     return results, runs
 
@@ -176,16 +173,13 @@ def _frame(rows: list[dict[str, Any]]) -> Any:
 def build_report(results: list[dict[str, Any]], out_dir: Path, command: str,
                  planners: list[str], systems: list[str] | None = None, *,
                  runs: dict[tuple[str, str], Path] | None = None,
-                 logs: dict[str, Path] | None = None, title: str | None = None) -> Path:
+                 title: str | None = None) -> Path:
     """Write the full report for ``results`` into ``out_dir``; returns ``report.md``.
 
     ``planners`` orders (and filters) the default system's planners; ``systems`` filters
-    and orders systems (None: every system present). ``runs`` maps ``(arm label,
-    trial)`` to a run folder with ``outputs.mcap`` and ``logs`` maps a trial to its
-    input recording — both optional, used only for the top-down paths figure.
+    and orders systems (None: every system present). ``runs`` maps ``(arm label, trial)`` to
+    a run folder with ``trace.npz`` (optional, used only for the top-down paths figure).
     """
-    from dodgelab.sim.batch import atomic_write
-
     out_dir = Path(out_dir)
     kept, skipped, dup = select_results(results, planners, systems)
     if not kept:
@@ -215,7 +209,7 @@ def build_report(results: list[dict[str, Any]], out_dir: Path, command: str,
                  pd.DataFrame(summary).to_csv(index=False, lineterminator="\n"))
 
     blocks = _document(kept, rows, arms, summary, command, collision, skipped, dup,
-                       runs or {}, logs or {}, title)
+                       runs or {}, title)
     for b in blocks:
         if isinstance(b, FigureBlock):
             atomic_write(fig_dir / b.name, b.png)
@@ -235,7 +229,7 @@ def _collision(results: Sequence[dict[str, Any]]) -> float:
 
 def _document(results: list[dict[str, Any]], rows: list[dict[str, Any]], arms: list[T.Arm],
               summary: list[dict[str, Any]], command: str, collision: float, skipped: int,
-              dup: int, runs: dict[tuple[str, str], Path], logs: dict[str, Path],
+              dup: int, runs: dict[tuple[str, str], Path],
               title: str | None) -> list[Block]:
     v = _versions()
     b: list[Block] = [Heading(title or "dodgelab ablation report", 1),
@@ -307,7 +301,7 @@ def _document(results: list[dict[str, Any]], rows: list[dict[str, Any]], arms: l
                          if len(arms) >= 2 else "")))
         b.append(TableBlock(T.system_table(T.system_comparison(rows, sys_arms))))
         lane_arms = arms[:2]
-    b += _timeline_and_paths(rows, lane_arms, runs, logs)
+    b += _timeline_and_paths(rows, lane_arms, runs)
 
     gg = T.grid_groups(rows)
     grids = [g for a in arms if (g := T.success_grid(rows, a, gg)) is not None]
@@ -365,8 +359,7 @@ def _view_commands(runs: dict[tuple[str, str], Path], arms: list[T.Arm]) -> list
 
 
 def _timeline_and_paths(rows: list[dict[str, Any]], lane_arms: list[T.Arm],
-                        runs: dict[tuple[str, str], Path],
-                        logs: dict[str, Path]) -> list[Block]:
+                        runs: dict[tuple[str, str], Path]) -> list[Block]:
     if not lane_arms:
         return []
     a = lane_arms[0]
@@ -383,19 +376,19 @@ def _timeline_and_paths(rows: list[dict[str, Any]], lane_arms: list[T.Arm],
     out: list[Block] = [FigureBlock(
         "timeline.png", f"Timeline of trial {trial}: events of each system on one time axis "
                         "(dashed: the true release).", F.timeline_figure(trial, lanes))]
-    sets = []
+    sets, proj, recd = [], None, None
     for arm in dict.fromkeys(lane_arms):
         run = runs.get((arm.label, trial))
-        if run is not None:
-            ps = read_run_paths(run / "outputs.mcap", arm.label)
-            if ps is not None:
-                sets.append(ps)
+        got = read_run_paths(run / "trace.npz", arm.label) if run is not None else None
+        if got is not None:
+            sets.append(got[0])
+            if proj is None and got[1] is not None:
+                proj, recd = got[1], got[2]
     if not sets:
-        out.append(Para(f"Top-down paths of trial {trial}: skipped — no `outputs.mcap` for "
+        out.append(Para(f"Top-down paths of trial {trial}: skipped — no `trace.npz` for "
                         "it (reports built from results alone, or from sweep results, have "
                         "no trajectories)."))
         return out
-    proj, recd = read_log_paths(logs.get(trial))
     if proj is not None:
         for s in sets:
             s.closest_xy = _closest(s, proj)
@@ -406,205 +399,49 @@ def _timeline_and_paths(rows: list[dict[str, Any]], lane_arms: list[T.Arm],
                                           None if proj is None else proj[1][:, :2],
                                           recd)))
     if proj is None:
-        out.append(Para("(The input recording was not available, so the projectile and the "
-                        "recorded path are not drawn.)"))
+        out.append(Para("(The run has no projectile track, so the projectile is not "
+                        "drawn.)"))
     return out
 
 
 @dataclass
 class _Flown(F.PathSet):
-    t_ns: np.ndarray | None = None
+    t_s: np.ndarray | None = None
     p3: np.ndarray | None = None
 
 
-def read_run_paths(path: Path, label: str) -> F.PathSet | None:
-    """Flown UAV path and accepted plans from a run's ``outputs.mcap`` (None if unreadable)."""
-    from dodgelab.export.outputs_mcap import T_PLAN, T_UAV_POSE
-    from dodgelab.log import open_recording
-    from dodgelab.log.decode import stamp_ns
+def read_run_paths(path: Path, label: str
+                   ) -> tuple[F.PathSet, tuple[np.ndarray, np.ndarray] | None,
+                              np.ndarray | None] | None:
+    """From a run's ``trace.npz``: the flown path and accepted plans, the real projectile
+    ``(t_s, p)`` (None without one) and the recorded UAV x–y; None if unreadable."""
+    from dodgelab.export.view import read_trace_npz
 
     if not path.is_file():
         return None
     try:
-        rec = open_recording(path)
-        ts, ps, plans = [], [], []
-        for m in rec.messages({T_UAV_POSE, T_PLAN}):
-            if isinstance(m.msg, Exception):
-                continue
-            if m.topic == T_UAV_POSE:
-                p = m.msg.pose.position
-                ts.append(stamp_ns(m.msg.header))
-                ps.append((p.x, p.y, p.z))
-            else:
-                plans.append(np.array([(q.pose.position.x, q.pose.position.y)
-                                       for q in m.msg.poses], float).reshape(-1, 2))
+        tr = read_trace_npz(path)
     except DodgelabError:
         return None
-    p3 = np.array(ps, float).reshape(-1, 3)
-    return _Flown(label, p3[:, :2], plans, None, np.array(ts, np.int64), p3)
-
-
-def read_log_paths(log: Path | None) -> tuple[tuple[np.ndarray, np.ndarray] | None,
-                                              np.ndarray | None]:
-    """``((t_ns, p) of the real projectile, recorded UAV x–y)`` from an input recording."""
-    if log is None or not Path(log).exists():
-        return None, None
-    from dodgelab.log import open_recording
-
-    try:
-        data = open_recording(log).read(images=False)
-    except DodgelabError:
-        return None, None
-    uav = data.tracks.get("uav")
-    recd = None if uav is None else np.asarray(uav.p, float)[:, :2]
-    tr = data.tracks.get("projectile")
-    if tr is not None and len(tr) >= 2:
-        return (np.asarray(tr.t_ns), np.asarray(tr.p, float)), recd
-    gt = data.gt
-    if len(gt.projectile_t_ns) >= 2:
-        m = gt.projectile_in_flight if gt.projectile_in_flight.any() else \
-            np.ones(len(gt.projectile_t_ns), bool)
-        return (np.asarray(gt.projectile_t_ns)[m], np.asarray(gt.projectile_p, float)[m]), recd
-    return None, recd
+    p3 = np.asarray(tr.sim_p, float).reshape(-1, 3)
+    plans = [np.asarray(pl.positions, float).reshape(-1, 3)[:, :2]
+             for pl in tr.plans if pl.accepted]
+    flown = _Flown(label, p3[:, :2], plans, None, np.asarray(tr.sim_t, float), p3)
+    proj = None
+    if len(tr.projectile_t) >= 2:
+        proj = (np.asarray(tr.projectile_t, float), np.asarray(tr.projectile_p, float))
+    return flown, proj, np.asarray(tr.recorded_p, float).reshape(-1, 3)[:, :2]
 
 
 def _closest(s: F.PathSet, proj: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
-    if not isinstance(s, _Flown) or s.t_ns is None or len(s.t_ns) < 2 or len(proj[0]) < 2:
+    if not isinstance(s, _Flown) or s.t_s is None or len(s.t_s) < 2 or len(proj[0]) < 2:
         return None
     pt, pp = proj
-    lo, hi = max(s.t_ns[0], pt[0]), min(s.t_ns[-1], pt[-1])
+    lo, hi = max(s.t_s[0], pt[0]), min(s.t_s[-1], pt[-1])
     keep = (pt >= lo) & (pt <= hi)
     if not keep.any():
         return None
-    tq = pt[keep].astype(float)
-    u = np.stack([np.interp(tq, s.t_ns.astype(float), s.p3[:, k]) for k in range(3)], axis=1)
+    tq = pt[keep]
+    u = np.stack([np.interp(tq, s.t_s, s.p3[:, k]) for k in range(3)], axis=1)
     i = int(np.argmin(np.linalg.norm(u - pp[keep], axis=1)))
     return u[i, :2]
-
-
-# ---------------------------------------------------------------------------------------
-# run_ablation: replay what is missing, then build_report
-# ---------------------------------------------------------------------------------------
-
-def run_dir_for(out_dir: Path, system: str, planner: str, trial: str) -> Path:
-    """``OUT/runs/<planner>/<trial>`` (``OUT/runs/<system>/<trial>`` for another system)."""
-    name = planner if system == T.DEFAULT_SYSTEM else system
-    return out_dir / "runs" / name / trial
-
-
-def _reusable(path: Path, trial: str, system: str, planner: str, config_hash: str,
-              log: Path | None = None) -> dict[str, Any] | None:
-    """The stored result at ``path`` if it came from this trial, arm, config, dodgelab
-    version and (given ``log``) the same recording bytes; else None."""
-    try:
-        r = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
-        return None
-    from dodgelab import __version__
-    from dodgelab.sim.replay import log_identity
-
-    if (r.get("trial") == trial and r.get("config_hash") == config_hash
-            and T.system_of(r) == system
-            and (system != T.DEFAULT_SYSTEM or r.get("planner") == planner)
-            and r.get("dodgelab_version") == __version__
-            and (log is None or r.get("log_id") == log_identity(log))):
-        return r
-    return None
-
-
-def _replay_one(args: tuple) -> dict[str, Any]:
-    """Worker: one trial, one arm, into its run folder (plain-data arguments)."""
-    log, run_dir, trial, system, planner, cfg_dict, factors = args
-    from dodgelab.config import apply_overrides
-    from dodgelab.sim.batch import guarded, replay_to_dir
-
-    cfg = apply_overrides(Config(), cfg_dict)
-    kw: dict[str, Any] = {"planner": planner, "config": cfg, "rerun": False,
-                          "factors": factors, "trial": trial}
-    if system != T.DEFAULT_SYSTEM:
-        kw["system"] = system
-    return guarded(lambda: replay_to_dir(Path(log), Path(run_dir), **kw), trial,
-                   Path(log).name, system, planner, cfg.hash(), factors)
-
-
-def planned_arms(planners: Sequence[str], systems: Sequence[str] | None
-                 ) -> list[tuple[str, str]]:
-    """(system, planner) pairs to replay: the planners under papt-uad, one run per other system.
-
-    Another system runs with its own planner, named like the system (``lu2022``).
-    """
-    systems = list(systems or [T.DEFAULT_SYSTEM])
-    arms = [(T.DEFAULT_SYSTEM, p) for p in planners] if T.DEFAULT_SYSTEM in systems else []
-    arms += [(s, s) for s in systems if s != T.DEFAULT_SYSTEM]
-    return arms
-
-
-def run_ablation(inputs: Sequence[Path], planners: Sequence[str],
-                 systems: Sequence[str] | None, out_dir: Path,
-                 from_results: Sequence[Path] | None = None, jobs: int = 1,
-                 config: Config | None = None, command: str = "",
-                 progress: Callable[[int, int], None] | None = None) -> Path:
-    """Replay every (trial, arm) not already in ``from_results`` or ``OUT/runs``; report.
-
-    ``inputs`` are recordings, folders or ``suite.json`` files (may be empty with
-    ``from_results``). Returns the path of ``report.md``.
-    """
-    from dodgelab.sim.batch import collect_trials
-
-    cfg = config or Config()
-    out_dir = Path(out_dir)
-    planners = list(planners)
-    results, runs = load_results(list(from_results or []))
-    specs = collect_trials(list(inputs)) if inputs else []
-    if not specs and not results:
-        raise UsageError("nothing to report: give recordings, folders or a suite.json, "
-                         "or --from-results FILE")
-    have = {(str(r["trial"]), T.arm_of(r)) for r in results}
-    todo, reused = [], []
-    h = cfg.hash()
-    for spec in specs:
-        for system, planner in planned_arms(planners, systems):
-            arm = T.Arm(system, planner)
-            if (spec.trial, arm) in have:
-                continue
-            rd = run_dir_for(out_dir, system, planner, spec.trial)
-            old = _reusable(rd / "result.json", spec.trial, system, planner, h, spec.log)
-            if old is not None:
-                reused.append((spec.trial, old, rd))
-            else:
-                todo.append((str(spec.log), str(rd), spec.trial, system, planner,
-                             cfg.to_dict(), spec.factors))
-    new: list[dict[str, Any]] = []
-    total = len(todo)
-    if progress:
-        progress(0, total)
-    if jobs <= 1 or total <= 1:
-        for i, a in enumerate(todo):
-            new.append(_replay_one(a))
-            if progress:
-                progress(i + 1, total)
-    else:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-            for i, r in enumerate(ex.map(_replay_one, todo)):
-                new.append(r)
-                if progress:
-                    progress(i + 1, total)
-    for a, r in zip(todo, new, strict=True):
-        if (Path(a[1]) / "outputs.mcap").is_file() and not r.get("error"):
-            runs[(T.arm_of(r).label, a[2])] = Path(a[1])
-    for trial, r, rd in reused:
-        if (rd / "outputs.mcap").is_file():
-            runs[(T.arm_of(r).label, trial)] = rd
-    by_key = {(t, T.arm_of(r)): r for t, r, _ in reused}
-    by_key.update({(a[2], T.Arm(a[3], a[4])): r for a, r in zip(todo, new, strict=True)})
-    ordered = list(results)
-    for spec in specs:
-        for system, planner in planned_arms(planners, systems):
-            r = by_key.get((spec.trial, T.Arm(system, planner)))
-            if r is not None:
-                ordered.append(r)
-    sel_systems = list(systems) if systems else None
-    return build_report(ordered, out_dir, command, planners, sel_systems, runs=runs,
-                        logs={s.trial: s.log for s in specs})

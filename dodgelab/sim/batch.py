@@ -1,4 +1,7 @@
-"""Replay to files: one trial to a folder, or many trials (a folder of logs or a suite).
+"""Replay to files: one trial to a folder; the trials of a folder of logs or a suite.
+
+Many trials run through :mod:`dodgelab.runner` (``replay`` batches, ``report ablation``
+and ``sweep`` alike), which calls :func:`replay_to_dir` and :func:`guarded` here.
 
 ``replay_to_dir`` writes ``result.json`` (schema ``dodgelab/schemas/result.schema.json``),
 ``outputs.mcap``, ``trace.npz`` (the compact trace ``dodgelab view`` shows, see
@@ -11,32 +14,17 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from dodgelab.config import Config, check_trial_id
 from dodgelab.errors import ConfigError, DodgelabError, InputNotFoundError, UsageError
+from dodgelab.fileio import atomic_write as atomic_write  # re-exported for callers
+from dodgelab.fileio import dumps as dumps
 
 RESULT_SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "result.schema.json"
-
-
-def dumps(obj: Any) -> str:
-    """Canonical JSON used for every result file (sorted keys, stable floats)."""
-    return json.dumps(obj, sort_keys=True, indent=2, allow_nan=False) + "\n"
-
-
-def atomic_write(path: Path, text: str | bytes) -> None:
-    """Write ``path`` via a temporary sibling and a rename."""
-    tmp = path.with_name(path.name + ".part")
-    if isinstance(text, str):
-        tmp.write_text(text, encoding="utf-8")
-    else:
-        tmp.write_bytes(text)
-    os.replace(tmp, path)
 
 
 def validate_result(result: dict[str, Any]) -> None:
@@ -62,8 +50,11 @@ def replay_to_dir(log: Path, out_dir: Path, planner: str | None = None,
                   seed: int = 0, rerun: bool = True, strict: bool = False,
                   keypoint_options: dict[str, Any] | None = None,
                   factors: dict[str, Any] | None = None, trial: str | None = None,
-                  system: str = "papt-uad") -> dict[str, Any]:
-    """Replay ``log`` and write its outputs into ``out_dir``; returns the result dict."""
+                  system: str = "papt-uad", cache: Any = None) -> dict[str, Any]:
+    """Replay ``log`` and write its outputs into ``out_dir``; returns the result dict.
+
+    ``cache``: a :class:`~dodgelab.sim.replay.PerceptionCache` shared by the replays of
+    one trial with several planners (see :func:`~dodgelab.sim.replay.run_replay`)."""
     from dodgelab.export.outputs_mcap import write_outputs_mcap
     from dodgelab.metrics.result import build_result
     from dodgelab.sim.replay import run_replay
@@ -71,7 +62,8 @@ def replay_to_dir(log: Path, out_dir: Path, planner: str | None = None,
     cfg = config or Config()
     trace = run_replay(log, planner=planner, keypoints=keypoints, config=cfg, topics=topics,
                        seed=seed, keep_frames=rerun, strict=strict,
-                       keypoint_options=keypoint_options, trial=trial, system=system)
+                       keypoint_options=keypoint_options, trial=trial, system=system,
+                       cache=cache)
     result = build_result(trace, cfg, factors)
     validate_result(result)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once there is something to write
@@ -153,20 +145,6 @@ def _suite_trials(path: Path) -> list[TrialSpec]:
     return out
 
 
-def _run_one(args: tuple) -> dict[str, Any]:
-    (spec, out_root, planner, keypoints, cfg_dict, topics, seed, rerun, strict, kopts,
-     system) = args
-    from dodgelab.config import Config, apply_overrides
-
-    cfg = apply_overrides(Config(), cfg_dict)
-    out_dir = out_root / spec.trial
-    return guarded(lambda: replay_to_dir(
-        spec.log, out_dir, planner=planner, keypoints=keypoints, config=cfg, topics=topics,
-        seed=seed, rerun=rerun, strict=strict, keypoint_options=kopts, factors=spec.factors,
-        trial=spec.trial, system=system),
-        spec.trial, spec.log.name, system, planner, cfg.hash(), spec.factors, seed)
-
-
 def guarded(replay: Callable[[], dict[str, Any]], trial: str, log: str, system: str,
             planner: str | None, config_hash: str, factors: dict[str, Any], seed: int = 0
             ) -> dict[str, Any]:
@@ -208,37 +186,3 @@ def _default_planner(system: str, lookup: Any) -> str:
         return str(lookup(system))
     except DodgelabError:
         return "?"
-
-
-def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str | None = None,
-                 keypoints: str = "recorded", config: Config | None = None,
-                 topics: dict[str, str] | None = None, seed: int = 0, rerun: bool = False,
-                 jobs: int = 1, strict: bool = False, keypoint_options: dict | None = None,
-                 progress: Callable[[int, int], None] | None = None,
-                 system: str = "papt-uad") -> Path:
-    """Replay every trial into ``out_root/<trial>/`` and write ``out_root/results.jsonl``.
-
-    Results are written in trial order whatever ``jobs`` is, so the file is identical
-    for ``--jobs 1`` and ``--jobs 2``. A trial that fails is recorded with its error.
-    """
-    cfg = config or Config()
-    out_root.mkdir(parents=True, exist_ok=True)
-    args = [(s, out_root, planner, keypoints, cfg.to_dict(), topics, seed, rerun, strict,
-             keypoint_options, system) for s in specs]
-    results: list[dict[str, Any]] = []
-    if jobs <= 1 or len(specs) <= 1:
-        for i, a in enumerate(args):
-            results.append(_run_one(a))
-            if progress:
-                progress(i + 1, len(args))
-    else:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-            for i, r in enumerate(ex.map(_run_one, args)):
-                results.append(r)
-                if progress:
-                    progress(i + 1, len(args))
-    lines = "".join(json.dumps(r, sort_keys=True, allow_nan=False) + "\n" for r in results)
-    atomic_write(out_root / "results.jsonl", lines)
-    return out_root / "results.jsonl"

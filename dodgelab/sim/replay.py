@@ -36,8 +36,10 @@ enter ``result.json`` unless ``latency = "measured"``.
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -107,45 +109,68 @@ def _plan_reference(traj: Any) -> Callable[[float], tuple[np.ndarray, np.ndarray
     return ref
 
 
-def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "recorded",
-               config: Config | None = None, topics: dict[str, str] | None = None,
-               seed: int = 0, keep_frames: bool = False, strict: bool = False,
-               keypoint_options: dict[str, Any] | None = None,
-               trial: str | None = None, system: str = "papt-uad") -> ReplayTrace:
-    """Replay ``log`` closed-loop with ``planner``; the trace, not yet scored.
+@dataclass
+class Perceived:
+    """One open-loop perception pass over a recording (step 1 of the module docstring):
+    what every planner's closed loop of the same trial starts from."""
 
-    Score it with :func:`dodgelab.metrics.result.build_result`.
+    rec: Any
+    data: RecordingData
+    records: list[PerceptionRecord]
+    frames: list[RgbdFrame]
+    stages: dict[str, float]
+    wall_perc: list[float]
+    kp_ms: list[float]
+    t0_ns: int
+    wall_read_s: float
+    used_wall_clock: bool
 
-    ``system`` names a :class:`~dodgelab.systems.base.System` (built-in ``papt-uad`` or
-    ``lu2022``, an installed ``dodgelab.systems`` entry point, or ``module:Class``): its
-    perception, the threats it hands the planner and its risk test. ``planner`` defaults
-    to the system's own. Latency is charged by :class:`~dodgelab.sim.latency.LatencyModel`
-    only. ``seed`` is recorded and passed on; no built-in stage draws random numbers.
+
+class PerceptionCache:
+    """Perception shared by the replays of one trial with several planners.
+
+    A system whose class sets ``perception_shared = True`` perceives independently of
+    the planner it drives (the replay uses the recorded camera pose of every frame, so
+    nothing a planner does changes an image or its pose); its :class:`Perceived` is then
+    kept here under everything else that shapes it (recording, system, keypoints, the
+    whole config, topics, strictness, kept frames) and reused, read-only, by the next
+    replay with the same key. Closed-loop state is never shared: each replay builds its
+    own system and planner and works on copies of the perception records.
     """
-    from dodgelab.planning.registry import get_planner
-    from dodgelab.systems import build_system, check_combination, load_system
 
-    sys_cls = load_system(system)
-    planner = planner or sys_cls.default_planner
-    cfg = config or Config()
-    latency = LatencyModel(cfg.sim)
-    wall0 = time.perf_counter()
-    rec = open_recording(log, topics=topics, config=cfg.log, strict=strict)
-    rec.require(["uav", "depth", "camera_info", "tf_static"]
-                + list(sys_cls.required_roles(keypoints)))
-    plan_obj = get_planner(planner, cfg)
-    check_combination(planner, system, plan_obj)
-    if hasattr(plan_obj, "reset"):
-        plan_obj.reset()
-    sysm = build_system(system, cfg, plan_obj, keypoints=keypoints,
-                        keypoint_options=keypoint_options)
-    trial = trial or trial_id(Path(log))
+    def __init__(self) -> None:
+        self._store: dict[str, Perceived] = {}
+        self.hits = 0
 
-    # ---- 1. perception, open loop, one pass over the recording -------------------------
+    @staticmethod
+    def key(log: str | Path, system: str, keypoints: str, cfg: Config,
+            topics: dict[str, str] | None, strict: bool, keep_frames: bool,
+            keypoint_options: dict[str, Any] | None) -> str:
+        """Everything (but the planner) that shapes one perception pass, as a string."""
+        import json
+
+        return json.dumps([str(Path(log).resolve()), system, keypoints, cfg.to_dict(),
+                           topics or {}, strict, keep_frames, keypoint_options or {}],
+                          sort_keys=True, default=str)
+
+    def get(self, key: str) -> Perceived | None:
+        """The stored pass for ``key`` (None when there is none)."""
+        got = self._store.get(key)
+        self.hits += got is not None
+        return got
+
+    def put(self, key: str, perceived: Perceived) -> None:
+        """Keep ``perceived`` for the next replay with ``key``."""
+        self._store[key] = perceived
+
+
+def perceive(rec: Any, sysm: Any, latency: LatencyModel, keep_frames: bool,
+             need_rgb: bool, wall0: float) -> Perceived:
+    """Step 1: every frame in stamp order through ``sysm.perceive``; each output visible
+    after the latency model's perception latency."""
     data = empty_data()
     records: list[PerceptionRecord] = []
     frames_kept: list[RgbdFrame] = []
-    need_rgb = keep_frames or sys_cls.needs_rgb(keypoints)
     stages = sysm.stage_latency_ms()
     wall_perc: list[float] = []
     t0: int | None = None
@@ -164,7 +189,68 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
             frame.depth_m = None
     kp_ms = [r.timings_ms["keypoints"] for r in records if "keypoints" in r.timings_ms]
     t0_ns = int(rec.t0_ns) if rec.t0_ns is not None else 0
-    wall_read = time.perf_counter() - wall0
+    return Perceived(rec, data, records, frames_kept, stages, wall_perc, kp_ms, t0_ns,
+                     time.perf_counter() - wall0, latency.used_wall_clock)
+
+
+def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "recorded",
+               config: Config | None = None, topics: dict[str, str] | None = None,
+               seed: int = 0, keep_frames: bool = False, strict: bool = False,
+               keypoint_options: dict[str, Any] | None = None,
+               trial: str | None = None, system: str = "papt-uad",
+               cache: PerceptionCache | None = None) -> ReplayTrace:
+    """Replay ``log`` closed-loop with ``planner``; the trace, not yet scored.
+
+    Score it with :func:`dodgelab.metrics.result.build_result`.
+
+    ``system`` names a :class:`~dodgelab.systems.base.System` (built-in ``papt-uad`` or
+    ``lu2022``, an installed ``dodgelab.systems`` entry point, or ``module:Class``): its
+    perception, the threats it hands the planner and its risk test. ``planner`` defaults
+    to the system's own. Latency is charged by :class:`~dodgelab.sim.latency.LatencyModel`
+    only. ``seed`` is recorded and passed on; no built-in stage draws random numbers.
+    ``cache`` (a :class:`PerceptionCache`) lets replays of one trial with several planners
+    perceive once; the trace is the same as without it.
+    """
+    from dodgelab.planning.registry import get_planner
+    from dodgelab.systems import build_system, check_combination, load_system
+
+    sys_cls = load_system(system)
+    planner = planner or sys_cls.default_planner
+    cfg = config or Config()
+    latency = LatencyModel(cfg.sim)
+    wall0 = time.perf_counter()
+    shared = cache is not None and bool(getattr(sys_cls, "perception_shared", False))
+    ckey = PerceptionCache.key(log, system, keypoints, cfg, topics, strict, keep_frames,
+                               keypoint_options) if shared else ""
+    perc = cache.get(ckey) if shared and cache is not None else None
+    reused = perc is not None
+    if perc is None:
+        rec = open_recording(log, topics=topics, config=cfg.log, strict=strict)
+        rec.require(["uav", "depth", "camera_info", "tf_static"]
+                    + list(sys_cls.required_roles(keypoints)))
+    plan_obj = get_planner(planner, cfg)
+    check_combination(planner, system, plan_obj)
+    if hasattr(plan_obj, "reset"):
+        plan_obj.reset()
+    sysm = build_system(system, cfg, plan_obj, keypoints=keypoints,
+                        keypoint_options=keypoint_options)
+    trial = trial or trial_id(Path(log))
+
+    # ---- 1. perception, open loop, one pass over the recording (or the shared one) -------
+    if perc is None:
+        perc = perceive(rec, sysm, latency, keep_frames,
+                        keep_frames or sys_cls.needs_rgb(keypoints), wall0)
+        if shared and cache is not None:
+            cache.put(ckey, perc)
+    elif perc.used_wall_clock:
+        latency.used_wall_clock = True
+    rec, data, stages, wall_perc, kp_ms = (perc.rec, perc.data, perc.stages, perc.wall_perc,
+                                           perc.kp_ms)
+    frames_kept = perc.frames
+    # the closed loop writes into its records (``surviving``): each replay its own copies
+    records = [copy.copy(r) for r in perc.records]
+    t0_ns = perc.t0_ns
+    wall_read = perc.wall_read_s
 
     # ---- the recorded UAV and the real projectile ---------------------------------------
     uav = data.tracks.get("uav")
@@ -350,6 +436,7 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
         frames=frames_kept)
     trace.timing = {"trial": trial, "planner": planner,
                     "wall_s": time.perf_counter() - wall0, "read_and_perceive_s": wall_read,
+                    "perception_reused": reused,
                     "perception_ms": _percentiles(wall_perc),
                     "solve_ms": _percentiles(solve_wall)}
     return trace

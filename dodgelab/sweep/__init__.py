@@ -1,9 +1,9 @@
 """``dodgelab sweep``: parameters × planners × trials, streamed to a resumable JSONL.
 
 A sweep is the cross product of ``--param SECTION.KEY=V1,V2,...`` values, planners and
-trials. Each task is plain data (:class:`SweepTask`: log path, trial id, planner,
-``{param: value}``, factors, seed and the base config as a dict); the worker rebuilds
-the config, runs :func:`dodgelab.sim.replay.run_replay`, scores the trace with
+trials. Each task is a :class:`dodgelab.runner.TrialTask` (log path, trial id, planner,
+``{param: value}``, factors, seed and the base config as a dict); the runner's worker
+rebuilds the config, runs :func:`dodgelab.sim.replay.run_replay`, scores the trace with
 :func:`dodgelab.metrics.result.build_result` and returns the ``result.json``
 dict plus ``params`` and a stable ``key`` (:func:`task_key`). Results are appended to
 ``DIR/results.jsonl`` as they finish (one fsync'd line each, see
@@ -30,13 +30,15 @@ from typing import Any
 
 from dodgelab.config import Config, apply_overrides, check_values, parse_assignment
 from dodgelab.errors import ConfigError, UsageError
-from dodgelab.sweep.executors import EXECUTORS, iter_dask, iter_local
+from dodgelab.runner import EXECUTORS, TrialTask, group_tasks, iter_groups, nest, run_task
 from dodgelab.sweep.jsonl import ResultLog
+
+__all__ = ["TrialTask", "nest", "run_task"]  # the runner's task, re-exported for sweep users
 
 #: ``ALIAS.KEY`` -> ``SECTION.KEY`` for the first section (in order) that has ``KEY``.
 SECTION_ALIASES: dict[str, tuple[str, ...]] = {"uad": ("threat", "planning")}
 
-Runner = Callable[["SweepTask"], dict[str, Any]]
+Runner = Callable[[TrialTask], dict[str, Any]]
 Progress = Callable[[int, int], None]
 
 
@@ -129,58 +131,12 @@ def resolve_sets(sets: Sequence[str] | None) -> list[str]:
     return out
 
 
-def nest(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """``{'threat.alpha': 1.0}`` -> ``{'threat': {'alpha': 1.0}}`` (for apply_overrides)."""
-    out: dict[str, dict[str, Any]] = {}
-    for name, v in params.items():
-        sec, key = name.split(".", 1)
-        out.setdefault(sec, {})[key] = v
-    return out
-
-
 def task_key(trial: str, planner: str, params: dict[str, Any], seed: int) -> str:
     """Stable id of one task: sha256 of (trial, planner, sorted params, seed), 16 hex."""
     blob = json.dumps({"trial": trial, "planner": planner,
                        "params": sorted([k, v] for k, v in params.items()), "seed": seed},
                       sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()[:16]
-
-
-@dataclass(frozen=True)
-class SweepTask:
-    """One replay of the sweep, as plain data (picklable, sent to workers)."""
-
-    key: str
-    log: str
-    trial: str
-    planner: str
-    params: dict[str, Any]
-    factors: dict[str, Any]
-    seed: int
-    base: dict[str, Any]  # Config.to_dict() of the base config (--config/--set)
-
-
-def run_task(task: SweepTask) -> dict[str, Any]:
-    """Worker: rebuild the config, replay, return the result with ``params`` and ``key``.
-
-    A trial that fails (a user-causable error or a bug) gives an unscored result with
-    its ``error``, so one broken trial does not stop the sweep.
-    """
-    from dodgelab.metrics.result import build_result
-    from dodgelab.sim.batch import guarded
-    from dodgelab.sim.replay import run_replay
-
-    cfg = apply_overrides(apply_overrides(Config(), task.base), nest(task.params))
-    result = guarded(lambda: build_result(run_replay(task.log, planner=task.planner,
-                                                     config=cfg, seed=task.seed,
-                                                     trial=task.trial), cfg, task.factors),
-                     task.trial, Path(task.log).name, "papt-uad", task.planner, cfg.hash(),
-                     task.factors, task.seed)
-    if task.factors:
-        result["factors"] = dict(task.factors)
-    result["params"] = dict(task.params)
-    result["key"] = task.key
-    return result
 
 
 @dataclass
@@ -195,7 +151,7 @@ class SweepOutcome:
 
 
 def build_tasks(specs: Sequence[Any], grid: dict[str, list[Any]], planners: Sequence[str],
-                base: Config, seed: int = 0) -> list[SweepTask]:
+                base: Config, seed: int = 0) -> list[TrialTask]:
     """The cross product params × planners × trials, in a stable order."""
     names = list(grid)
     base_dict = base.to_dict()
@@ -204,9 +160,9 @@ def build_tasks(specs: Sequence[Any], grid: dict[str, list[Any]], planners: Sequ
         params = dict(zip(names, combo, strict=True))
         for planner in planners:
             for s in specs:
-                tasks.append(SweepTask(task_key(s.trial, planner, params, seed),
+                tasks.append(TrialTask(task_key(s.trial, planner, params, seed),
                                        str(Path(s.log).resolve()), s.trial, planner, params,
-                                       dict(s.factors), seed, base_dict))
+                                       dict(s.factors), seed, base_dict, keyed=True))
     return tasks
 
 
@@ -216,8 +172,10 @@ def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[
               seed: int = 0, command: str = "", runner: Runner | None = None) -> SweepOutcome:
     """Run (or resume) a sweep into ``out_dir``; see the module docstring.
 
-    ``runner`` replaces :func:`run_task` (tests inject a cheap, module-level function;
-    it must be importable by the workers). ``progress(done, total)`` is called once at
+    Tasks run through :mod:`dodgelab.runner` (warm local workers or Dask; the planners of
+    one trial and grid point share one perception pass). ``runner`` replaces the replay
+    of one task (tests inject a cheap, module-level function; it must be importable by
+    the workers). ``progress(done, total)`` is called once at
     the start (finished tasks count as done) and after every result.
     """
     from dodgelab.sim.batch import atomic_write, collect_trials
@@ -251,7 +209,6 @@ def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[
             "tasks": len(tasks),
             "trials": [{"trial": s.trial, "log": str(s.log), "factors": s.factors}
                        for s in specs], "history": []}
-    fn = runner or run_task
     with ResultLog(out_dir / "results.jsonl") as log:
         if meta_path.is_file():
             try:
@@ -270,20 +227,19 @@ def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[
         skipped = done
         if progress:
             progress(done, len(tasks))
-        if executor == "local":
-            stream = iter_local(fn, todo, jobs)
-        else:
-            stream = iter_dask(fn, todo, jobs, scheduler,
-                               task_keys=[f"dodgelab-sweep-{t.key}" for t in todo])
+        # the planners of one trial and grid point perceive once (one task group)
+        groups = group_tasks(todo) if runner is None else [[t] for t in todo]
+        stream = iter_groups(groups, executor, jobs, scheduler, runner)
         ran = failed = 0
         try:
-            for res in stream:
-                if log.append(res):
-                    ran += 1
-                    failed += bool(res.get("error"))
-                done += 1
-                if progress:
-                    progress(done, len(tasks))
+            for _gi, results in stream:
+                for res in results:
+                    if log.append(res):
+                        ran += 1
+                        failed += bool(res.get("error"))
+                    done += 1
+                    if progress:
+                        progress(done, len(tasks))
         finally:
             close = getattr(stream, "close", None)
             if close:

@@ -10,6 +10,12 @@ keypoint_options=...)`` and then driven in two passes:
 2. **closed loop** — :meth:`System.observe` for each perception output at the time it
    becomes visible, then :meth:`System.at_risk` (until the first trigger) and
    :meth:`System.threats` (what the planner is given).
+
+A system may set the class attribute ``perception_shared = True`` when its perception
+reads nothing of the planner (and :meth:`System.perceive` leaves no state that
+:meth:`System.observe` and the rest need): the engine then perceives a trial once for
+several planners and hands every closed loop a fresh system built for its planner
+(:class:`dodgelab.sim.replay.PerceptionCache`). Without it every replay perceives anew.
 """
 
 from __future__ import annotations

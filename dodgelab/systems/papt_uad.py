@@ -26,6 +26,9 @@ class PaptUadSystem:
     threat_kind = "release_candidates"
     label = None
     tracks_projectile = False
+    #: keypoints and PAPT read only the frames and their recorded camera poses, never the
+    #: planner: replays of one trial with several planners may perceive once
+    perception_shared = True
 
     def __init__(self, config: Config, planner: Any, keypoints: str = "recorded",
                  keypoint_options: dict[str, Any] | None = None) -> None:

@@ -1,4 +1,5 @@
-"""Typer commands ``dodgelab report ablation`` and ``dodgelab sweep`` (thin: parse, call).
+"""Typer commands ``dodgelab report ablation`` and ``dodgelab sweep`` (thin: parse, call
+:mod:`dodgelab.runner`).
 
 Wire them into the main app with :func:`register` (or by hand, see its docstring).
 """
@@ -105,7 +106,7 @@ def report_ablation(
     ablation report: Table III layout, system comparison, success-rate grid, robustness
     breakdowns, figures, Markdown + self-contained HTML, trials.csv/.parquet, summary.csv.
     """
-    from dodgelab.report.ablation import run_ablation
+    from dodgelab.runner import run_ablation
 
     pl = _split_list(planners, "--planners")
     sy = _split_list(systems, "--systems") if systems is not None else None

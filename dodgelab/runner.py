@@ -1,0 +1,457 @@
+"""One runner for every many-trial command: ``replay`` batches, ``report ablation`` and
+``sweep``.
+
+* :class:`TrialTask` — one replay as plain data (log, system, planner, parameter
+  overrides, seed, and the outputs wanted: a run folder, or the result dict only).
+* :func:`run_group` — the one worker: replays a group of tasks of one trial, guarding
+  each (a replay that raises is an unscored result with its ``error``). Tasks of one trial
+  whose system perceives independently of the planner share one perception pass
+  (:class:`dodgelab.sim.replay.PerceptionCache`; the results are the same as separate
+  replays).
+* :func:`iter_groups` — where groups run: in-process, a local pool of warm worker
+  processes, or Dask; results come back as groups finish.
+* sinks — ``replay`` writes ``results.jsonl`` in trial order once all are done;
+  ``sweep`` streams to the resumable :class:`dodgelab.sweep.jsonl.ResultLog`;
+  ``report ablation`` keeps results in memory and hands them to
+  :func:`dodgelab.report.ablation.build_report`, which only turns results into documents.
+
+**Warm workers.** A local pool starts ``jobs`` spawned processes once; each imports the
+replay stack once (its initializer) and then takes group after group. BLAS, OpenMP and
+numba are held to one thread per worker through the environment the workers are
+spawned with (set before anything is imported there), so two workers on two cores do
+not fight over threads. Dask workers get the same environment (a ``LocalCluster``
+started here) and the same warm-up (``client.run``); the workers of an external
+scheduler are warmed but keep the environment they were started with.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from dodgelab.config import Config, apply_overrides
+from dodgelab.errors import UsageError
+from dodgelab.sim.batch import TrialSpec, atomic_write, guarded
+
+EXECUTORS = ("local", "dask")
+
+#: Environment of every worker process: one thread each for BLAS, OpenMP and numba.
+WORKER_ENV: dict[str, str] = {k: "1" for k in (
+    "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
+    "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS")}
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class TrialTask:
+    """One replay as plain data (picklable: sent to local or Dask workers)."""
+
+    key: str  # stable id of the task (a sweep's resume key)
+    log: str
+    trial: str
+    planner: str | None  # None: the system's own
+    params: dict[str, Any] = field(default_factory=dict)  # {"section.key": value} overrides
+    factors: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    base: dict[str, Any] = field(default_factory=dict)  # Config.to_dict() of the base config
+    system: str = "papt-uad"
+    keypoints: str = "recorded"
+    topics: dict[str, str] | None = None
+    strict: bool = False
+    keypoint_options: dict[str, Any] | None = None
+    out_dir: str | None = None  # a run folder for the replay's files; None: result only
+    rerun: bool = False  # with out_dir: also replay.rrd
+    keyed: bool = False  # the result carries ``params`` and ``key`` (sweep lines)
+
+    def config(self) -> Config:
+        """The base config with this task's parameter overrides."""
+        cfg = apply_overrides(Config(), self.base)
+        return apply_overrides(cfg, nest(self.params)) if self.params else cfg
+
+
+def nest(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """``{'threat.alpha': 1.0}`` -> ``{'threat': {'alpha': 1.0}}`` (for apply_overrides)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, v in params.items():
+        sec, key = name.split(".", 1)
+        out.setdefault(sec, {})[key] = v
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# the worker
+# ---------------------------------------------------------------------------------------
+
+def _replay_task(task: TrialTask, cache: Any) -> dict[str, Any]:
+    from dodgelab.metrics.result import build_result
+    from dodgelab.sim.batch import replay_to_dir
+    from dodgelab.sim.replay import run_replay
+
+    cfg = task.config()
+    if task.out_dir is None:
+        def replay() -> dict[str, Any]:
+            trace = run_replay(task.log, planner=task.planner, keypoints=task.keypoints,
+                               config=cfg, topics=task.topics, seed=task.seed,
+                               strict=task.strict, keypoint_options=task.keypoint_options,
+                               trial=task.trial, system=task.system, cache=cache)
+            return build_result(trace, cfg, task.factors)
+    else:
+        def replay() -> dict[str, Any]:
+            return replay_to_dir(Path(task.log), Path(task.out_dir), planner=task.planner,
+                                 keypoints=task.keypoints, config=cfg, topics=task.topics,
+                                 seed=task.seed, rerun=task.rerun, strict=task.strict,
+                                 keypoint_options=task.keypoint_options,
+                                 factors=task.factors, trial=task.trial, system=task.system,
+                                 cache=cache)
+    result = guarded(replay, task.trial, Path(task.log).name, task.system, task.planner,
+                     cfg.hash(), task.factors, task.seed)
+    if task.keyed:
+        if task.factors:
+            result["factors"] = dict(task.factors)
+        result["params"] = dict(task.params)
+        result["key"] = task.key
+    return result
+
+
+def run_group(tasks: Sequence[TrialTask]) -> list[dict[str, Any]]:
+    """Worker: replay ``tasks`` (one trial) one after the other, sharing perception where
+    the system allows it; one result per task, in task order."""
+    from dodgelab.sim.replay import PerceptionCache
+
+    cache = PerceptionCache()
+    return [_replay_task(t, cache) for t in tasks]
+
+
+def run_task(task: TrialTask) -> dict[str, Any]:
+    """Worker for one task: :func:`run_group` of one."""
+    return run_group([task])[0]
+
+
+def _each(runner: Callable[[TrialTask], dict[str, Any]], tasks: Sequence[TrialTask]
+          ) -> list[dict[str, Any]]:
+    return [runner(t) for t in tasks]
+
+
+def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
+    """Tasks that can share one perception pass (same recording, system, keypoints,
+    config, topics, strictness and frames kept; a system with ``perception_shared``),
+    grouped; every other task alone. Groups in order of their first task."""
+    from dodgelab.systems import load_system
+
+    shares: dict[str, bool] = {}
+    groups: dict[str, list[TrialTask]] = {}
+    for i, t in enumerate(tasks):
+        if t.system not in shares:
+            try:
+                shares[t.system] = bool(getattr(load_system(t.system), "perception_shared",
+                                                False))
+            except UsageError:  # the worker reports it, per task
+                shares[t.system] = False
+        if shares[t.system]:
+            k = json.dumps([t.log, t.system, t.keypoints, t.base, sorted(t.params.items()),
+                            t.topics, t.strict, t.keypoint_options, t.rerun],
+                           sort_keys=True, default=str)
+        else:
+            k = f"#{i}"
+        groups.setdefault(k, []).append(t)
+    return list(groups.values())
+
+
+# ---------------------------------------------------------------------------------------
+# executors
+# ---------------------------------------------------------------------------------------
+
+def warm_worker() -> bool:
+    """A worker's one-time start: one thread for BLAS pools already loaded, then the
+    replay stack imported (so no task pays for imports)."""
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:  # the environment (WORKER_ENV) already holds the threads
+        pass
+    import dodgelab.export.outputs_mcap  # noqa: F401
+    import dodgelab.metrics.result  # noqa: F401
+    import dodgelab.planning.uad  # noqa: F401
+    import dodgelab.sim.replay  # noqa: F401
+    import dodgelab.systems.papt_uad  # noqa: F401
+
+    return True
+
+
+class _WorkerEnv:
+    """``WORKER_ENV`` in ``os.environ`` while workers are spawned, then restored."""
+
+    def __enter__(self) -> None:
+        self._old = {k: os.environ.get(k) for k in WORKER_ENV}
+        os.environ.update(WORKER_ENV)
+
+    def __exit__(self, *exc: object) -> None:
+        for k, v in self._old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int
+               ) -> Iterator[tuple[int, Any]]:
+    """``(index, fn(item))`` as they finish: in-process for ``jobs <= 1`` (or one item),
+    else on ``jobs`` warm spawned workers (see the module docstring)."""
+    if jobs <= 1 or len(items) <= 1:
+        for i, it in enumerate(items):
+            yield i, fn(it)
+        return
+    ex = ProcessPoolExecutor(max_workers=min(jobs, len(items)),
+                             mp_context=mp.get_context("spawn"), initializer=warm_worker)
+    try:
+        with _WorkerEnv():  # spawned workers start with one thread per pool
+            index = {ex.submit(fn, it): i for i, it in enumerate(items)}
+        pending = set(index)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=index.__getitem__):
+                yield index[fut], fut.result()
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def dask_available() -> bool:
+    """True when ``distributed`` can be imported (``pip install -e '.[dask]'``)."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
+              scheduler: str | None = None, keys: Sequence[str] | None = None
+              ) -> Iterator[tuple[int, Any]]:
+    """``(index, fn(item))`` on Dask as they finish: the cluster at ``scheduler``
+    (``tcp://HOST:PORT``; the workers must have dodgelab installed and see the logs at the
+    same paths) or, without one, a ``LocalCluster(n_workers=jobs, threads_per_worker=1)``
+    started and stopped here. ``keys`` become the Dask keys (stable names: an item
+    resubmitted to the same cluster is not run twice at once)."""
+    if not dask_available():
+        raise UsageError("--executor dask needs dask[distributed]: pip install -e '.[dask]'")
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    try:
+        if scheduler:
+            try:
+                client = Client(scheduler)  # timeout: distributed.comm.timeouts.connect
+            except (OSError, TimeoutError) as exc:
+                raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {exc}"
+                                 ) from None
+        else:
+            cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1,
+                                   processes=True, dashboard_address=None,
+                                   env=dict(WORKER_ENV))
+            client = Client(cluster)
+    except BaseException:
+        if cluster is not None:
+            cluster.close()
+        raise
+    futures: list[Any] = []
+    try:
+        if items:
+            client.run(warm_worker)
+            futures = client.map(fn, list(items), key=list(keys) if keys else None,
+                                 pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for fut, res in as_completed(futures, with_results=True):
+                yield index[fut.key], res
+    finally:
+        if futures:
+            client.cancel(futures)
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def iter_groups(groups: Sequence[Sequence[TrialTask]], executor: str = "local", jobs: int = 1,
+                scheduler: str | None = None,
+                runner: Callable[[TrialTask], dict[str, Any]] | None = None
+                ) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+    """``(group index, its results)`` as groups finish. ``runner`` replaces the replay of
+    one task (tests inject a cheap module-level function the workers can import)."""
+    if executor not in EXECUTORS:
+        raise UsageError(f"--executor {executor!r}: use one of {', '.join(EXECUTORS)}")
+    fn: Callable[[Any], list[dict[str, Any]]] = run_group if runner is None else \
+        partial(_each, runner)
+    items = [list(g) for g in groups]
+    if executor == "local":
+        return iter_local(fn, items, jobs)
+    return iter_dask(fn, items, jobs, scheduler,
+                     keys=[_group_key(g) for g in items])
+
+
+def _group_key(group: Sequence[TrialTask]) -> str:
+    """A stable Dask key for a group of tasks (a hash of their keys)."""
+    import hashlib
+
+    blob = "\n".join(t.key for t in group).encode("utf-8")
+    return f"dodgelab-{hashlib.sha256(blob).hexdigest()[:24]}"
+
+
+# ---------------------------------------------------------------------------------------
+# replay batches
+# ---------------------------------------------------------------------------------------
+
+def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str | None = None,
+                 keypoints: str = "recorded", config: Config | None = None,
+                 topics: dict[str, str] | None = None, seed: int = 0, rerun: bool = False,
+                 jobs: int = 1, strict: bool = False, keypoint_options: dict | None = None,
+                 progress: Progress | None = None, system: str = "papt-uad") -> Path:
+    """Replay every trial into ``out_root/<trial>/`` and write ``out_root/results.jsonl``.
+
+    Results are written in trial order whatever ``jobs`` is, so the file is identical
+    for ``--jobs 1`` and ``--jobs 2``; ``progress(done, total)`` follows trial order too.
+    A trial that fails is recorded with its error.
+    """
+    cfg = config or Config()
+    out_root.mkdir(parents=True, exist_ok=True)
+    base = cfg.to_dict()
+    tasks = [TrialTask(s.trial, str(s.log), s.trial, planner, {}, dict(s.factors), seed, base,
+                       system, keypoints, topics, strict, keypoint_options,
+                       str(out_root / s.trial), rerun) for s in specs]
+    results: dict[int, dict[str, Any]] = {}
+    shown = 0
+    for i, res in iter_groups([[t] for t in tasks], "local", jobs):
+        results[i] = res[0]
+        while shown in results:  # in trial order, as the results file
+            shown += 1
+            if progress:
+                progress(shown, len(tasks))
+    lines = "".join(json.dumps(results[i], sort_keys=True, allow_nan=False) + "\n"
+                    for i in range(len(tasks)))
+    atomic_write(out_root / "results.jsonl", lines)
+    return out_root / "results.jsonl"
+
+
+# ---------------------------------------------------------------------------------------
+# report ablation: replay what is missing, then the (pure) report
+# ---------------------------------------------------------------------------------------
+
+def run_dir_for(out_dir: Path, system: str, planner: str, trial: str) -> Path:
+    """``OUT/runs/<planner>/<trial>`` (``OUT/runs/<system>/<trial>`` for another system)."""
+    from dodgelab.report.tables import DEFAULT_SYSTEM
+
+    name = planner if system == DEFAULT_SYSTEM else system
+    return out_dir / "runs" / name / trial
+
+
+def planned_arms(planners: Sequence[str], systems: Sequence[str] | None
+                 ) -> list[tuple[str, str]]:
+    """(system, planner) pairs to replay: the planners under papt-uad, one run per other system.
+
+    Another system runs with its own planner, named like the system (``lu2022``).
+    """
+    from dodgelab.report.tables import DEFAULT_SYSTEM
+
+    systems = list(systems or [DEFAULT_SYSTEM])
+    arms = [(DEFAULT_SYSTEM, p) for p in planners] if DEFAULT_SYSTEM in systems else []
+    arms += [(s, s) for s in systems if s != DEFAULT_SYSTEM]
+    return arms
+
+
+def _reusable(path: Path, trial: str, system: str, planner: str, config_hash: str,
+              log: Path | None = None) -> dict[str, Any] | None:
+    """The stored result at ``path`` if it came from this trial, arm, config, dodgelab
+    version and (given ``log``) the same recording bytes; else None."""
+    try:
+        r = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    from dodgelab import __version__
+    from dodgelab.report.tables import DEFAULT_SYSTEM, system_of
+    from dodgelab.sim.replay import log_identity
+
+    if (r.get("trial") == trial and r.get("config_hash") == config_hash
+            and system_of(r) == system
+            and (system != DEFAULT_SYSTEM or r.get("planner") == planner)
+            and r.get("dodgelab_version") == __version__
+            and (log is None or r.get("log_id") == log_identity(log))):
+        return r
+    return None
+
+
+def run_ablation(inputs: Sequence[Path], planners: Sequence[str],
+                 systems: Sequence[str] | None, out_dir: Path,
+                 from_results: Sequence[Path] | None = None, jobs: int = 1,
+                 config: Config | None = None, command: str = "",
+                 progress: Progress | None = None) -> Path:
+    """Replay every (trial, arm) not already in ``from_results`` or ``OUT/runs`` (into
+    ``OUT/runs/<planner>/<trial>/``), then write the report from the results.
+
+    ``inputs`` are recordings, folders or ``suite.json`` files (may be empty with
+    ``from_results``). The arms of one trial under ``papt-uad`` are one task group (one
+    perception pass). Returns the path of ``report.md``.
+    """
+    from dodgelab.report.ablation import build_report, load_results
+    from dodgelab.report.tables import Arm, arm_of
+    from dodgelab.sim.batch import collect_trials
+
+    cfg = config or Config()
+    out_dir = Path(out_dir)
+    planners = list(planners)
+    results, runs = load_results(list(from_results or []))
+    specs = collect_trials(list(inputs)) if inputs else []
+    if not specs and not results:
+        raise UsageError("nothing to report: give recordings, folders or a suite.json, "
+                         "or --from-results FILE")
+    have = {(str(r["trial"]), arm_of(r)) for r in results}
+    todo: list[TrialTask] = []
+    reused: list[tuple[str, dict[str, Any], Path]] = []
+    h, base = cfg.hash(), cfg.to_dict()
+    for spec in specs:
+        for system, planner in planned_arms(planners, systems):
+            if (spec.trial, Arm(system, planner)) in have:
+                continue
+            rd = run_dir_for(out_dir, system, planner, spec.trial)
+            old = _reusable(rd / "result.json", spec.trial, system, planner, h, spec.log)
+            if old is not None:
+                reused.append((spec.trial, old, rd))
+            else:
+                todo.append(TrialTask(f"{spec.trial}/{system}/{planner}", str(spec.log),
+                                      spec.trial, planner, {}, dict(spec.factors), 0, base,
+                                      system, out_dir=str(rd)))
+    new: dict[str, dict[str, Any]] = {}
+    total = len(todo)
+    done = 0
+    if progress:
+        progress(0, total)
+    groups = group_tasks(todo)
+    for gi, res in iter_groups(groups, "local", jobs):
+        for t, r in zip(groups[gi], res, strict=True):
+            new[t.key] = r
+        done += len(res)
+        if progress:
+            progress(done, total)
+    for t in todo:
+        r = new[t.key]
+        if (Path(str(t.out_dir)) / "trace.npz").is_file() and not r.get("error"):
+            runs[(arm_of(r).label, t.trial)] = Path(str(t.out_dir))
+    for trial, r, rd in reused:
+        if (rd / "trace.npz").is_file():
+            runs[(arm_of(r).label, trial)] = rd
+    by_key = {(t, arm_of(r)): r for t, r, _ in reused}
+    by_key.update({(t.trial, Arm(t.system, str(t.planner))): new[t.key] for t in todo})
+    ordered = list(results)
+    for spec in specs:
+        for system, planner in planned_arms(planners, systems):
+            r = by_key.get((spec.trial, Arm(system, planner)))
+            if r is not None:
+                ordered.append(r)
+    sel_systems = list(systems) if systems else None
+    return build_report(ordered, out_dir, command, planners, sel_systems, runs=runs)
