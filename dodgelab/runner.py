@@ -121,12 +121,33 @@ def _replay_task(task: TrialTask, cache: Any) -> dict[str, Any]:
     return result
 
 
-def run_group(tasks: Sequence[TrialTask]) -> list[dict[str, Any]]:
-    """Worker: replay ``tasks`` (one trial) one after the other, sharing perception where
-    the system allows it; one result per task, in task order."""
-    from dodgelab.sim.replay import PerceptionCache
+_PROCESS_CACHE: list[Any] = []  # this process's PerceptionCache (a warm worker keeps it)
 
-    cache = PerceptionCache()
+
+def process_cache() -> Any:
+    """This process's :class:`~dodgelab.sim.replay.PerceptionCache`: the last two
+    perception passes without kept frames, so a warm worker that takes another group of a
+    trial it has just perceived (e.g. the next grid point of a sweep) does not perceive it
+    again."""
+    if not _PROCESS_CACHE:
+        from dodgelab.sim.replay import PerceptionCache
+
+        _PROCESS_CACHE.append(PerceptionCache(max_entries=2))
+    return _PROCESS_CACHE[0]
+
+
+def run_group(tasks: Sequence[TrialTask], cache: Any = None) -> list[dict[str, Any]]:
+    """Worker: replay ``tasks`` (one trial) one after the other, sharing perception where
+    the system allows it; one result per task, in task order. ``cache``: a
+    :class:`~dodgelab.sim.replay.PerceptionCache` (default: the process's one; a group
+    that keeps frames for Rerun gets its own, dropped after the group)."""
+    if cache is None:
+        if any(t.rerun and t.out_dir for t in tasks):
+            from dodgelab.sim.replay import PerceptionCache
+
+            cache = PerceptionCache()
+        else:
+            cache = process_cache()
     return [_replay_task(t, cache) for t in tasks]
 
 
@@ -158,7 +179,7 @@ def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
         if shares[t.system]:
             k = json.dumps([t.log, t.system, t.keypoints, t.base, sorted(t.params.items()),
                             t.topics, t.strict, t.keypoint_options, t.rerun],
-                           sort_keys=True, default=str)
+                           sort_keys=True, default=str)  # the planners of one trial and config
         else:
             k = f"#{i}"
         groups.setdefault(k, []).append(t)

@@ -10,7 +10,7 @@ from pathlib import Path
 from runnerfake import worker_facts
 
 from dodgelab.config import Config
-from dodgelab.runner import WORKER_ENV, TrialTask, group_tasks, iter_local, run_group, run_task
+from dodgelab.runner import WORKER_ENV, TrialTask, group_tasks, iter_local, run_group
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "sample_logs" / "smoke"
@@ -40,13 +40,46 @@ def test_one_perception_pass_per_trial_gives_the_bytes_of_separate_replays(tmp_p
         [json.dumps(r, sort_keys=True) for r in alone]
     assert len({r["d_min_m"] for r in alone}) > 1  # the planners do differ on this trial
     # ... and the runner level, files included: a group against one task at a time
-    grouped = run_group(_tasks(log, tmp_path / "g"))
-    single = [run_task(t) for t in _tasks(log, tmp_path / "s")]
+    grouped = run_group(_tasks(log, tmp_path / "g"), PerceptionCache())
+    single = [run_group([t], PerceptionCache(max_entries=0))[0]
+              for t in _tasks(log, tmp_path / "s")]
     assert grouped == single
     for p in PLANNERS:
         for name in ("result.json", "outputs.mcap"):
             assert (tmp_path / "g" / p / name).read_bytes() == \
                 (tmp_path / "s" / p / name).read_bytes(), (p, name)
+
+
+def test_a_grid_point_of_threat_or_planning_reuses_the_perception() -> None:
+    """papt-uad perceives from the log, perception and sim sections only: replays that
+    differ in threat or planning parameters share one pass, results unchanged; a
+    perception parameter perceives anew."""
+    from dodgelab.sim.replay import PerceptionCache
+
+    log = SMOKE / "smoke-0000.mcap"
+    base = Config().to_dict()
+    tasks = [TrialTask(f"k{i}", str(log), log.stem, "uad", params, {}, 0, base, keyed=True)
+             for i, params in enumerate([{"threat.alpha": 0.5}, {"threat.alpha": 2.0},
+                                         {"planning.w_d": 3.0},
+                                         {"perception.depth_window_px": 3}])]
+    cache = PerceptionCache()
+    shared = run_group(tasks, cache)
+    assert cache.hits == 2  # the perception parameter was not served from the cache
+    alone = [run_group([t], PerceptionCache(max_entries=0))[0] for t in tasks]
+    assert shared == alone
+    assert len({r["d_min_m"] for r in alone[:2]}) == 2  # alpha does change the dodge
+
+
+def test_the_cache_keeps_at_most_its_bound() -> None:
+    from dodgelab.sim.replay import PerceptionCache
+
+    c = PerceptionCache(max_entries=2)
+    for k in "abc":
+        c.put(k, k)  # type: ignore[arg-type]
+    assert (c.get("a"), c.get("b"), c.get("c"), c.hits) == (None, "b", "c", 2)
+    z = PerceptionCache(max_entries=0)
+    z.put("a", "a")  # type: ignore[arg-type]
+    assert z.get("a") is None
 
 
 def test_groups_are_one_trial_and_config_of_a_sharing_system() -> None:

@@ -132,26 +132,38 @@ class PerceptionCache:
     A system whose class sets ``perception_shared = True`` perceives independently of
     the planner it drives (the replay uses the recorded camera pose of every frame, so
     nothing a planner does changes an image or its pose); its :class:`Perceived` is then
-    kept here under everything else that shapes it (recording, system, keypoints, the
-    whole config, topics, strictness, kept frames) and reused, read-only, by the next
-    replay with the same key. Closed-loop state is never shared: each replay builds its
-    own system and planner and works on copies of the perception records.
+    kept here under everything else that shapes it and reused, read-only, by the next
+    replay with the same key: the recording (path, size, modification time), system,
+    keypoints and options, topics, strictness, kept frames, and the config — the sections
+    the system names in ``perception_config`` (all of it when it names none). Closed-loop
+    state is never shared: each replay builds its own system and planner and works on
+    copies of the perception records. ``max_entries`` bounds what is kept (the oldest
+    goes first; None: no bound, 0: nothing is kept).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, max_entries: int | None = None) -> None:
         self._store: dict[str, Perceived] = {}
+        self.max_entries = max_entries
         self.hits = 0
 
     @staticmethod
-    def key(log: str | Path, system: str, keypoints: str, cfg: Config,
+    def key(log: str | Path, sys_cls: Any, system: str, keypoints: str, cfg: Config,
             topics: dict[str, str] | None, strict: bool, keep_frames: bool,
             keypoint_options: dict[str, Any] | None) -> str:
         """Everything (but the planner) that shapes one perception pass, as a string."""
         import json
 
-        return json.dumps([str(Path(log).resolve()), system, keypoints, cfg.to_dict(),
-                           topics or {}, strict, keep_frames, keypoint_options or {}],
-                          sort_keys=True, default=str)
+        path = Path(log).resolve()
+        try:
+            st = path.stat()
+            stamp = [st.st_size, st.st_mtime_ns]
+        except OSError:
+            stamp = None
+        full = cfg.to_dict()
+        sections = getattr(sys_cls, "perception_config", None)
+        used = full if sections is None else {k: full[k] for k in sections}
+        return json.dumps([str(path), stamp, system, keypoints, used, topics or {}, strict,
+                           keep_frames, keypoint_options or {}], sort_keys=True, default=str)
 
     def get(self, key: str) -> Perceived | None:
         """The stored pass for ``key`` (None when there is none)."""
@@ -160,8 +172,13 @@ class PerceptionCache:
         return got
 
     def put(self, key: str, perceived: Perceived) -> None:
-        """Keep ``perceived`` for the next replay with ``key``."""
+        """Keep ``perceived`` for the next replay with ``key`` (within ``max_entries``)."""
+        if self.max_entries == 0:
+            return
+        self._store.pop(key, None)
         self._store[key] = perceived
+        while self.max_entries is not None and len(self._store) > self.max_entries:
+            self._store.pop(next(iter(self._store)))
 
 
 def perceive(rec: Any, sysm: Any, latency: LatencyModel, keep_frames: bool,
@@ -220,8 +237,8 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
     latency = LatencyModel(cfg.sim)
     wall0 = time.perf_counter()
     shared = cache is not None and bool(getattr(sys_cls, "perception_shared", False))
-    ckey = PerceptionCache.key(log, system, keypoints, cfg, topics, strict, keep_frames,
-                               keypoint_options) if shared else ""
+    ckey = PerceptionCache.key(log, sys_cls, system, keypoints, cfg, topics, strict,
+                               keep_frames, keypoint_options) if shared else ""
     perc = cache.get(ckey) if shared and cache is not None else None
     reused = perc is not None
     if perc is None:

@@ -227,8 +227,13 @@ def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[
         skipped = done
         if progress:
             progress(done, len(tasks))
-        # the planners of one trial and grid point perceive once (one task group)
-        groups = group_tasks(todo) if runner is None else [[t] for t in todo]
+        # the planners of one trial and grid point perceive once (one task group); the
+        # groups go out trial by trial, so a warm worker's perception of a trial serves
+        # its next grid point too (the results file is in completion order anyway)
+        if runner is None:
+            groups = sorted(group_tasks(todo), key=lambda g: g[0].log)
+        else:
+            groups = [[t] for t in todo]
         stream = iter_groups(groups, executor, jobs, scheduler, runner)
         ran = failed = 0
         try:

@@ -16,6 +16,8 @@ reads nothing of the planner (and :meth:`System.perceive` leaves no state that
 :meth:`System.observe` and the rest need): the engine then perceives a trial once for
 several planners and hands every closed loop a fresh system built for its planner
 (:class:`dodgelab.sim.replay.PerceptionCache`). Without it every replay perceives anew.
+``perception_config`` (a tuple of config section names) may say which sections its
+perception reads, so replays differing only in other sections share it too.
 """
 
 from __future__ import annotations

@@ -29,6 +29,9 @@ class PaptUadSystem:
     #: keypoints and PAPT read only the frames and their recorded camera poses, never the
     #: planner: replays of one trial with several planners may perceive once
     perception_shared = True
+    #: the config sections perception reads (the reader, PAPT, the perception latency):
+    #: replays that differ only in threat/planning/scoring parameters perceive once too
+    perception_config = ("log", "perception", "sim")
 
     def __init__(self, config: Config, planner: Any, keypoints: str = "recorded",
                  keypoint_options: dict[str, Any] | None = None) -> None:
