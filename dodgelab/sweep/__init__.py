@@ -30,10 +30,10 @@ from typing import Any
 
 from dodgelab.config import Config, apply_overrides, check_values, parse_assignment
 from dodgelab.errors import ConfigError, UsageError
-from dodgelab.runner import EXECUTORS, TrialTask, group_tasks, iter_groups, nest, run_task
+from dodgelab.runner import EXECUTORS, TrialTask, group_tasks, iter_groups
+from dodgelab.runner import nest as nest  # re-exported: the runner's, for sweep users
+from dodgelab.runner import run_task as run_task
 from dodgelab.sweep.jsonl import ResultLog
-
-__all__ = ["TrialTask", "nest", "run_task"]  # the runner's task, re-exported for sweep users
 
 #: ``ALIAS.KEY`` -> ``SECTION.KEY`` for the first section (in order) that has ``KEY``.
 SECTION_ALIASES: dict[str, tuple[str, ...]] = {"uad": ("threat", "planning")}
