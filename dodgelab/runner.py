@@ -190,21 +190,30 @@ def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
 # executors
 # ---------------------------------------------------------------------------------------
 
+def _one_more(x: int) -> int:
+    return x + 1
+
+
 def warm_worker() -> bool:
-    """A worker's one-time start: one thread for BLAS pools already loaded, then the
-    replay stack imported (so no task pays for imports)."""
+    """A worker's one-time start: one thread for BLAS pools already loaded, the replay
+    stack imported, and numba's compiler context set up by one trivial function (about
+    0.9 CPU-s on the 2-core development machine, that the first cached kernel would pay
+    inside the first task)."""
     try:
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(1)
     except ImportError:  # the environment (WORKER_ENV) already holds the threads
         pass
+    import numba
+
     import dodgelab.export.outputs_mcap  # noqa: F401
     import dodgelab.metrics.result  # noqa: F401
     import dodgelab.planning.uad  # noqa: F401
     import dodgelab.sim.replay  # noqa: F401
     import dodgelab.systems.papt_uad  # noqa: F401
 
+    numba.njit(cache=False)(_one_more)(1)
     return True
 
 
