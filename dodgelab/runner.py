@@ -34,11 +34,14 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dodgelab.config import Config, apply_overrides
 from dodgelab.errors import UsageError
 from dodgelab.sim.batch import TrialSpec, atomic_write, guarded
+
+if TYPE_CHECKING:
+    from dodgelab.sim.replay import PerceptionCache
 
 EXECUTORS = ("local", "dask")
 
@@ -90,7 +93,7 @@ def nest(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
 # the worker
 # ---------------------------------------------------------------------------------------
 
-def _replay_task(task: TrialTask, cache: Any) -> dict[str, Any]:
+def _replay_task(task: TrialTask, cache: PerceptionCache) -> dict[str, Any]:
     from dodgelab.metrics.result import build_result
     from dodgelab.sim.batch import replay_to_dir
     from dodgelab.sim.replay import run_replay
@@ -121,10 +124,10 @@ def _replay_task(task: TrialTask, cache: Any) -> dict[str, Any]:
     return result
 
 
-_PROCESS_CACHE: list[Any] = []  # this process's PerceptionCache (a warm worker keeps it)
+_PROCESS_CACHE: list[PerceptionCache] = []  # this process's cache (a warm worker keeps it)
 
 
-def process_cache() -> Any:
+def process_cache() -> PerceptionCache:
     """This process's :class:`~dodgelab.sim.replay.PerceptionCache`: the last two
     perception passes without kept frames, so a warm worker that takes another group of a
     trial it has just perceived (e.g. the next grid point of a sweep) does not perceive it
@@ -136,7 +139,8 @@ def process_cache() -> Any:
     return _PROCESS_CACHE[0]
 
 
-def run_group(tasks: Sequence[TrialTask], cache: Any = None) -> list[dict[str, Any]]:
+def run_group(tasks: Sequence[TrialTask], cache: PerceptionCache | None = None
+              ) -> list[dict[str, Any]]:
     """Worker: replay ``tasks`` (one trial) one after the other, sharing perception where
     the system allows it; one result per task, in task order. ``cache``: a
     :class:`~dodgelab.sim.replay.PerceptionCache` (default: the process's one; a group

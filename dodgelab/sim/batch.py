@@ -17,12 +17,15 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dodgelab.config import Config, check_trial_id
 from dodgelab.errors import ConfigError, DodgelabError, InputNotFoundError, UsageError
 from dodgelab.fileio import atomic_write as atomic_write  # re-exported for callers
 from dodgelab.fileio import dumps as dumps
+
+if TYPE_CHECKING:
+    from dodgelab.sim.replay import PerceptionCache
 
 RESULT_SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "result.schema.json"
 
@@ -50,7 +53,8 @@ def replay_to_dir(log: Path, out_dir: Path, planner: str | None = None,
                   seed: int = 0, rerun: bool = True, strict: bool = False,
                   keypoint_options: dict[str, Any] | None = None,
                   factors: dict[str, Any] | None = None, trial: str | None = None,
-                  system: str = "papt-uad", cache: Any = None) -> dict[str, Any]:
+                  system: str = "papt-uad",
+                  cache: PerceptionCache | None = None) -> dict[str, Any]:
     """Replay ``log`` and write its outputs into ``out_dir``; returns the result dict.
 
     ``cache``: a :class:`~dodgelab.sim.replay.PerceptionCache` shared by the replays of
