@@ -14,11 +14,11 @@ from dodgelab.bench.papt import Throw, bench_papt_frame, synthetic_stream, throw
 from dodgelab.config import PerceptionConfig
 from dodgelab.perception.papt import (
     Papt,
-    SmoothingSpline,
     predict,
     predict_velocity,
     survival_time,
 )
+from dodgelab.perception.spline import SmoothingSpline
 from dodgelab.types import LEFT_WRIST, RIGHT_WRIST, Keypoints2D, Person2D
 
 RNG = np.random.default_rng(7)
@@ -298,7 +298,7 @@ def test_jerk_penalty_large_smoothing_is_least_squares_quadratic():
 def test_jerk_penalty_matches_a_dense_penalised_solve():
     """min |y - X theta|^2 + lam * integral(f'''^2), the integral by a fine midpoint rule
     on the truncated-power basis, solved densely; the spline fitted to that RSS agrees."""
-    from dodgelab.perception.papt import _basis
+    from dodgelab.perception.spline import _basis
 
     y = np.sin(8 * T_N) + RNG.normal(0, 0.02, T_N.size)
     t0, T = T_N[0], T_N[-1] - T_N[0]

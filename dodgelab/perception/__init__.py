@@ -9,11 +9,11 @@ from dodgelab.perception.papt import (
     Papt,
     PerceptionOutput,
     Person3D,
-    SmoothingSpline,
     predict,
     predict_velocity,
     survival_time,
 )
+from dodgelab.perception.spline import SmoothingSpline
 
 __all__ = [
     "DepthResult", "DepthTemporalGate", "JointKinematics", "Papt", "PerceptionOutput",
