@@ -159,10 +159,10 @@ class ThreatConfig:
 
     alpha: float = param(0.5, ASSUMED, "R(t) quadratic term (aerodynamics); not published")
     beta: float = param(
-        1.0, ASSUMED, "R(t) linear term, m/s (not published). Tuning seeds: uad dodged "
-        "14/19/24 of ablation30 seed 2 at beta 1/2/3, with 0/0/1 of 4 idle trials at risk; "
-        "2.0 is not the default yet: the planner then fails a constructed near miss in "
-        "tests/test_planners.py (README)")
+        2.0, ASSUMED, "R(t) linear term, m/s (not published). Calibrated on tuning seeds "
+        "only, criterion the most uad dodges on ablation30 seed 2 with no idle trial "
+        "(robustness seed 2) put at risk: beta 1/2/3 dodged 14/19/24 of 30 with 0/0/1 of 4 "
+        "idle trials at risk -> 2.0")
     gamma: float = param(0.1, ASSUMED, "R(t) constant term (initial position error); not published")
     safety_radius_m: float = param(
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
