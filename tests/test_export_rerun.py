@@ -293,16 +293,44 @@ def _messages(path: Path) -> list[tuple[int, bytes]]:
     return out
 
 
-def test_two_runs_write_the_same_stream(trace: ReplayTrace, rrd: Path, tmp_path: Path) -> None:
+def test_two_runs_write_the_same_file(trace: ReplayTrace, rrd: Path, tmp_path: Path) -> None:
     again = er.write_rrd(trace, iter(make_frames(N_FRAMES)), tmp_path / "again.rrd",
                          recording_id=RID)
     a, b = _messages(rrd), _messages(again)
     assert len(a) > 40 and a == b  # every store-info, chunk and blueprint message
-    assert rrd.stat().st_size == again.stat().st_size
-    ids = {c.id for c in RrdReader(rrd).stream()}
-    assert ids == {c.id for c in RrdReader(again).stream()}
+    assert rrd.read_bytes() == again.read_bytes()  # and the footer: the whole file
     assert [s.recording_id for s in RrdReader(rrd).blueprints()] == \
         [s.recording_id for s in RrdReader(again).blueprints()]
+
+
+def _footer_manifests(data: bytes) -> list[list]:
+    tail = len(data) - 32
+    foff, flen = struct.unpack_from("<QQ", data, tail)
+    return [er._pb_fields(raw) for _, _, raw in er._pb_fields(data[foff:foff + flen])]
+
+
+def test_canonical_footer_reads_back(rrd: Path) -> None:
+    """The rewritten footer is what the SDK's footer reader (LazyStore) indexes from: it
+    finds every chunk of the whole-file scan, schemas sorted, manifests by store id."""
+    data = rrd.read_bytes()
+    assert er.canonical_footer(data) == data  # idempotent
+    r = RrdReader(rrd)
+    lazy = {c.id for c in r.store().stream()}
+    assert lazy == {c.id for c in RrdReader(rrd).stream()} and len(lazy) > 30
+    assert {c.id for c in r.store(store=r.blueprints()[0]).stream()} == \
+        {c.id for c in r.stream(store=r.blueprints()[0])}
+    import pyarrow as pa
+    stores = []
+    for m in _footer_manifests(data):
+        f = {num: raw for num, _, raw in m}
+        names = pa.ipc.open_stream(er._pb_fields(f[2])[0][2]).schema.names
+        assert names == sorted(names) and len(names) > 40
+        assert len(f[3]) == 32  # the SDK's SHA-256 of the sorted schema, kept
+        stores.append(f[1])
+    assert len(stores) == 2 and stores == sorted(stores)
+    assert struct.unpack_from("<I", data, len(data) - 16)[0] == er.xxh32(
+        data[len(data) - 32 - struct.unpack_from("<Q", data, len(data) - 24)[0]:len(data) - 32],
+        er.RRD_FOOTER_SEED)
 
 
 def test_xxh32_known_values() -> None:

@@ -36,10 +36,10 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
 Sensor-derived data is logged at its stamp; decisions at the time they took effect.
 Bulk series go through ``send_columns``. The recording is named ``trial / system /
 planner`` (:func:`recording_name`), its start time is the trial's t0 and the default
-timeline is ``trial_time``. With a ``recording_id`` the file is reproducible: every
-message of the stream is byte-identical between runs (:func:`write_rrd`); only the
-footer's manifest, which the SDK lays out in hash-map order, may differ. The recording
-is written under a ``.part`` name and renamed once flushed.
+timeline is ``trial_time``. With a ``recording_id`` the file is reproducible byte for
+byte: every message of the stream is (:func:`write_rrd`), and the footer, which the SDK
+lays out in hash-map order, is rewritten in a canonical order (:func:`canonical_footer`).
+The recording is written under a ``.part`` name and renamed once flushed.
 """
 
 from __future__ import annotations
@@ -636,11 +636,12 @@ def xxh32(data: bytes, seed: int) -> int:
 
 
 def _scrub_headers(path: Path, blueprint_id: str) -> None:
-    """Make the last wall-clock bytes of an RRD file deterministic.
+    """Make the last wall-clock and hash-order bytes of an RRD file deterministic.
 
     Zeroes the TUIDs of the store-info messages, gives the blueprint store (whose id the
     SDK draws at random) the fixed id ``rec_<blueprint_id>`` (same length) wherever it
-    occurs outside the compressed payloads, and recomputes the footer's checksum.
+    occurs outside the compressed payloads, and puts the footer in canonical order
+    (:func:`canonical_footer`, which recomputes its checksum).
     """
     b = bytearray(path.read_bytes())
     off = 12  # RRD stream header: FourCC, version, options
@@ -659,12 +660,104 @@ def _scrub_headers(path: Path, blueprint_id: str) -> None:
     data = bytes(b)
     for rid in ids:
         data = data.replace(rid, fixed)
+    path.write_bytes(canonical_footer(data))
+
+
+def _pb_fields(buf: bytes) -> list[tuple[int, int, bytes]]:
+    """The top-level fields of a protobuf message: (field number, wire type, raw value)."""
+    out, i = [], 0
+
+    def varint(i: int) -> tuple[int, int]:
+        v = s = 0
+        while True:
+            x = buf[i]
+            v |= (x & 0x7F) << s
+            i, s = i + 1, s + 7
+            if x < 0x80:
+                return v, i
+
+    while i < len(buf):
+        key, i = varint(i)
+        num, wt = key >> 3, key & 7
+        if wt == 0:
+            j = i
+            _, i = varint(i)
+            out.append((num, wt, buf[j:i]))
+        elif wt == 2:
+            n, i = varint(i)
+            out.append((num, wt, buf[i:i + n]))
+            i += n
+        elif wt in (1, 5):
+            n = 8 if wt == 1 else 4
+            out.append((num, wt, buf[i:i + n]))
+            i += n
+        else:
+            raise ValueError(f"protobuf wire type {wt} not expected in an RRD footer")
+    return out
+
+
+def _pb_varint(v: int) -> bytes:
+    out = bytearray()
+    while True:
+        out.append((v & 0x7F) | (0x80 if v > 0x7F else 0))
+        v >>= 7
+        if not v:
+            return bytes(out)
+
+
+def _pb_encode(fields: Sequence[tuple[int, int, bytes]]) -> bytes:
+    """Inverse of :func:`_pb_fields`."""
+    out = bytearray()
+    for num, wt, raw in fields:
+        out += _pb_varint(num << 3 | wt)
+        out += (_pb_varint(len(raw)) + raw) if wt == 2 else raw
+    return bytes(out)
+
+
+def _sorted_schema_ipc(ipc: bytes) -> bytes:
+    """An Arrow IPC schema (stream without batches) with its fields sorted by name."""
+    schema = pa.ipc.open_stream(ipc).schema
+    fields = sorted(schema, key=lambda f: (f.name, str(f.type),
+                                           sorted((f.metadata or {}).items())))
+    sink = pa.BufferOutputStream()
+    pa.ipc.new_stream(sink, pa.schema(fields, metadata=schema.metadata)).close()
+    return sink.getvalue().to_pybytes()
+
+
+def canonical_footer(data: bytes) -> bytes:
+    """``data`` (a whole RRD file) with its footer in a canonical order.
+
+    The footer (an ``RrdFooter`` protobuf: one ``RrdManifest`` per store, each with the
+    store's Sorbet schema, the schema's SHA-256 and the chunk index) is the only part of
+    the file the SDK lays out in hash-map order, seeded per process: the manifests come
+    in any order and the schema's fields in any order (its SHA-256 is defined over the
+    fields sorted by name, and the chunk index is already in a fixed order). Here the
+    manifests are sorted by store id and each schema's fields by name; the End message's
+    length and the stream footer (span, xxHash32 checksum) are rewritten to match. A file
+    without a footer is returned unchanged.
+    """
     tail = len(data) - 32
-    if data[tail + 20:tail + 28] == b"RRF2FOOT":
-        foff, flen = struct.unpack_from("<QQ", data, tail)
-        crc = xxh32(data[foff:foff + flen], RRD_FOOTER_SEED)
-        data = data[:tail + 16] + struct.pack("<I", crc) + data[tail + 20:]
-    path.write_bytes(data)
+    if tail < 12 or data[tail + 20:tail + 28] != b"RRF2FOOT":
+        return data
+    foff, flen = struct.unpack_from("<QQ", data, tail)
+    kind, n = struct.unpack_from("<QQ", data, foff - 16)
+    if kind != 0 or n != flen or foff + flen != tail:
+        return data
+    manifests = []
+    for num, wt, raw in _pb_fields(data[foff:foff + flen]):
+        fields = _pb_fields(raw) if (num, wt) == (1, 2) else []
+        for k, (fnum, fwt, fraw) in enumerate(fields):
+            if (fnum, fwt) == (2, 2):  # sorbet_schema: Schema { bytes arrow_schema = 1 }
+                fields[k] = (2, 2, _pb_encode([(1, 2, _sorted_schema_ipc(v))
+                                               if (m, w) == (1, 2) else (m, w, v)
+                                               for m, w, v in _pb_fields(fraw)]))
+        store = next((v for m, w, v in fields if (m, w) == (1, 2)), b"")
+        manifests.append((store, num, wt, _pb_encode(fields) if fields else raw))
+    footer = _pb_encode([(num, wt, raw) for _, num, wt, raw in sorted(manifests)])
+    head = data[:foff - 16] + struct.pack("<QQ", 0, len(footer))
+    stream_footer = (struct.pack("<QQI", foff, len(footer), xxh32(footer, RRD_FOOTER_SEED))
+                     + data[tail + 20:])
+    return head + footer + stream_footer
 
 
 def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path,
