@@ -101,7 +101,9 @@ def test_counts_and_values(trace: ReplayTrace, chunks: dict[str, list]) -> None:
     assert len(ids) == len(trace.perception)
     assert ids[0] == [i for i in range(17) if i != 3]
     assert _column(chunks["/world/people/1/joints"], "Points3D:class_ids")[0] == [0] * 16
-    assert _column(chunks["/world/people/1/joints"], "Points3D:show_labels")[0] == [False]
+    assert _static(chunks["/world/people/1/joints"], "Points3D:show_labels") == [False]
+    assert _static(chunks["/world/camera/image/keypoints/0"], "Points2D:show_labels") == [False]
+    assert _rows(chunks["/world/camera"]) == N_FRAMES  # a camera pose per frame
 
 
 def test_candidate_envelopes(trace: ReplayTrace, chunks: dict[str, list]) -> None:
@@ -128,6 +130,14 @@ def test_image_is_jpeg_of_the_frame(chunks: dict[str, list]) -> None:
     assert img.shape == (480, 640, 3)
     assert np.abs(img[..., ::-1].astype(int) - ref.astype(int)).mean() < 8
     assert len(bytes(blobs[0][0])) < 640 * 480  # compressed, not raw
+    # depth: uint16 mm of every DEPTH_STRIDE-th pixel, in the shape its format says
+    buf = _column(chunks["/world/camera/depth/image"], "DepthImage:buffer")[0][0]
+    fmt = _column(chunks["/world/camera/depth/image"], "DepthImage:format")[0][0]
+    d = make_frames(1)[0].depth_m[::er.DEPTH_STRIDE, ::er.DEPTH_STRIDE]
+    mm = np.frombuffer(bytes(buf), np.uint16).reshape(fmt["height"], fmt["width"])
+    assert mm.shape == d.shape
+    ref = np.clip(np.round(np.nan_to_num(d).astype(float) * 1000), 0, 65535)
+    assert np.abs(mm - ref).max() <= 1 and mm.max() > 1000  # to the mm
 
 
 def test_without_frames_or_camera(tmp_path: Path) -> None:
@@ -339,6 +349,14 @@ def test_xxh32_known_values() -> None:
     assert er.xxh32(b"a", 0) == 0x550D7456
     assert er.xxh32(b"abc", 0) == 0x32D153FF
     assert er.xxh32(b"Nobody inspects the spammish repetition", 0) == 0xE2293B2F
+
+
+def test_compiled_xxh32_matches_the_reference() -> None:
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 3, 4, 15, 16, 17, 31, 64, 1000, 4099):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        for seed in (0, er.RRD_FOOTER_SEED, 2**32 - 1):
+            assert er.xxh32_fast(data, seed) == er.xxh32(data, seed), (n, seed)
 
 
 @pytest.mark.skipif(shutil.which("rerun") is None, reason="rerun CLI not installed")

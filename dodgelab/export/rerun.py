@@ -60,11 +60,12 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+from numba import njit
 
 from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of, sample_candidate
 from dodgelab.sim.trace import ReplayTrace
 from dodgelab.threat.ivory import ThreatSet, is_finite_candidate, surviving
-from dodgelab.types import COCO17, COCO17_EDGES, Keypoints2D, RgbdFrame
+from dodgelab.types import COCO17, COCO17_EDGES, RgbdFrame
 
 APPLICATION_ID = "dodgelab"
 #: Depth is logged for every N-th frame (10 Hz at 30 fps), subsampled by
@@ -178,6 +179,11 @@ class _Clock:
         self.rec.set_time("ros_time", timestamp=np.datetime64(int(stamp_ns), "ns"))
         self.rec.set_time("trial_time", duration=np.timedelta64(rel, "ns"))
 
+    def columns_ns(self, stamps_ns: Sequence[int]) -> list[rr.TimeColumn]:
+        ns = np.asarray(stamps_ns, np.int64)
+        return [rr.TimeColumn("ros_time", timestamp=ns.astype("datetime64[ns]")),
+                rr.TimeColumn("trial_time", duration=(ns - self.t0).astype("timedelta64[ns]"))]
+
     def columns(self, t_s: np.ndarray) -> list[rr.TimeColumn]:
         rel = np.round(np.asarray(t_s, float) * 1e9).astype(np.int64)
         return [rr.TimeColumn("ros_time", timestamp=(rel + self.t0).astype("datetime64[ns]")),
@@ -224,38 +230,66 @@ def _strips_arrow(strips: Sequence[np.ndarray]) -> pa.Array:
     return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dt)
 
 
+def _points_columns(rec: rr.RecordingStream, clock: _Clock, path: str, kind: Any,
+                    rows: Sequence[tuple[float, np.ndarray, np.ndarray]], dim: int) -> None:
+    """Rows (t, positions (n, dim), keypoint ids (n,)) of one entity in one send_columns
+    call, as points of class 0 (the annotation context names and connects them)."""
+    if not rows:
+        return
+    pos = np.concatenate([r[1] for r in rows]).reshape(-1, dim)
+    ids = np.concatenate([r[2] for r in rows]).astype(np.uint16)
+    rec.send_columns(path, indexes=clock.columns(np.array([r[0] for r in rows])),
+                     columns=kind.columns(positions=pos, keypoint_ids=ids,
+                                          class_ids=np.zeros(len(ids), np.uint16))
+                     .partition([len(r[2]) for r in rows]))
+
+
 def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
-    """Joints as Points3D of class 0: the annotation context draws the COCO skeleton."""
+    """Joints as Points3D of class 0: the annotation context draws the COCO skeleton.
+
+    One column per person (at the image stamps ``t_s``); a person who leaves the view is
+    cleared at the first output without them."""
     shown: set[int] = set()
+    rows: dict[int, list] = {}
     for prec in trace.perception:
-        clock.set(prec.t_s)
         now: set[int] = set()
         for pid, J, valid in prec.joints:
             J = np.asarray(J, float).reshape(-1, 3)
             v = np.asarray(valid, bool).reshape(-1) & np.all(np.isfinite(J), axis=1)
             idx = np.flatnonzero(v)
-            rec.log(f"/world/people/{int(pid)}/joints",
-                    rr.Points3D(J[idx], keypoint_ids=idx, class_ids=np.zeros(len(idx), int),
-                                radii=[0.025], colors=[_C_SKEL], show_labels=False))
+            rows.setdefault(int(pid), []).append((float(prec.t_s), J[idx], idx))
             now.add(int(pid))
         for pid in sorted(shown - now):
+            clock.set(prec.t_s)
             rec.log(f"/world/people/{pid}", rr.Clear(recursive=True))
         shown = now
+    for pid in sorted(rows):
+        path = f"/world/people/{pid}/joints"
+        rec.log(path, rr.Points3D.from_fields(radii=[0.025], colors=[_C_SKEL],
+                                              show_labels=False), static=True)
+        _points_columns(rec, clock, path, rr.Points3D, rows[pid], 3)
 
 
-def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, kp: Keypoints2D | None,
-                   t_s: float) -> None:
-    clock.set(t_s)
-    if kp is None or not kp.persons:
-        rec.log(IMAGE + "/keypoints", rr.Clear(recursive=True))
-        return
-    for i, p in enumerate(kp.persons):
-        uv = np.asarray(p.uv, float).reshape(-1, 2)
-        v = (np.asarray(p.score, float).reshape(-1) > 0.0) & np.all(np.isfinite(uv), axis=1)
-        idx = np.flatnonzero(v)
-        rec.log(f"{IMAGE}/keypoints/{i}",
-                rr.Points2D(uv[idx], keypoint_ids=idx, class_ids=np.zeros(len(idx), int),
-                            colors=[_C_SKEL], radii=[3.0], show_labels=False))
+def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
+    """The pipeline's 2D keypoints at their image stamps: one column per person slot;
+    the whole ``…/keypoints`` subtree is cleared at an output without a person."""
+    rows: dict[int, list] = {}
+    for prec in trace.perception:
+        kp = prec.keypoints
+        if kp is None or not kp.persons:
+            clock.set(prec.t_s)
+            rec.log(IMAGE + "/keypoints", rr.Clear(recursive=True))
+            continue
+        for i, p in enumerate(kp.persons):
+            uv = np.asarray(p.uv, float).reshape(-1, 2)
+            v = (np.asarray(p.score, float).reshape(-1) > 0.0) & np.all(np.isfinite(uv), axis=1)
+            idx = np.flatnonzero(v)
+            rows.setdefault(i, []).append((float(prec.t_s), uv[idx], idx))
+    for i in sorted(rows):
+        path = f"{IMAGE}/keypoints/{i}"
+        rec.log(path, rr.Points2D.from_fields(colors=[_C_SKEL], radii=[3.0],
+                                              show_labels=False), static=True)
+        _points_columns(rec, clock, path, rr.Points2D, rows[i], 2)
 
 
 def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -330,19 +364,16 @@ def risk_margin(trace: ReplayTrace, t: float) -> float:
         return float("nan")
     uav = np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
     a, b, g = trace.ivory
-    best = np.inf
-    for c in cands:
-        ts = ThreatSet(t_p=float(c.t_release_s), dt=np.zeros(1),
-                       p0=np.asarray(c.p0, float).reshape(1, 3),
-                       v0=np.asarray(c.v0, float).reshape(1, 3),
-                       Ts=np.array([float(c.survival_s)]), alpha=float(a), beta=float(b),
-                       gamma=float(g), R_s=float(trace.safety_radius_m),
-                       gravity=gravity_of(trace))
-        theta = np.array([t - float(c.t_release_s)])
-        pos, _ = ts.state(theta[:, None])
-        d = float(np.linalg.norm(uav - pos[:, 0, 0])) - float(ts.radius(theta)[0] + ts.R_s)
-        best = min(best, d)
-    return float(best)
+    t_l = np.array([float(c.t_release_s) for c in cands])
+    ts = ThreatSet(t_p=float(t), dt=float(t) - t_l,
+                   p0=np.array([np.asarray(c.p0, float).reshape(3) for c in cands]),
+                   v0=np.array([np.asarray(c.v0, float).reshape(3) for c in cands]),
+                   Ts=np.array([float(c.survival_s) for c in cands]), alpha=float(a),
+                   beta=float(b), gamma=float(g), R_s=float(trace.safety_radius_m),
+                   gravity=gravity_of(trace))
+    pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
+    d = np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
+    return float(np.min(d))
 
 
 def _log_plans(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -405,25 +436,45 @@ def _log_pinholes(rec: rr.RecordingStream, K: np.ndarray, width: int, height: in
 
 def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
                 frames: Iterable[RgbdFrame], pinhole_done: bool) -> None:
+    """Camera poses, JPEG colour images and subsampled depth at the frames' stamps,
+    gathered while the frames stream by and sent as one column each."""
     params = [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY]
+    pose_t, pose_T, rgb_t, rgb, depth_t, depth = [], [], [], [], [], []
     for i, fr in enumerate(frames):
         if not pinhole_done and fr.camera is not None:
             _log_pinholes(rec, fr.camera.K, fr.camera.width, fr.camera.height)
             pinhole_done = True
-        clock.set_ns(fr.stamp_ns)
         if fr.T_world_cam is not None:
-            T = np.asarray(fr.T_world_cam, float)
-            rec.log("/world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+            pose_t.append(int(fr.stamp_ns))
+            pose_T.append(np.asarray(fr.T_world_cam, float))
         if fr.rgb is not None:
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR), params)
             if ok:
-                rec.log(IMAGE + "/rgb", rr.EncodedImage(contents=buf.tobytes(),
-                                                        media_type="image/jpeg"))
+                rgb_t.append(int(fr.stamp_ns))
+                rgb.append(buf.tobytes())
         if fr.depth_m is not None and i % DEPTH_EVERY == 0:
             d = np.asarray(fr.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE]
             mm = np.clip(np.nan_to_num(d * 1000.0 + 0.5, nan=0.0, posinf=0.0), 0, 65535)
-            rec.log(DEPTH + "/image", rr.DepthImage(mm.astype(np.uint16), meter=1000.0,
-                                                    colormap="turbo"))
+            depth_t.append(int(fr.stamp_ns))
+            depth.append(mm.astype(np.uint16))
+    if pose_t:
+        T = np.stack(pose_T)
+        rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t),
+                         columns=rr.Transform3D.columns(translation=T[:, :3, 3],
+                                                        mat3x3=T[:, :3, :3]))
+    if rgb_t:
+        rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type="image/jpeg"),
+                static=True)
+        rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
+                         columns=rr.EncodedImage.columns(blob=rgb))
+    if depth_t:
+        rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
+                static=True)
+        fmt = [rr.components.ImageFormat(width=m.shape[1], height=m.shape[0],
+                                         channel_datatype="U16") for m in depth]
+        rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t),
+                         columns=rr.DepthImage.columns(buffer=[m.tobytes() for m in depth],
+                                                       format=fmt))
 
 
 def _skeleton_context() -> rr.AnnotationContext:
@@ -493,8 +544,7 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     _log_candidates(rec, clock, trace)
     _log_plans(rec, clock, trace)
     _log_ball(rec, clock, trace)
-    for p in pr:
-        _log_keypoints(rec, clock, p.keypoints, p.t_s)
+    _log_keypoints(rec, clock, trace)
     for name, t in sorted(((k, v) for k, v in trace.events.items()
                            if v is not None and np.isfinite(v)), key=lambda kv: (kv[1], kv[0])):
         clock.set(float(t))
@@ -635,6 +685,59 @@ def xxh32(data: bytes, seed: int) -> int:
     return h ^ (h >> 16)
 
 
+@njit(cache=True)
+def _xxh32_kernel(data: np.ndarray, seed: int) -> int:  # pragma: no cover - compiled
+    p1, p2, p3, p4, p5 = 2654435761, 2246822519, 3266489917, 668265263, 374761393
+    m = 0xFFFFFFFF
+    n = data.shape[0]
+    i = 0
+    if n >= 16:
+        v1 = (seed + p1 + p2) & m
+        v2 = (seed + p2) & m
+        v3 = seed & m
+        v4 = (seed - p1) & m
+        while i + 16 <= n:
+            w = np.empty(4, np.int64)
+            for k in range(4):
+                j = i + 4 * k
+                w[k] = (np.int64(data[j]) | np.int64(data[j + 1]) << 8
+                        | np.int64(data[j + 2]) << 16 | np.int64(data[j + 3]) << 24)
+            x = (v1 + w[0] * p2) & m
+            v1 = (((x << 13) | (x >> 19)) & m) * p1 & m
+            x = (v2 + w[1] * p2) & m
+            v2 = (((x << 13) | (x >> 19)) & m) * p1 & m
+            x = (v3 + w[2] * p2) & m
+            v3 = (((x << 13) | (x >> 19)) & m) * p1 & m
+            x = (v4 + w[3] * p2) & m
+            v4 = (((x << 13) | (x >> 19)) & m) * p1 & m
+            i += 16
+        h = ((((v1 << 1) | (v1 >> 31)) & m) + (((v2 << 7) | (v2 >> 25)) & m)
+             + (((v3 << 12) | (v3 >> 20)) & m) + (((v4 << 18) | (v4 >> 14)) & m)) & m
+    else:
+        h = (seed + p5) & m
+    h = (h + n) & m
+    while i + 4 <= n:
+        w0 = (np.int64(data[i]) | np.int64(data[i + 1]) << 8
+              | np.int64(data[i + 2]) << 16 | np.int64(data[i + 3]) << 24)
+        x = (h + w0 * p3) & m
+        h = (((x << 17) | (x >> 15)) & m) * p4 & m
+        i += 4
+    while i < n:
+        x = (h + np.int64(data[i]) * p5) & m
+        h = (((x << 11) | (x >> 21)) & m) * p1 & m
+        i += 1
+    h ^= h >> 15
+    h = h * p2 & m
+    h ^= h >> 13
+    h = h * p3 & m
+    return h ^ (h >> 16)
+
+
+def xxh32_fast(data: bytes, seed: int) -> int:
+    """:func:`xxh32`, compiled (the footer of a replay is ~100 KB: 0.1 s in Python)."""
+    return int(_xxh32_kernel(np.frombuffer(data, np.uint8), int(seed)))
+
+
 def _scrub_headers(path: Path, blueprint_id: str) -> None:
     """Make the last wall-clock and hash-order bytes of an RRD file deterministic.
 
@@ -755,7 +858,7 @@ def canonical_footer(data: bytes) -> bytes:
         manifests.append((store, num, wt, _pb_encode(fields) if fields else raw))
     footer = _pb_encode([(num, wt, raw) for _, num, wt, raw in sorted(manifests)])
     head = data[:foff - 16] + struct.pack("<QQ", 0, len(footer))
-    stream_footer = (struct.pack("<QQI", foff, len(footer), xxh32(footer, RRD_FOOTER_SEED))
+    stream_footer = (struct.pack("<QQI", foff, len(footer), xxh32_fast(footer, RRD_FOOTER_SEED))
                      + data[tail + 20:])
     return head + footer + stream_footer
 
