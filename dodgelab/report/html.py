@@ -3,7 +3,9 @@
 A report is a list of blocks (:class:`Heading`, :class:`Para`, :class:`Code`,
 :class:`TableBlock`, :class:`FigureBlock`). :func:`render_markdown` refers to figures
 as files next to ``report.md``; :func:`render_html` embeds them as base64 ``data:``
-URIs so the one file opens anywhere (no network, no sibling files).
+URIs so the one file opens anywhere (no network, no sibling files needed);
+:class:`LinksBlock` rows link, relative to the report's folder, to the run files beside it
+(each arm's ``result.json`` and ``replay.rrd``).
 """
 
 from __future__ import annotations
@@ -43,7 +45,25 @@ class FigureBlock:
     png: bytes
 
 
-Block = Heading | Para | Code | TableBlock | FigureBlock
+@dataclass
+class LinkRow:
+    """One trial's links: ``links`` are (text, href) pairs, hrefs relative to the report's
+    folder (``runs/uad/T/result.json``); ``command`` a shell command shown beside them."""
+
+    label: str
+    links: list[tuple[str, str]]
+    command: str | None = None
+
+
+@dataclass
+class LinksBlock:
+    """Per-trial links to each arm's files and the command opening the arms side by side."""
+
+    rows: list[LinkRow]
+    title: str = ""
+
+
+Block = Heading | Para | Code | TableBlock | FigureBlock | LinksBlock
 
 
 def _md_cell(s: str) -> str:
@@ -78,7 +98,23 @@ def render_markdown(blocks: list[Block], fig_dir: str = "figures") -> str:
             out.append(md_table(b.table))
         elif isinstance(b, FigureBlock):
             out.append(f"![{b.caption}]({fig_dir}/{b.name})\n\n*{b.caption}*")
+        elif isinstance(b, LinksBlock):
+            out.append(md_links(b))
     return "\n\n".join(out) + "\n"
+
+
+def _md_href(href: str) -> str:
+    return href.replace(" ", "%20").replace("(", "%28").replace(")", "%29")
+
+
+def md_links(b: LinksBlock) -> str:
+    """A Markdown list: one line per trial, its links then its command."""
+    lines = [f"**{b.title}**", ""] if b.title else []
+    for r in b.rows:
+        links = " · ".join(f"[{_md_cell(t)}]({_md_href(h)})" for t, h in r.links)
+        cmd = f" — `{r.command}`" if r.command else ""
+        lines.append(f"- **{_md_cell(r.label)}**: {links}{cmd}")
+    return "\n".join(lines)
 
 
 CSS = """
@@ -96,7 +132,29 @@ p.note { font-size: 12px; color: #555; font-style: italic; margin: .2em 0; }
 figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 13px; color: #444; }
 pre { background: #f6f6f6; padding: .6em; overflow-x: auto; font-size: 12px; }
+table.links { table-layout: fixed; width: 100%; }
+table.links td { vertical-align: top; overflow-wrap: anywhere; }
+table.links code { font-size: 11px; overflow-wrap: anywhere; }
 """
+
+
+def html_links(b: LinksBlock) -> str:
+    """The links as a fixed-width table (long paths and commands wrap, never overflow)."""
+    esc = html.escape
+    parts = [f'<p class="ttitle">{esc(b.title)}</p>'] if b.title else []
+    cmd = any(r.command for r in b.rows)
+    parts.append('<table class="links"><colgroup><col style="width:14%">'
+                 + ('<col style="width:40%"><col style="width:46%">' if cmd else "<col>")
+                 + "</colgroup>")
+    parts.append("<tr><th class=\"l\">trial</th><th class=\"l\">files</th>"
+                 + ("<th class=\"l\">side by side</th>" if cmd else "") + "</tr>")
+    for r in b.rows:
+        links = " · ".join(f'<a href="{esc(h, quote=True)}">{esc(t)}</a>' for t, h in r.links)
+        parts.append(f'<tr><td class="l">{esc(r.label)}</td><td class="l">{links}</td>'
+                     + (f'<td class="l"><code>{esc(r.command or "")}</code></td>' if cmd
+                        else "") + "</tr>")
+    parts.append("</table>")
+    return "\n".join(parts)
 
 
 def html_table(t: Table) -> str:
@@ -133,6 +191,8 @@ def render_html(blocks: list[Block], title: str) -> str:
             body.append(f'<figure id="fig-{esc(b.name.removesuffix(".png"))}">'
                         f'<img alt="{esc(b.caption)}" src="data:image/png;base64,{data}">'
                         f"<figcaption>{esc(b.caption)}</figcaption></figure>")
+        elif isinstance(b, LinksBlock):
+            body.append(html_links(b))
     return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
             f"<title>{esc(title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
             + "\n".join(body) + "\n</body>\n</html>\n")
