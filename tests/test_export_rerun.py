@@ -209,12 +209,19 @@ def test_blueprint_explains_the_dodge(rrd: Path) -> None:
     views = _views(bp)
     assert bp["/time_panel"]["TimePanelBlueprint:timeline"] == ["trial_time"]
     world, cloud = views["World (3D)"], views["Depth cloud"]
-    assert world["kind"] == cloud["kind"] == "3D"
+    tubes = views["Ivory tubes (all)"]
+    assert world["kind"] == cloud["kind"] == tubes["kind"] == "3D"
     assert "- /world/camera/depth/**" in world["query"]  # no depth cloud in the 3D view
+    assert "- /world/candidates/envelopes" in world["query"]  # nor every ivory tube
     assert "+ /world/camera/depth/**" in cloud["query"]
+    assert "+ /world/candidates/**" in tubes["query"]
     tabs = next(r for r in bp.values() if r.get("ContainerBlueprint:active_tab"))
-    assert tabs["ContainerBlueprint:contents"] == [world["id"], cloud["id"]]
-    assert tabs["ContainerBlueprint:active_tab"] == [world["id"]]  # the cloud's tab is hidden
+    assert tabs["ContainerBlueprint:contents"] == [world["id"], tubes["id"], cloud["id"]]
+    assert tabs["ContainerBlueprint:active_tab"] == [world["id"]]  # the others are hidden
+    # the 3D eye looks from the side at the midpoint of the thrower and the UAV's start
+    eye = bp["/" + world["id"] + "/EyeControls3D"]
+    target = np.asarray(eye["EyeControls3D:look_target"][0])
+    assert np.asarray(eye["EyeControls3D:position"][0])[2] > target[2]
     assert views["Depth"]["kind"] == views["Camera"]["kind"] == "2D"
     for name, leaf in (("UAV–projectile distance (m)", "distance"), ("Risk margin (m)",
                        "risk_margin"), ("Surviving candidates", "surviving"),
@@ -371,3 +378,53 @@ def test_rerun_cli_verify_and_compare(trace: ReplayTrace, rrd: Path, tmp_path: P
     r = subprocess.run(["rerun", "rrd", "compare", str(rrd), str(again)], capture_output=True,
                        text=True, env=env, check=False, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_nearest_threat_is_the_one_setting_the_risk_margin(trace: ReplayTrace,
+                                                           chunks: dict[str, list]) -> None:
+    """At each row the emphasised tube belongs to the surviving candidate with the least
+    ‖u − p‖ − R − R_s, found by hand ballistics (as in the risk-margin test)."""
+    a, b, g = trace.ivory
+    seen = [(p.t_visible_s, c) for p in trace.perception for c in p.new_candidates]
+    rows = 0
+    for ch in chunks["/world/nearest_threat/trajectory"]:
+        if ch.is_static:
+            continue
+        rb = ch.to_record_batch()
+        for t_ns, strips in zip(rb.column("trial_time").cast("int64").to_pylist(),
+                                rb.column("LineStrips3D:strips").to_pylist(), strict=True):
+            t = t_ns / 1e9
+            if not 0.0 <= t <= trace.sim_t[-1]:
+                continue
+            u = np.array([0.3 * t, 0.0, 1.5])
+            best, arg = np.inf, None
+            for tv, c in seen:
+                th = t - c.t_release_s
+                if tv > t + 1e-9 or not 0 < th < c.survival_s:
+                    continue
+                p = c.p0 + c.v0 * th + 0.5 * np.array([0, 0, -9.81]) * th**2
+                m = np.linalg.norm(u - p) - (a * th**2 + b * th + g) - trace.safety_radius_m
+                if m < best:
+                    best, arg = m, c
+            assert arg is not None
+            ref = sample_candidate(trace, arg, er.RRD_TRAJ_STEP_S).positions
+            assert np.allclose(np.asarray(strips[0]), ref, atol=1e-5), t
+            rows += 1
+    assert rows >= 3
+
+
+def test_side_eye_geometry(trace: ReplayTrace) -> None:
+    eye = er.side_eye(trace)
+    assert eye is not None
+    J = next(np.asarray(J)[np.asarray(v, bool)] for p in trace.perception
+             for _, J, v in p.joints)
+    mid = 0.5 * (J.mean(axis=0) + trace.sim_p[0])
+    pos = np.asarray(eye.position.as_arrow_array().to_pylist()[0])
+    tgt = np.asarray(eye.look_target.as_arrow_array().to_pylist()[0])
+    assert np.allclose(tgt, mid)
+    axis = (trace.sim_p[0] - J.mean(axis=0)) * [1, 1, 0]
+    off = pos - mid
+    cos = np.dot(off[:2], axis[:2]) / np.linalg.norm(off[:2]) / np.linalg.norm(axis[:2])
+    assert abs(cos) < 1e-5  # perpendicular to thrower–UAV (float32 in the blueprint)
+    assert np.linalg.norm(off[:2]) == pytest.approx(max(5.0, 2 * np.linalg.norm(axis)), rel=1e-5)
+    assert off[2] == pytest.approx(1.0, rel=1e-5)

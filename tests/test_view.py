@@ -72,6 +72,16 @@ def test_view_writes_one_recording_with_both_arms(runs: Path, tmp_path: Path) ->
     assert bp[events + "/ViewContents"]["ViewContents:query"] == [f"+ /{a}/events"
                                                                   for a in ARMS]
     assert bp["/time_panel"]["TimePanelBlueprint:timeline"] == ["trial_time"]
+    # each arm's series carries its name and its UAV's colour, so one plot tells them apart
+    from dodgelab.export.view import ARM_COLORS
+
+    for i, arm in enumerate(ARMS):
+        row = next(c for c in by[f"/{arm}/metrics/distance"] if c.is_static).to_record_batch()
+        assert row.column("SeriesLines:names").to_pylist()[0] == \
+            [f"{arm}: UAV–projectile distance (m)"]
+        r, g, b_ = ARM_COLORS[i]
+        assert row.column("SeriesLines:colors").to_pylist()[0] == [(r << 24) | (g << 16) |
+                                                                   (b_ << 8) | 255]
 
 
 def test_view_needs_a_trial_when_ambiguous(runs: Path, tmp_path: Path) -> None:

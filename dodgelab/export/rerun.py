@@ -12,7 +12,10 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
   spheres of R(θ) + R_s every 0.1 s along each surviving trajectory) and ``…/pruned``
   (thin, faded): every candidate from the moment it became visible (``t_visible_s``)
   until :data:`FADE_S` after it expires (``t_release + survival``); see
-  :func:`_log_candidates` for which is which.
+  :func:`_log_candidates` for which is which. ``/world/nearest_threat/tube`` and
+  ``…/trajectory``: at each of those rows, the surviving candidate nearest to the UAV
+  (the one that sets the risk margin) with its ivory tube; the default 3D view shows
+  this tube and leaves every candidate's envelopes to the "Ivory tubes (all)" tab.
 - ``/world/closest_approach`` (static segment UAV–projectile at the closest approach).
 - ``/world/plan`` (LineStrips3D), each accepted plan from ``t_active_s``.
 - ``/world/camera`` (Transform3D from ``T_world_cam`` when frames carry poses),
@@ -83,6 +86,7 @@ CANDIDATE_DT_S = 1.0 / 30.0
 FADE_S = 0.3
 IMAGE = "/world/camera/image"
 CAND = "/world/candidates"
+NEAREST = "/world/nearest_threat"
 DEPTH = "/world/camera/depth"
 
 _C_SIM = (0, 170, 255)
@@ -92,6 +96,7 @@ _C_PLAN = (40, 220, 60)
 _C_SKEL = (255, 220, 0)
 _C_CAND = (255, 120, 0)
 _C_ENV = (255, 150, 30, 60)
+_C_NEAR = (255, 60, 160, 90)  # the ivory tube nearest to the UAV
 _C_FADED = (255, 200, 150, 70)
 _C_CLOSEST = (255, 0, 255)
 _C_BALL = (210, 255, 40)  # the baseline's tennis-ball tracks
@@ -109,28 +114,61 @@ def _fix_ids(node: Any, key: str) -> None:
 
 #: The default 3D view: everything under /world except the depth (its cloud has its own
 #: hidden view) and the colour image (its frustum and 2D skeleton stay).
-WORLD_CONTENTS = ["+ /world/**", "- /world/camera/depth/**", "- /world/camera/image/rgb"]
+WORLD_CONTENTS = ["+ /world/**", "- /world/camera/depth/**", "- /world/camera/image/rgb",
+                  "- /world/candidates/envelopes"]
 
 
-def default_blueprint(roots: Sequence[str] = ("",), timeline: str = "trial_time"
-                      ) -> rrb.Blueprint:
+def side_eye(trace: ReplayTrace) -> rrb.EyeControls3D | None:
+    """A 3D eye looking from the side at the thrower and the UAV: at the midpoint of the
+    thrower's first seen joints and the UAV's start, from 2× their distance (at least
+    5 m) along the horizontal perpendicular, 1 m above; None without both."""
+    joints = [np.asarray(J, float).reshape(-1, 3)[np.asarray(v, bool).reshape(-1)]
+              for p in trace.perception for _, J, v in p.joints]
+    joints = [j[np.all(np.isfinite(j), axis=1)] for j in joints]
+    joints = [j for j in joints if len(j)]
+    sim = np.asarray(trace.sim_p, float).reshape(-1, 3)
+    sim = sim[np.all(np.isfinite(sim), axis=1)]
+    if not joints or not len(sim):
+        return None
+    thrower, uav = joints[0].mean(axis=0), sim[0]
+    mid = 0.5 * (thrower + uav)
+    axis = (uav - thrower) * np.array([1.0, 1.0, 0.0])
+    n = float(np.linalg.norm(axis))
+    perp = np.array([-axis[1], axis[0], 0.0]) / n if n > 1e-6 else np.array([0.0, -1.0, 0.0])
+    pos = mid + perp * max(5.0, 2.0 * n) + np.array([0.0, 0.0, 1.0])
+    return rrb.EyeControls3D(position=pos.tolist(), look_target=mid.tolist(),
+                             eye_up=[0.0, 0.0, 1.0])
+
+
+def default_blueprint(roots: Sequence[str] = ("",), timeline: str = "trial_time",
+                      eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
     """The layout that explains a dodge (one arm, or several under their entity roots).
 
     Left (3/5 wide): the 3D world (thrower skeleton, candidate trajectories — surviving
-    ones bold with their ivory tubes, pruned/pending ones faded —, accepted plan, flown
-    and recorded UAV, the real projectile, the closest approach) and, in a hidden tab
-    beside it, the depth point cloud. Right: camera image with the 2D skeleton, the depth
-    image, and the time series (UAV–projectile distance, risk margin, surviving
-    candidates, solve time) over one plot each, every arm in the same plot; the events
-    text log at the bottom. Time panel on ``timeline`` (trial time by default).
+    ones bold, pruned/pending ones faded —, the ivory tube nearest to the UAV, accepted
+    plan, flown and recorded UAV, the real projectile, the closest approach) and, in
+    hidden tabs beside it, every surviving candidate's ivory tube (hundreds of spheres
+    that would hide the scene) and the depth point cloud. Right: camera image with the
+    2D skeleton, the depth image, and the time series (UAV–projectile distance, risk
+    margin, surviving candidates, solve time) over one plot each, every arm in the same
+    plot (in its UAV's colour); the events text log at the bottom. Time panel on
+    ``timeline`` (trial time by default); ``eye`` (e.g. :func:`side_eye`) places the 3D
+    views' camera, else the viewer frames the scene.
     """
     multi = len(roots) > 1
     world = rrb.Spatial3DView(
         origin="/" if multi else f"{roots[0]}/world", name="World (3D)",
-        contents=[c.replace("/world", f"{r}/world") for r in roots for c in WORLD_CONTENTS])
+        contents=[c.replace("/world", f"{r}/world") for r in roots for c in WORLD_CONTENTS],
+        eye_controls=eye)
     cloud = rrb.Spatial3DView(origin=f"{roots[0]}/world", name="Depth cloud",
                               contents=[f"+ {roots[0]}/world/camera/depth/**",
                                         f"+ {roots[0]}/world/people/**"])
+    tubes = rrb.Spatial3DView(origin=f"{roots[0]}/world", name="Ivory tubes (all)",
+                              contents=[f"+ {roots[0]}/world/candidates/**",
+                                        f"+ {roots[0]}/world/people/**",
+                                        f"+ {roots[0]}/world/uav/**",
+                                        f"+ {roots[0]}/world/projectile/**"],
+                              eye_controls=eye)
     cam = [rrb.Spatial2DView(origin=f"{r}{IMAGE}", name="Camera") for r in roots[:1]]
     depth = [rrb.Spatial2DView(origin=f"{r}{DEPTH}", name="Depth") for r in roots[:1]]
 
@@ -147,7 +185,7 @@ def default_blueprint(roots: Sequence[str] = ("",), timeline: str = "trial_time"
     right = rrb.Vertical(*([] if multi else cam + depth), *plots, events,
                          row_shares=None if multi else [3, 2, 2, 2, 2, 2])
     bp = rrb.Blueprint(
-        rrb.Horizontal(rrb.Tabs(world, cloud, active_tab=0), right, column_shares=[3, 2]),
+        rrb.Horizontal(rrb.Tabs(world, tubes, cloud, active_tab=0), right, column_shares=[3, 2]),
         rrb.TimePanel(timeline=timeline),
         collapse_panels=True,
     )
@@ -303,7 +341,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     :data:`CANDIDATE_DT_S` grid, so the row count stays near the frame count however many
     candidates there are (each row holds every shown candidate).
     """
-    start, rel, end, lines, centers, radii = [], [], [], [], [], []
+    start, rel, end, lines, centers, radii, cands = [], [], [], [], [], [], []
     for prec in trace.perception:
         for c in prec.new_candidates:
             until = float(c.t_release_s) + float(c.survival_s)
@@ -316,6 +354,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
             lines.append(sample_candidate(trace, c, RRD_TRAJ_STEP_S).positions)
             centers.append(sph.positions)
             radii.append(sph.radii)
+            cands.append(c)
     if not start:
         return
     t_on, t_l, t_off = np.asarray(start), np.asarray(rel), np.asarray(end)
@@ -323,6 +362,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     grid = np.ceil(grid / CANDIDATE_DT_S - 1e-9) * CANDIDATE_DT_S
     rows = np.unique(np.concatenate([t_on, grid[grid > t_on.min()]]))
     strong, n_strong, faint, n_faint, cen, rad, n_env = [], [], [], [], [], [], []
+    near_t, near_line, near_cen, near_rad = [], [], [], []
     for t in rows:
         shown = (t_on <= t) & (t < t_off + FADE_S)
         live = shown & (t_l < t) & (t < t_off)
@@ -335,11 +375,18 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
         n_strong.append(len(alive))
         n_faint.append(len(faded))
         n_env.append(sum(len(radii[i]) for i in alive))
+        m = candidate_margins(trace, [cands[i] for i in alive], float(t))
+        if alive and np.isfinite(m).any():
+            k = alive[int(np.nanargmin(m))]
+            near_t.append(float(t))
+            near_line.append(lines[k])
+            near_cen.append(centers[k])
+            near_rad.append(radii[k])
     tc = clock.columns(rows)
     rec.log(CAND + "/surviving",
-            rr.LineStrips3D.from_fields(colors=[_C_CAND], radii=[0.014]), static=True)
+            rr.LineStrips3D.from_fields(colors=[_C_CAND], radii=[0.006]), static=True)
     rec.log(CAND + "/pruned",
-            rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.004]), static=True)
+            rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.0025]), static=True)
     rec.log(CAND + "/envelopes",
             rr.Ellipsoids3D.from_fields(colors=[_C_ENV], line_radii=[0.003]), static=True)
     for leaf, strips, n in (("surviving", strong, n_strong), ("pruned", faint, n_faint)):
@@ -351,18 +398,33 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     rec.send_columns(CAND + "/envelopes", indexes=tc,
                      columns=rr.Ellipsoids3D.columns(centers=c, half_sizes=np.repeat(
                          r[:, None], 3, axis=1)).partition(n_env))
+    if near_t:  # the tube that sets the risk margin: the one the planner must dodge
+        nc = clock.columns(np.array(near_t))
+        rec.log(NEAREST + "/tube", rr.Ellipsoids3D.from_fields(
+            colors=[_C_NEAR], line_radii=[0.004],
+            fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
+        rec.send_columns(NEAREST + "/tube", indexes=nc, columns=rr.Ellipsoids3D.columns(
+            centers=np.concatenate(near_cen), half_sizes=np.repeat(
+                np.concatenate(near_rad)[:, None], 3, axis=1)).partition(
+            [len(x) for x in near_rad]))
+        rec.log(NEAREST + "/trajectory",
+                rr.LineStrips3D.from_fields(colors=[_C_NEAR], radii=[0.02]), static=True)
+        rec.send_columns(NEAREST + "/trajectory", indexes=nc,
+                         columns=rr.LineStrips3D.columns(strips=_strips_arrow(near_line)))
 
 
-def risk_margin(trace: ReplayTrace, t: float) -> float:
-    """min over the candidates surviving at ``t`` (eq. 7) of ‖p_UAV(t) − p_l(t)‖ −
-    (R(θ) + R_s), θ = t − t_l (eqs. 2–4): how far the simulated UAV is outside the nearest
-    ivory tube (negative inside); NaN without a surviving candidate or UAV sample. Only
-    the candidates visible by ``t`` count."""
-    cands = surviving([c for p in trace.perception if p.t_visible_s <= t
-                       for c in p.new_candidates], t)
-    if not cands or not len(trace.sim_t) or not trace.sim_t[0] <= t <= trace.sim_t[-1]:
-        return float("nan")
-    uav = np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
+def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
+    if not len(trace.sim_t) or not trace.sim_t[0] <= t <= trace.sim_t[-1]:
+        return None
+    return np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
+
+
+def candidate_margins(trace: ReplayTrace, cands: Sequence[Any], t: float) -> np.ndarray:
+    """‖p_UAV(t) − p_l(t)‖ − (R(θ) + R_s), θ = t − t_l (eqs. 2–4), for each candidate (NaN
+    where the simulated UAV has no sample at ``t``)."""
+    uav = _uav_at(trace, t)
+    if uav is None or not len(cands):
+        return np.full(len(cands), np.nan)
     a, b, g = trace.ivory
     t_l = np.array([float(c.t_release_s) for c in cands])
     ts = ThreatSet(t_p=float(t), dt=float(t) - t_l,
@@ -372,8 +434,19 @@ def risk_margin(trace: ReplayTrace, t: float) -> float:
                    beta=float(b), gamma=float(g), R_s=float(trace.safety_radius_m),
                    gravity=gravity_of(trace))
     pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
-    d = np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
-    return float(np.min(d))
+    return np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
+
+
+def risk_margin(trace: ReplayTrace, t: float) -> float:
+    """min over the candidates surviving at ``t`` (eq. 7) of ‖p_UAV(t) − p_l(t)‖ −
+    (R(θ) + R_s), θ = t − t_l (eqs. 2–4): how far the simulated UAV is outside the nearest
+    ivory tube (negative inside); NaN without a surviving candidate or UAV sample. Only
+    the candidates visible by ``t`` count."""
+    cands = surviving([c for p in trace.perception if p.t_visible_s <= t
+                       for c in p.new_candidates], t)
+    if not cands or _uav_at(trace, t) is None:
+        return float("nan")
+    return float(np.min(candidate_margins(trace, cands, t)))
 
 
 def _log_plans(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -510,8 +583,13 @@ def _log_closest(rec: rr.RecordingStream, trace: ReplayTrace) -> None:
 
 def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
                frames: Iterable[RgbdFrame] | None,
-               sim_color: Sequence[int] | None = None) -> None:
+               sim_color: Sequence[int] | None = None, arm: str | None = None) -> None:
     clock = _Clock(rec, trace.t0_ns)
+
+    def style(name: str, color: Sequence[int]) -> tuple[str, Sequence[int]]:
+        # arms side by side: each arm's series in its UAV's colour, named after the arm
+        return (f"{arm}: {name}", sim_color or color) if arm else (name, color)
+
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     ctx = _skeleton_context()
     rec.log("/world/people", ctx, static=True)
@@ -528,18 +606,18 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     _track(rec, clock, "/world/projectile", trace.projectile_t, trace.projectile_p, _C_PRO, 0.05)
     _log_closest(rec, trace)
     _series(rec, clock, "/metrics/distance", trace.distance_t, trace.distance,
-            "UAV–projectile distance (m)", _C_PRO)
+            *style("UAV–projectile distance (m)", _C_PRO))
     pr = trace.perception
     tv = np.array([p.t_visible_s for p in pr], float)
     _series(rec, clock, "/metrics/surviving", tv,
-            np.array([p.surviving for p in pr], float), "surviving candidates", _C_CAND)
+            np.array([p.surviving for p in pr], float), *style("surviving candidates", _C_CAND))
     margin = np.array([risk_margin(trace, t) for t in tv], float)
     ok = np.isfinite(margin)
     _series(rec, clock, "/metrics/risk_margin", tv[ok], margin[ok],
-            "risk margin (m)", _C_CLOSEST)
+            *style("risk margin (m)", _C_CLOSEST))
     pl = trace.plans
     _series(rec, clock, "/metrics/solve_ms", np.array([p.t_s for p in pl]),
-            np.array([p.solve_ms for p in pl], float), "solve time (ms)", _C_PLAN)
+            np.array([p.solve_ms for p in pl], float), *style("solve time (ms)", _C_PLAN))
     _log_people(rec, clock, trace)
     _log_candidates(rec, clock, trace)
     _log_plans(rec, clock, trace)
@@ -864,11 +942,12 @@ def canonical_footer(data: bytes) -> bytes:
 
 
 def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path,
-               sim_color: Sequence[int] | None = None) -> list[Any]:
+               sim_color: Sequence[int] | None = None, arm: str | None = None) -> list[Any]:
     """Log ``trace`` into a scratch file ``tmp`` and return its chunks (file removed).
 
-    ``sim_color`` recolours the flown UAV (arms side by side); the recording's
-    properties (name, start time) are among the chunks.
+    ``sim_color`` recolours the flown UAV and, with ``arm``, the time series, named
+    ``arm: …`` (arms side by side); the recording's properties (name, start time) are
+    among the chunks.
     """
     from rerun.chunk import RrdReader
 
@@ -879,7 +958,7 @@ def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path
     try:
         rec.send_recording_name(recording_name(trace))
         rec.send_recording_start_time_nanos(int(trace.t0_ns))
-        _log_trace(rec, trace, frames, sim_color=sim_color)
+        _log_trace(rec, trace, frames, sim_color=sim_color, arm=arm)
         rec.flush()
     except BaseException:
         rec.disconnect()
@@ -940,4 +1019,5 @@ def write_rrd(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, path: Path
     path = Path(path)
     raw = path.with_name(path.name + ".raw.part")
     chunks = raw_chunks(trace, frames, raw)
-    return write_chunks(chunks, path, default_blueprint(), int(trace.t0_ns), recording_id)
+    return write_chunks(chunks, path, default_blueprint(eye=side_eye(trace)),
+                        int(trace.t0_ns), recording_id)

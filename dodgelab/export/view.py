@@ -235,7 +235,7 @@ def write_side_by_side(arms: Sequence[Arm], out: Path) -> Path:
     chunks: list[Any] = []
     for i, (arm, tr) in enumerate(zip(arms, traces, strict=True)):
         raw = er.raw_chunks(tr, None, out.with_name(f"{out.name}.{i}.part"),
-                            sim_color=ARM_COLORS[i % len(ARM_COLORS)])
+                            sim_color=ARM_COLORS[i % len(ARM_COLORS)], arm=arm.label)
         for c in raw:
             if c.entity_path == "/__properties":
                 continue
@@ -247,7 +247,7 @@ def write_side_by_side(arms: Sequence[Arm], out: Path) -> Path:
         h.update((a.folder / TRACE_FILE).read_bytes())
     d = h.hexdigest()
     rid = f"{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}"
-    bp = er.default_blueprint(roots=[f"/{a.label}" for a in arms])
+    bp = er.default_blueprint(roots=[f"/{a.label}" for a in arms], eye=er.side_eye(traces[0]))
     return er.write_chunks(chunks, out, bp, int(traces[0].t0_ns), rid)
 
 
