@@ -136,3 +136,12 @@ def test_report_links_the_side_by_side_command(runs: Path, tmp_path: Path) -> No
     r = _cli("view", *args, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert len(RrdReader(tmp_path / "linked.rrd").recordings()) == 1
+
+
+def test_side_by_side_is_byte_identical_across_runs(runs: Path, tmp_path: Path) -> None:
+    from dodgelab.export.view import find_arms, write_side_by_side
+
+    arms = find_arms([runs / a for a in ARMS], "smoke-0000")
+    a = write_side_by_side(arms, tmp_path / "a.rrd").read_bytes()
+    b = write_side_by_side(arms, tmp_path / "b.rrd").read_bytes()
+    assert a == b and len(a) > 10_000
