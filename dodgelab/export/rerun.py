@@ -120,17 +120,21 @@ WORLD_CONTENTS = ["+ /world/**", "- /world/camera/depth/**", "- /world/camera/im
 
 def side_eye(trace: ReplayTrace) -> rrb.EyeControls3D | None:
     """A 3D eye looking from the side at the thrower and the UAV: at the midpoint of the
-    thrower's first seen joints and the UAV's start, from 2× their distance (at least
-    5 m) along the horizontal perpendicular, 1 m above; None without both."""
+    thrower's first seen joints (else the projectile's first position) and the UAV's
+    start, from 2× their distance (at least 5 m) along the horizontal perpendicular, 1 m
+    above; None without both."""
     joints = [np.asarray(J, float).reshape(-1, 3)[np.asarray(v, bool).reshape(-1)]
               for p in trace.perception for _, J, v in p.joints]
     joints = [j[np.all(np.isfinite(j), axis=1)] for j in joints]
     joints = [j for j in joints if len(j)]
     sim = np.asarray(trace.sim_p, float).reshape(-1, 3)
     sim = sim[np.all(np.isfinite(sim), axis=1)]
-    if not joints or not len(sim):
+    ball = np.asarray(trace.projectile_p, float).reshape(-1, 3)
+    ball = ball[np.all(np.isfinite(ball), axis=1)]
+    if not (joints or len(ball)) or not len(sim):
         return None
-    thrower, uav = joints[0].mean(axis=0), sim[0]
+    # the thrower, or where the projectile is first seen (a baseline trace has no joints)
+    thrower, uav = (joints[0].mean(axis=0) if joints else ball[0]), sim[0]
     mid = 0.5 * (thrower + uav)
     axis = (uav - thrower) * np.array([1.0, 1.0, 0.0])
     n = float(np.linalg.norm(axis))
