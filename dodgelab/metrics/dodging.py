@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dodgelab.detlinalg import norm3
+
 
 @dataclass(frozen=True)
 class DodgeScore:
@@ -56,7 +58,7 @@ def closest_approach(uav_t: np.ndarray, uav_p: np.ndarray, proj_t: np.ndarray,
     ts = np.union1d(ts, [lo, hi])
     d = interp_rows(ts, uav_t, uav_p) - interp_rows(ts, proj_t, proj_p)
     if len(ts) == 1:
-        return float(np.linalg.norm(d[0])), float(ts[0])
+        return norm3(d[0]), float(ts[0])
     d0, e = d[:-1], d[1:] - d[:-1]
     ee = np.einsum("ij,ij->i", e, e)
     s = np.where(ee > 0, -np.einsum("ij,ij->i", d0, e) / np.where(ee > 0, ee, 1.0), 0.0)

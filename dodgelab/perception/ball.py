@@ -81,6 +81,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from dodgelab.config import BaselineConfig
+from dodgelab.detlinalg import dot, inv, matmul, norm3, svd
 from dodgelab.perception.ball_detector import (
     LABEL,
     BallBox,
@@ -106,6 +107,39 @@ STATE_NUM, MEASURE_NUM = 13, 5
 #: The position/velocity/acceleration block (decoupled from area/aspect: F, Q, R, H
 #: are block diagonal), used to propagate the prediction covariance cheaply.
 IDX_PVA = np.concatenate([IDX_P, IDX_V, IDX_A])
+
+
+# ---------------------------------------------------- machine-independent small algebra
+# (everything on the replay's result path avoids BLAS/LAPACK: see dodgelab.detlinalg)
+
+
+def _fsum(x: np.ndarray) -> float:
+    """The correctly rounded sum (``math.fsum``): the same bits on every machine."""
+    return math.fsum(np.asarray(x, float).ravel().tolist())
+
+
+def _mean(x: np.ndarray) -> float:
+    x = np.asarray(x, float).ravel()
+    return _fsum(x) / len(x)
+
+
+def largest_eig_psd(A: np.ndarray) -> float:
+    """Largest eigenvalue of a symmetric positive semi-definite matrix: its largest
+    singular value, by the Jacobi SVD of :mod:`dodgelab.detlinalg` (no LAPACK)."""
+    A = np.asarray(A, float)
+    if not np.all(np.isfinite(A)):
+        return float("inf")
+    return float(svd(A)[1][0])
+
+
+def rigid_inverse(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid 4x4 transform ``[R t; 0 1]``: ``[R^T  -R^T t; 0 1]``."""
+    T = np.asarray(T, float)
+    out = np.eye(4)
+    Rt = np.ascontiguousarray(T[:3, :3].T)
+    out[:3, :3] = Rt
+    out[:3, 3] = -matmul(Rt, T[:3, 3])
+    return out
 
 
 # ------------------------------------------------------------------------ Kalman filter
@@ -149,17 +183,18 @@ class CaKalman:
 
     def predict(self) -> np.ndarray:
         """Propagate one step; returns the predicted state."""
-        self.x = self.F @ self.x
-        self.P = self.F @ self.P @ self.F.T + self.Q
+        self.x = matmul(self.F, self.x)
+        self.P = matmul(matmul(self.F, self.P), self.F.T) + self.Q
         return self.x
 
     def update(self, z: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
         """Correct with measurement ``z`` (5,) (noise ``R``, default the filter's);
         returns the posterior state."""
-        S = self.H @ self.P @ self.H.T + (self.R if R is None else R)
-        K = np.linalg.solve(S, self.H @ self.P).T  # P H^T S^-1 (S, P symmetric)
-        self.x = self.x + K @ (np.asarray(z, float) - self.H @ self.x)
-        self.P = (np.eye(STATE_NUM) - K @ self.H) @ self.P
+        HP = matmul(self.H, self.P)
+        S = matmul(HP, self.H.T) + (self.R if R is None else R)
+        K = matmul(inv(S), HP).T  # P H^T S^-1 (S, P symmetric)
+        self.x = self.x + matmul(K, np.asarray(z, float) - matmul(self.H, self.x))
+        self.P = matmul(np.eye(STATE_NUM) - matmul(K, self.H), self.P)
         return self.x
 
     def position_sigma(self, steps: np.ndarray) -> np.ndarray:
@@ -173,9 +208,9 @@ class CaKalman:
         n = 0
         for i in np.argsort(steps, kind="stable"):
             while n < steps[i]:
-                P = F @ P @ F.T + Q
+                P = matmul(matmul(F, P), F.T) + Q
                 n += 1
-            out[i] = math.sqrt(max(float(np.linalg.eigvalsh(P[:3, :3])[-1]), 0.0))
+            out[i] = math.sqrt(max(largest_eig_psd(P[:3, :3]), 0.0))
         return out
 
 
@@ -280,19 +315,31 @@ def ballistic_fit(t: np.ndarray, p: np.ndarray, t_ref: float,
     s = np.asarray(t, float) - t_ref
     y = np.array(p, float)
     y[:, 2] += 0.5 * g * s * s
-    A = np.stack([np.ones_like(s), s], axis=1)
-    sol, *_ = np.linalg.lstsq(A, y, rcond=None)
-    return sol[0], sol[1]
+    # straight-line least squares per axis in centred form: v0 = S_sy / S_ss,
+    # p0 = ybar - v0 sbar (no LAPACK: its last bits depend on the CPU's BLAS kernel)
+    sbar = _mean(s)
+    ybar = np.array([_mean(y[:, k]) for k in range(3)])
+    ds = s - sbar
+    s_ss = _fsum(ds * ds)
+    if s_ss <= 0.0:  # all samples at one time: the mean, no velocity
+        return ybar, np.zeros(3)
+    v0 = np.array([_fsum(ds * (y[:, k] - ybar[k])) for k in range(3)]) / s_ss
+    return ybar - v0 * sbar, v0
 
 
 def fit_sigma(s_hist: np.ndarray, s: np.ndarray, sigma_m: float) -> np.ndarray:
     """Position std of the fixed-g fit :func:`ballistic_fit` at offsets ``s`` (n,) from
     its ``t_ref``, given the sample offsets ``s_hist`` (k,) and an isotropic measurement
     std ``sigma_m``: ``sigma_m sqrt([1 s] (A^T A)^-1 [1 s]^T)``, ``A = [1 s_hist]``."""
-    A = np.stack([np.ones(len(s_hist)), np.asarray(s_hist, float)], axis=1)
-    C = np.linalg.inv(A.T @ A)
+    # [1 s] (A^T A)^-1 [1 s]^T = 1/n + (s - sbar)^2 / S_ss (the centred closed form)
+    sh = np.asarray(s_hist, float)
+    n = len(sh)
+    sbar = _mean(sh)
+    s_ss = _fsum((sh - sbar) * (sh - sbar))
     s = np.asarray(s, float)
-    q = C[0, 0] + 2.0 * C[0, 1] * s + C[1, 1] * s * s
+    if s_ss <= 0.0:
+        return np.full(len(s), np.inf)
+    q = 1.0 / n + (s - sbar) * (s - sbar) / s_ss
     return sigma_m * np.sqrt(np.maximum(q, 0.0))
 
 
@@ -377,7 +424,7 @@ def project_box(p_world: np.ndarray, area: float, aspect: float, camera: CameraM
                 T_cam_world: np.ndarray) -> BallBox | None:
     """The box of a track state in the current image (sort_ros SortRect::fromTrackerState);
     None behind the camera."""
-    pc = T_cam_world[:3, :3] @ p_world + T_cam_world[:3, 3]
+    pc = matmul(T_cam_world[:3, :3], np.asarray(p_world, float)) + T_cam_world[:3, 3]
     if pc[2] <= 1e-6:
         return None
     u = camera.fx * pc[0] / pc[2] + camera.cx
@@ -436,7 +483,7 @@ class Sort3D:
         published R, plus ``depthless_sigma_m^2`` along the ray (filter units)."""
         c = self.cfg
         R = c.kf_r * np.eye(MEASURE_NUM)
-        d = np.asarray(ray, float) / max(float(np.linalg.norm(ray)), 1e-12)
+        d = np.asarray(ray, float) / max(norm3(ray), 1e-12)
         R[:3, :3] += (c.depthless_sigma_m / c.kf_length_unit_m) ** 2 * np.outer(d, d)
         return R
 
@@ -449,7 +496,7 @@ class Sort3D:
         e = np.asarray(p, float) - tr.kf.x[IDX_P] * u
         sig = c.gate_sigma_m + c.gate_sigma_per_m2 * max(float(z_cam), 0.0) ** 2
         S = tr.kf.P[np.ix_(IDX_P, IDX_P)] * (u * u) + sig * sig * np.eye(3)
-        return float(e @ np.linalg.solve(S, e))
+        return dot(e, matmul(inv(S), e))
 
     def update(self, dets: list[tuple], t: float, hsv: np.ndarray | None,
                camera: CameraModel | None, T_world_cam: np.ndarray | None) -> list[_Tracker]:
@@ -476,7 +523,7 @@ class Sort3D:
                 if p is not None:
                     self._new(box, p, t)
             return []
-        T_cw = np.linalg.inv(T_world_cam) if T_world_cam is not None else None
+        T_cw = rigid_inverse(T_world_cam) if T_world_cam is not None else None
         pred: list[BallBox | None] = []
         for tr in self.trackers:
             x = tr.predict()
@@ -495,13 +542,13 @@ class Sort3D:
                 ok = np.zeros(C.shape, bool)
                 for i, tr in enumerate(self.trackers):
                     p_hat = tr.kf.x[IDX_P] * u
-                    z_hat = float(zc @ (p_hat - o))
+                    z_hat = dot(zc, p_hat - o)
                     for j, (_box, p, ray) in enumerate(usable):
                         if p is None:  # on the ray, at the track's predicted depth
                             if z_hat <= 0:
                                 continue
                             p = o + z_hat * np.asarray(ray, float)
-                        z = float(zc @ (p - o))
+                        z = dot(zc, p - o)
                         if self.gate(tr, p, z) < c.gate_chi2:
                             ok[i, j] = True
                             pts[(i, j)] = p
@@ -582,14 +629,14 @@ class BallPerception:
             vel = np.asarray(uav_velocity, float).reshape(3)
             if np.all(np.isfinite(vel)):
                 o -= vel * self.cfg.pose_dt_s
-        return R @ pc + o
+        return matmul(R, pc) + o
 
     @staticmethod
     def ray(box: BallBox, camera: CameraModel, T_world_cam: np.ndarray) -> np.ndarray:
         """The box centre's ray in the world, scaled to camera-frame depth 1."""
         u, v = box.center
-        return T_world_cam[:3, :3] @ np.array([(u - camera.cx) / camera.fx,
-                                               (v - camera.cy) / camera.fy, 1.0])
+        return matmul(T_world_cam[:3, :3], np.array([(u - camera.cx) / camera.fx,
+                                                     (v - camera.cy) / camera.fy, 1.0]))
 
     def step(self, frame: RgbdFrame, uav_velocity: np.ndarray | None = None) -> BallOutput:
         """Detect, lift, track and predict on one frame (never raises on missing data:
@@ -664,7 +711,7 @@ class BallPerception:
                 p0, v0 = ballistic_fit(ht, np.array(tr.hist_p), t, c.gravity)
                 # the fit's own std: sigma_m^2 [1 s] (A^T A)^-1 [1 s]^T per axis, sigma_m the
                 # measurement std at the track's range (the gate's model)
-                Z = float(np.linalg.norm(p0 - cam_o)) if cam_o is not None else 0.0
+                Z = norm3(p0 - cam_o) if cam_o is not None else 0.0
                 sigma = fit_sigma(ht - t, s, c.gate_sigma_m + c.gate_sigma_per_m2 * Z * Z)
             else:  # too few measured 3D points yet: the filter's p, v under fixed gravity
                 p0, v0 = x[IDX_P] * u, x[IDX_V] * u

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dodgelab.config import BaselineConfig, Config, PlanningConfig
+from dodgelab.detlinalg import dot, norm3
 from dodgelab.perception.ball import LABEL, BallThreat
 from dodgelab.planning import costs
 from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsParams, minimize
@@ -274,7 +275,7 @@ class Lu2022Planner:
         goal = np.asarray(goal, float).reshape(3)
         tail = np.stack([goal, np.zeros(3), np.zeros(3)])
         T_cover = self._cover(t, head[0], goal, tracks)
-        T_max = max(b.horizon_s, 2.0 * float(np.linalg.norm(goal - head[0])) / c.v_max,
+        T_max = max(b.horizon_s, 2.0 * norm3(goal - head[0]) / c.v_max,
                     T_cover)
         obj = Lu2022Objective(head, tail, M, t, tracks, b, c, T_cover, T_max)
         target = self.repulsion_target(t, head[0], tracks)
@@ -334,23 +335,23 @@ class Lu2022Planner:
         pc, vb, sg, _, _ = tracks[i].at(np.array([tw]))
         pc, vb = pc[0], vb[0]
         C = b.clearance_m + b.k_sigma * float(sg[0]) + b.fallback_extra_m
-        vn = float(np.linalg.norm(vb))
+        vn = norm3(vb)
         vhat = vb / vn if vn > 1e-9 else np.array([1.0, 0.0, 0.0])
         r = pos - pc
-        rp = r - float(r @ vhat) * vhat  # from the ball's line, perpendicular to its velocity
-        perp = float(np.linalg.norm(rp))
+        rp = r - dot(r, vhat) * vhat  # from the ball's line, perpendicular to its velocity
+        perp = norm3(rp)
         side = np.cross(vhat, np.array([0.0, 0.0, 1.0]))
-        if np.linalg.norm(side) < 1e-6:
+        if norm3(side) < 1e-6:
             side = np.array([1.0, 0.0, 0.0])
-        side /= np.linalg.norm(side)
-        if np.linalg.norm(rp) < 1e-3:
+        side /= norm3(side)
+        if perp < 1e-3:
             rp = side.copy()
-        dirn = rp / np.linalg.norm(rp)
+        dirn = rp / norm3(rp)
         dist = max(C - perp, 0.0)
         target = pos + dirn * dist
         if target[2] < self.planning.min_height_m:  # do not dodge into the floor: sideways
-            s = side if float(side @ rp) >= 0 else -side
-            target = pos + s * max(C - abs(float(r @ s)), 0.0)
+            s = side if dot(side, rp) >= 0 else -side
+            target = pos + s * max(C - abs(dot(r, s)), 0.0)
             target[2] = max(target[2], self.planning.min_height_m)
         return target
 
@@ -358,7 +359,7 @@ class Lu2022Planner:
                       T_cover: float, T_max: float) -> tuple[np.ndarray, np.ndarray]:
         """Out to the repulsion target, hold until the ball has passed, back to the goal."""
         Tu = max(T_max, T_cover)
-        t_out = self._t_move(float(np.linalg.norm(e - p0)))
+        t_out = self._t_move(norm3(e - p0))
         t_out = min(max(t_out, 0.2), 0.5 * Tu)
         hold = min(max(T_cover, t_out + 0.2), 0.8 * Tu)
         nb = M - 2
@@ -383,9 +384,9 @@ class Lu2022Planner:
     def _fallback(self, t: float, head: np.ndarray, target: np.ndarray, goal: np.ndarray,
                   T_cover: float) -> Trajectory:
         """The repulsion escape as a 3-piece MINCO (no optimisation)."""
-        t_out = max(self._t_move(float(np.linalg.norm(target - head[0]))), 0.2)
+        t_out = max(self._t_move(norm3(target - head[0])), 0.2)
         hold = max(T_cover - t_out, 0.05)
-        t_back = max(self._t_move(float(np.linalg.norm(goal - target))), 0.5)
+        t_back = max(self._t_move(norm3(goal - target)), 0.5)
         m = Minco(head, np.stack([goal, np.zeros(3), np.zeros(3)]))
         T = np.array([t_out, hold, t_back])
         m.set(np.stack([target, target]), T)
