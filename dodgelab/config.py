@@ -501,6 +501,14 @@ class BaselineConfig:
         "bearing-only hits alone leave its range and velocity unknown (1 = the hit streak only)")
     depthless_sigma_m: float = param(
         1.0, ASSUMED, "range std of such a bearing-only update: its range carries no information")
+    depthless_birth: bool = param(
+        True, ASSUMED, "a box without valid depth may start a bearing-only track (never reported "
+        "before its measured points; re-initialised at its first one), so the hit streak counts "
+        "from the first frame the ball is seen, not the first with depth")
+    size_range_sigma_frac: float = param(
+        0.3, ASSUMED, "such a track starts at the range of the ball's apparent size "
+        "(fx d / min(w, h)), std this x range: the colour blob is ~6-12 % larger than the "
+        "ball and pixelated at 7 px", minimum=0.0)
     prediction: str = param(
         "idealised", ASSUMED, "'idealised' (fixed-g ballistic LSQ, as FAST-Dynamic-Vision) or "
         "'as_coded' (public code: v not updated, a from the filter); ablation30 tuning seed 2: "

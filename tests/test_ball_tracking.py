@@ -278,7 +278,7 @@ def test_bearing_only_update_keeps_the_predicted_range():
     assert abs(x[2] - 3000.0) < 1.0  # the range stays the prediction's (within 1 mm)
 
 
-def test_a_box_without_depth_updates_a_track_but_never_starts_one():
+def test_a_box_without_depth_updates_a_track_and_never_reports_one_alone():
     cfg = BaselineConfig()
     frames = _fast_ball(9, depth_every=3)  # depth on frames 0, 3, 6 only
     sort = Sort3D(cfg)
@@ -291,11 +291,44 @@ def test_a_box_without_depth_updates_a_track_but_never_starts_one():
     b8 = frames[8][0][0]
     pred = sort.trackers[0].kf.x[:3] * 1e-3
     assert abs(380 * pred[0] / pred[2] + 320 - b8.center[0]) < 2.0
-    # without depth nothing starts
+    # without depth: a bearing-only track (no measured point) that is never reported; with
+    # depthless_birth off, nothing starts
     lone = Sort3D(cfg)
     for k, d in enumerate(_fast_ball(5, depth_every=99)[1:]):
         assert lone.update(d, k / 30, None, CAM, np.eye(4)) == []
-    assert lone.trackers == []
+    assert len(lone.trackers) == 1 and lone.trackers[0].hist_t == []
+    assert lone.trackers[0].hit_streak == 4
+    off = Sort3D(BaselineConfig(depthless_birth=False))
+    for k, d in enumerate(_fast_ball(5, depth_every=99)[1:]):
+        assert off.update(d, k / 30, None, CAM, np.eye(4)) == []
+    assert off.trackers == []
+
+
+def test_a_ball_first_seen_without_depth_confirms_at_min_hits_of_being_seen():
+    """Frame 0 without depth starts a bearing-only track at the apparent-size range
+    (fx d / w along its ray); its first measured point (frame 1) restarts the filter there
+    and keeps the hit; frame 2 (the third hit, second measured point) reports it. With
+    depthless_birth off the streak starts at frame 1 and the report comes a frame later."""
+    cfg = BaselineConfig()
+    frames = _fast_ball(6)
+    b0, _, ray0 = frames[0][0]
+    frames[0] = [(b0, None, ray0)]
+    sort = Sort3D(cfg)
+    sort.update(frames[0], 0.0, None, CAM, np.eye(4))
+    tr = sort.trackers[0]
+    Z = 380 * cfg.ball_diameter_m / 7.0  # the box is 7 px: 3.64 m for a ball at 4 m
+    np.testing.assert_allclose(tr.kf.x[:3] * 1e-3, Z * ray0, rtol=1e-12)
+    d = ray0 / np.linalg.norm(ray0)
+    along = d @ tr.kf.P[:3, :3] @ d * 1e-6
+    assert along == pytest.approx(cfg.kf_p0 * 1e-6 + (0.3 * Z * np.linalg.norm(ray0)) ** 2,
+                                  rel=1e-9)
+    conf = [sort.update(d_, k / 30, None, CAM, np.eye(4)) for k, d_ in enumerate(frames[1:], 1)]
+    assert [len(c) for c in conf] == [0, 1, 1, 1, 1]
+    assert sort._next_id == 2 and tr.hist_t == pytest.approx([1 / 30, 2 / 30, 3 / 30,
+                                                              4 / 30, 5 / 30])
+    off = Sort3D(BaselineConfig(depthless_birth=False))
+    conf = [off.update(d_, k / 30, None, CAM, np.eye(4)) for k, d_ in enumerate(frames)]
+    assert [len(c) for c in conf] == [0, 0, 0, 1, 1, 1]
 
 
 def test_published_p0_learns_almost_no_velocity_the_thrown_ball_prior_does():

@@ -406,12 +406,20 @@ class _Tracker:
                R: np.ndarray | None = None) -> None:
         """A hit; ``R`` given: a bearing-only pseudo-measurement, not remembered as a
         measured 3D point."""
+        self.kf.update(z, R)
+        if R is None:
+            self.hit(t, p_world, keep)
+        else:
+            self.time_since_update = 0
+            self.hits += 1
+            self.hit_streak += 1
+
+    def hit(self, t: float, p_world: np.ndarray, keep: int) -> None:
+        """Count a hit with the measured point ``p_world`` (the filter already holds it)."""
         self.time_since_update = 0
         self.hits += 1
         self.hit_streak += 1
-        self.kf.update(z, R)
-        if R is None:
-            self.remember(t, p_world, keep)
+        self.remember(t, p_world, keep)
 
     def remember(self, t: float, p_world: np.ndarray, keep: int) -> None:
         self.hist_t.append(t)
@@ -450,17 +458,43 @@ class Sort3D:
         return np.array([*(np.asarray(p_world, float) / u), box.width * box.height,
                          box.width / max(box.height, 1e-9)])
 
-    def _new(self, box: BallBox, p_world: np.ndarray, t: float) -> None:
+    def _kf(self, box: BallBox, p_world: np.ndarray) -> CaKalman:
+        """A new track's filter at the measured point ``p_world`` (m)."""
         c = self.cfg
         u = c.kf_length_unit_m
         p0_v = (c.kf_p0_v_mps / u) ** 2 if c.kf_p0_v_mps > 0 else None
         p0_a = (c.kf_p0_a_mps2 / u) ** 2 if c.kf_p0_a_mps2 > 0 else None
-        tr = _Tracker(CaKalman(self._measurement(box, p_world), c.kf_dt_s, c.kf_q, c.kf_r,
-                               c.kf_p0, p0_v, p0_a), self._next_id)
+        return CaKalman(self._measurement(box, p_world), c.kf_dt_s, c.kf_q, c.kf_r, c.kf_p0,
+                        p0_v, p0_a)
+
+    def _new(self, box: BallBox, p_world: np.ndarray, t: float) -> None:
+        c = self.cfg
+        tr = _Tracker(self._kf(box, p_world), self._next_id)
         tr.box = box
         if c.birth_hit:
             tr.hits = tr.hit_streak = 1
         tr.remember(t, p_world, c.fit_max_points)
+        self._next_id += 1
+        self.trackers.append(tr)
+
+    def _new_bearing(self, box: BallBox, ray: np.ndarray, origin: np.ndarray,
+                     fx: float) -> None:
+        """A bearing-only track from a box without depth: at the range of the ball's
+        apparent size, ``Z = fx d / min(w, h)`` along its ray, with ``(size_range_sigma_frac
+        Z)^2`` of extra position variance along the ray; no measured 3D point (it is
+        re-initialised at its first one and reported only after ``min_measured``)."""
+        c = self.cfg
+        u = c.kf_length_unit_m
+        Z = fx * c.ball_diameter_m / max(min(box.width, box.height), 1.0)
+        ray = np.asarray(ray, float)
+        kf = self._kf(box, np.asarray(origin, float) + Z * ray)
+        d = ray / max(norm3(ray), 1e-12)
+        sr = c.size_range_sigma_frac * Z * norm3(ray) / u  # the range std, filter units
+        kf.P[np.ix_(IDX_P, IDX_P)] += sr * sr * np.outer(d, d)
+        tr = _Tracker(kf, self._next_id)
+        tr.box = box
+        if c.birth_hit:
+            tr.hits = tr.hit_streak = 1
         self._next_id += 1
         self.trackers.append(tr)
 
@@ -519,9 +553,11 @@ class Sort3D:
         usable = [d for d in norm if d[1] is not None
                   or (c.depthless_update and d[2] is not None and c.assoc == "gated")]
         if not self.trackers:
-            for box, p, _ray in usable:
+            for box, p, ray in usable:
                 if p is not None:
                     self._new(box, p, t)
+                elif c.depthless_birth and camera is not None and T_world_cam is not None:
+                    self._new_bearing(box, ray, T_world_cam[:3, 3], camera.fx)
             return []
         T_cw = rigid_inverse(T_world_cam) if T_world_cam is not None else None
         pred: list[BallBox | None] = []
@@ -565,13 +601,19 @@ class Sort3D:
                     if p is None:  # bearing only: the range stays the prediction's
                         R = self._ray_noise(ray)
                     p = pts.get((int(i), int(j)), p)
-                    self.trackers[i].update(self._measurement(box, p), t, p, c.fit_max_points,
-                                            R)
-                    self.trackers[i].box = box
+                    tr = self.trackers[i]
+                    if R is None and not tr.hist_t:  # a bearing-only track's first 3D point:
+                        tr.kf = self._kf(box, p)  # restart its filter there, keep its hits
+                        tr.hit(t, p, c.fit_max_points)
+                    else:
+                        tr.update(self._measurement(box, p), t, p, c.fit_max_points, R)
+                    tr.box = box
                     unmatched.discard(int(j))
         for j in sorted(unmatched):
             if usable[j][1] is not None:
                 self._new(usable[j][0], usable[j][1], t)
+            elif c.depthless_birth and camera is not None and T_world_cam is not None:
+                self._new_bearing(usable[j][0], usable[j][2], T_world_cam[:3, 3], camera.fx)
         self.trackers = [tr for tr in self.trackers if tr.time_since_update <= c.max_age]
         return [tr for tr in self.trackers
                 if tr.time_since_update < 1 and tr.hit_streak >= c.min_hits
