@@ -7,10 +7,10 @@ frames >= 0.85 (misses: the release frames, where the ball is still half in the 
 and frames as it leaves the image); the synthetic depth drops out on the small ball
 (the synth lists it as a stereo-dark surface), so only about two thirds of the
 detections get a depth. The synthetic ball sits inside the hand until the release, so
-nothing can see it there. First confirmed track 0.175, 0.138 and 0.173 s after the
-release on the sample logs of the calibrated world (the ball now leaves the hand, not the
-wrist, and is hidden by it for longer; on the earlier logs 0.108, 0.104 and 0.206 s); no
-confirmed track away from the ball, one stray 3D point in 225 frames.
+nothing can see it there. First confirmed track 0.142, 0.104 and 0.173 s after the
+release on the sample logs of the calibrated world since a box without depth may start a
+bearing-only track (before: 0.175, 0.138 and 0.173 s; on the earlier logs 0.108, 0.104 and
+0.206 s); no confirmed track away from the ball, one stray 3D point in 225 frames.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from dodgelab.perception.ball import BallPerception
 
 #: measured first confirmed track after the release (module doc), asserted with a frame
 #: of slack
-FIRST_TRACK_MAX_S = {"smoke-0000": 0.21, "smoke-0001": 0.17, "smoke-0002": 0.21}
+FIRST_TRACK_MAX_S = {"smoke-0000": 0.175, "smoke-0001": 0.14, "smoke-0002": 0.21}
 
 
 def _logs(repo: Path) -> list[Path]:
