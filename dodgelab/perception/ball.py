@@ -55,8 +55,11 @@ details follow the public code (arclab-hku/fast-dodging, ``sort_ros``):
      in about a third of the frames) updates a gated track as a bearing-only
      measurement: placed on its ray at the track's predicted camera depth, with
      ``depthless_sigma_m`` of noise along the ray (so the range stays the
-     prediction's); it never starts a track and is not a measured 3D point; the
-     public code drops it (its node returns 10 m);
+     prediction's); it is not a measured 3D point; the public code drops it (its node
+     returns 10 m). Unmatched, it starts a bearing-only track (``depthless_birth``) at
+     the range of the ball's apparent size, never reported before its measured points
+     and restarted at its first one, so the hit streak counts from the first frame the
+     ball is seen;
   6. a track is reported once it also has ``min_measured = 2`` measured 3D points
      (bearing-only hits alone leave its range and velocity unknown).
 - **Prediction**: ``idealised`` (default) — a fixed-gravity ballistic least-squares
