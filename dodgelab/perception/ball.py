@@ -30,9 +30,9 @@ details follow the public code (arclab-hku/fast-dodging, ``sort_ros``):
 
   Where this differs from the public code (each a config switch; ``assoc =
   "published"``, ``kf_p0_v_mps = kf_p0_a_mps2 = 0``, ``birth_hit = false``,
-  ``depthless_update = false``, ``min_measured = 1``, ``track_empty_frames = false``
-  restore it), and why: a ball at 10 m/s and 4 m moves ~32 px a frame, more than its
-  own 7 px box, so
+  ``depthless_update = false``, ``depthless_birth = false``, ``min_measured = 1``,
+  ``track_empty_frames = false`` restore it), and why: a ball at 10 m/s and 4 m moves
+  ~32 px a frame, more than its own 7 px box, so
 
   1. *association* (``assoc = "gated"``): the pair is kept when it lies inside a 3D
      gate, squared Mahalanobis distance of the detection from the track's predicted
