@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from collections import defaultdict
@@ -127,7 +128,13 @@ def test_report_links_the_side_by_side_command(runs: Path, tmp_path: Path) -> No
     results, folders = load_results([runs / a for a in ARMS])
     build_report(results, tmp_path / "rep", "test", list(ARMS), None, runs=folders)
     md = (tmp_path / "rep" / "report.md").read_text(encoding="utf-8")
-    line = next(x for x in md.splitlines() if x.startswith("dodgelab view "))
+    # the command as a code line, or inside the per-trial links list (`…`)
+    line = next(re.search(r"dodgelab view [^`]*", x).group(0).strip() for x in md.splitlines()
+                if "dodgelab view " in x)
+    # every link in the report resolves, relative to the report, to an arm's file
+    for href in re.findall(r"\]\(([^)]+)\)", md):
+        if not href.startswith("figures/"):
+            assert (tmp_path / "rep" / href).is_file(), href
     assert str(runs / "uad" / "smoke-0000") in line
     assert str(runs / "uad-notemporal" / "smoke-0000") in line
     # the command as written works
