@@ -13,7 +13,8 @@ import pytest
 from rerun.chunk import RrdReader
 
 from dodgelab.export.view import read_trace_npz, write_trace_npz
-from dodgelab.sim.batch import TrialSpec, replay_batch
+from dodgelab.runner import replay_batch
+from dodgelab.sim.batch import TrialSpec
 from dodgelab.sim.replay import run_replay
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,6 +73,16 @@ def test_view_writes_one_recording_with_both_arms(runs: Path, tmp_path: Path) ->
     assert bp[events + "/ViewContents"]["ViewContents:query"] == [f"+ /{a}/events"
                                                                   for a in ARMS]
     assert bp["/time_panel"]["TimePanelBlueprint:timeline"] == ["trial_time"]
+    # each arm's series carries its name and its UAV's colour, so one plot tells them apart
+    from dodgelab.export.view import ARM_COLORS
+
+    for i, arm in enumerate(ARMS):
+        row = next(c for c in by[f"/{arm}/metrics/distance"] if c.is_static).to_record_batch()
+        assert row.column("SeriesLines:names").to_pylist()[0] == \
+            [f"{arm}: UAV–projectile distance (m)"]
+        r, g, b_ = ARM_COLORS[i]
+        assert row.column("SeriesLines:colors").to_pylist()[0] == [(r << 24) | (g << 16) |
+                                                                   (b_ << 8) | 255]
 
 
 def test_view_needs_a_trial_when_ambiguous(runs: Path, tmp_path: Path) -> None:
@@ -126,3 +137,12 @@ def test_report_links_the_side_by_side_command(runs: Path, tmp_path: Path) -> No
     r = _cli("view", *args, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert len(RrdReader(tmp_path / "linked.rrd").recordings()) == 1
+
+
+def test_side_by_side_is_byte_identical_across_runs(runs: Path, tmp_path: Path) -> None:
+    from dodgelab.export.view import find_arms, write_side_by_side
+
+    arms = find_arms([runs / a for a in ARMS], "smoke-0000")
+    a = write_side_by_side(arms, tmp_path / "a.rrd").read_bytes()
+    b = write_side_by_side(arms, tmp_path / "b.rrd").read_bytes()
+    assert a == b and len(a) > 10_000

@@ -8,9 +8,9 @@ inconsistent with the header raise :class:`~dodgelab.errors.EncodingError`.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
-import cv2
 import numpy as np
 
 from dodgelab.errors import EncodingError
@@ -86,6 +86,8 @@ def _compressed_color(msg: Any, topic: str) -> np.ndarray:
     if not any(k in fmt for k in ("jpeg", "jpg", "png")) and fmt not in ("",):
         raise EncodingError(f"{topic}: unknown CompressedImage format {msg.format!r}; "
                             "supported: jpeg, png")
+    import cv2  # only compressed images need it (kept off the start-up path)
+
     img = cv2.imdecode(buf, cv2.IMREAD_COLOR)  # BGR
     if img is None:
         raise EncodingError(f"{topic}: CompressedImage ({msg.format}) data does not decode")
@@ -100,6 +102,8 @@ def depth_image(msg: Any, topic: str = "") -> np.ndarray:
         if "compresseddepth" in fmt:
             return _compressed_depth(msg.format, buf, topic)
         if "png" in fmt:
+            import cv2  # only compressed images need it
+
             raw = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
         else:
             raise EncodingError(f"{topic}: depth CompressedImage format {msg.format!r} unknown; "
@@ -137,6 +141,8 @@ def _compressed_depth(fmt: str, buf: np.ndarray, topic: str) -> np.ndarray:
                             "supported: 16UC1 (mm), 32FC1 (inverse-depth quantised)")
     if len(buf) <= 12:
         raise EncodingError(f"{topic}: compressedDepth message shorter than its header")
+    import cv2  # only compressed images need it
+
     raw = cv2.imdecode(buf[12:], cv2.IMREAD_UNCHANGED)  # after the 12-byte header
     if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
         raise EncodingError(f"{topic}: compressedDepth data does not decode to one 16-bit "
@@ -181,8 +187,10 @@ def camera_info(msg: Any) -> CameraModel:
 def finite_pose(p: np.ndarray, q: np.ndarray) -> bool:
     """A usable pose sample: finite position and a finite, non-degenerate quaternion
     (mocap drivers publish NaN or a zero quaternion while a body is lost)."""
-    return bool(np.all(np.isfinite(p)) and np.all(np.isfinite(q))
-                and float(np.dot(q, q)) > 1e-6)
+    ps = np.asarray(p, float).reshape(-1).tolist()
+    qs = np.asarray(q, float).reshape(-1).tolist()
+    return (all(math.isfinite(x) for x in ps) and all(math.isfinite(x) for x in qs)
+            and sum(x * x for x in qs) > 1e-6)
 
 
 def compressed_size(data: Any) -> tuple[int, int] | None:
