@@ -130,9 +130,9 @@ def test_notemporal_ignores_an_older_step_and_nospatial_the_radius() -> None:
     # a candidate passing 0.35 m away: outside R_s (0.25) but inside R(t) + R_s
     near = throw(-0.05, target=UAV + [0, 0.35, 0])
     assert UadNoSpatialPlanner().plan(0.0, HOVER, [near], UAV) is None
-    traj = UadPlanner().plan(0.0, HOVER, [near], UAV)
+    traj = UadPlanner(threat=THREAT).plan(0.0, HOVER, [near], UAV)  # laid out for beta 0.3
     assert traj is not None
-    assert margins(traj, [near], 0.0)[0].min() >= -CLEARANCE_TOL_M
+    assert margins(traj, [near], 0.0, threat=THREAT)[0].min() >= -CLEARANCE_TOL_M
 
 
 def test_nospatial_plan_clears_rs_only() -> None:
