@@ -557,48 +557,168 @@ def summary_of(path: str | Path) -> Summary:
         return read_summary(mm, len(mm))
 
 
-def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None,
-              strict: bool = False) -> Iterator[tuple[Channel, Message]]:
-    """Yield ``(channel, message)`` for every complete message (of ``topics`` if given).
+class McapScan:
+    """One scan of an MCAP file, as :func:`scan_mcap` describes; iterate it for the
+    ``(channel, message)`` pairs in log-time order.
 
-    ``state`` is filled as the scan goes (schemas, channels, metadata, damage). The
-    record framing is walked here (opcode, length) so that every problem has an exact
-    byte offset: a record running past the end of a file without its footer is a
-    truncation; a record that is implausible where it stands (unknown opcode, a record
-    of the other section, fields that do not fill its length, a Footer or Header in
-    the middle) or a chunk that fails to decompress or to match its CRC is corruption,
-    after which the scan resynchronises on the next valid record. A chunk the trusted
-    summary's chunk index lists is read with the index's length whatever its own
-    opcode and length fields say (its CRC still decides).
+    The walk (:meth:`__iter__`) reads record framing itself; its named steps are
+    :meth:`take` (queue a chunk's messages, learn its schemas and channels),
+    :meth:`release` (hand out the queued messages older than a time), :meth:`damage`
+    (record a problem, or raise under ``strict``), :meth:`resync` (the next offset where
+    a valid record starts), :meth:`garbled` (damage, then resync) and
+    :meth:`lose_chunk` (a chunk that cannot be read).
     """
-    path = Path(path)
-    size = state.file_size = path.stat().st_size
-    heap: list[tuple[int, int, int, Message]] = []
-    seq = 0
-    wanted_cids: set[int] = set()
 
-    def want(cid: int) -> bool:
-        if topics is None or cid in wanted_cids:
+    def __init__(self, path: str | Path, state: ScanState, topics: set[str] | None = None,
+                 strict: bool = False) -> None:
+        self.path = Path(path)
+        self.state = state
+        self.topics = topics
+        self.strict = strict
+        self.heap: list[tuple[int, int, int, Message]] = []
+        self.seq = 0
+        self.wanted_cids: set[int] = set()
+        self.zstd = zstandard.ZstdDecompressor()
+        self.mm: mmap.mmap | None = None
+        self.size = 0
+        self.limit = 0  # where the data section ends
+        self.known: list[int] = []  # offsets where a valid record is known to start
+        self.verified: dict[int, tuple[ChunkHead, bytes]] = {}  # chunks resync read
+
+    # -- the named steps --------------------------------------------------------------
+    def want(self, cid: int) -> bool:
+        """Is channel ``cid`` one of the topics asked for?"""
+        if self.topics is None or cid in self.wanted_cids:
             return True
-        ch = state.channels.get(cid)
-        if ch is not None and ch.topic in topics:
-            wanted_cids.add(cid)
+        ch = self.state.channels.get(cid)
+        if ch is not None and ch.topic in self.topics:
+            self.wanted_cids.add(cid)
             return True
         return False
 
-    def damage(kind: str, pos: int, detail: str, skipped: int = 0) -> None:
+    def damage(self, kind: str, pos: int, detail: str, skipped: int = 0) -> None:
+        """Record a problem at byte ``pos`` (under ``strict``: raise instead)."""
+        state = self.state
         state.damage.append(Damage(kind, pos, detail, skipped))
         state.skipped_bytes += skipped
-        if strict:
+        if self.strict:
             what = "truncated" if kind == "truncated" else "corrupt data"
             raise DamagedRecordingError(
-                f"{path}: {what} at byte {pos} ({detail}); rerun without --strict to "
+                f"{self.path}: {what} at byte {pos} ({detail}); rerun without --strict to "
                 "recover the complete messages")
 
-    if size < 8:
-        raise NotARecordingError(f"{path} is not an MCAP file (too short)")
-    zstd = zstandard.ZstdDecompressor()
-    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+    def chunk_at(self, p: int, end: int) -> tuple[ChunkHead, bytes] | Exception:
+        """The chunk ``mm[p:end]`` decompressed and CRC-checked, or why it is not one."""
+        got = self.verified.pop(p, None)
+        if got is not None:
+            return got
+        try:
+            return read_chunk(self.mm, p, end, self.zstd)
+        except Exception as exc:  # noqa: BLE001 - any decode failure = corrupt chunk
+            return exc
+
+    def data_end_ok(self, end: int) -> bool:
+        """Can the data section end at ``end``: the summary (or footer) follows?"""
+        mm, size = self.mm, self.size
+        return end in (self.limit, size) or (_opcode_ok(mm, end, size) and _OPS.get(mm[end])
+                                             in _SUMMARY_ONLY | {"schema", "channel", "footer"})
+
+    def resync(self, p: int) -> int:
+        """The next offset after ``p`` where a valid record starts: one the summary
+        indexes, a chunk whose CRC matches, or a Metadata / Data End record whose
+        fields fill it exactly and that a plausible record follows."""
+        mm, size, known = self.mm, self.size, self.known
+        stop = known[bisect.bisect_right(known, p)] if p < known[-1] else size
+        for m in _CANDIDATE.finditer(mm, p + 1, stop):
+            q = m.start()
+            if not _opcode_ok(mm, q, stop):
+                continue
+            op = mm[q]
+            (n,) = struct.unpack_from("<Q", mm, q + 1)
+            if op == 0x06:
+                if _plausible_chunk(mm, q, stop):
+                    got = self.chunk_at(q, q + 9 + n)
+                    if not isinstance(got, Exception):
+                        self.verified[q] = got
+                        return q
+                continue
+            kind = _OPS[op]
+            if kind == "data_end" and not self.data_end_ok(q + 9 + n):
+                continue
+            if (_fields_len(mm, q + 9, q + 9 + n, _LAYOUT[kind]) == n
+                    and (q + 9 + n == stop or _opcode_ok(mm, q + 9 + n, size))):
+                return q
+        return stop
+
+    def queue(self, m: Message) -> None:
+        """Queue one message (log-time heap) if its channel is wanted."""
+        if self.want(m.channel_id):
+            heapq.heappush(self.heap, (m.log_time, self.seq, m.channel_id, m))
+            self.seq += 1
+
+    def take(self, records: list[Schema | Channel | Message]) -> int:
+        """Queue a chunk's messages and learn its schemas and channels; returns how many
+        messages it held."""
+        state = self.state
+        n = 0
+        for r in records:
+            if isinstance(r, Message):
+                n += 1
+                self.queue(r)
+            elif isinstance(r, Schema):
+                state.schemas[r.id] = r
+            else:
+                state.channels[r.id] = r
+        return n
+
+    def release(self, before: int | None, pos: int) -> Iterator[tuple[Channel, Message]]:
+        """Hand out the queued messages older than ``before`` (all when None); one whose
+        channel record was lost is reported at ``pos`` and skipped."""
+        heap, state = self.heap, self.state
+        while heap and (before is None or heap[0][0] < before):
+            _, _, cid, m = heapq.heappop(heap)
+            if cid not in state.channels:
+                _unknown_channel(state, cid, pos)
+                continue
+            state.messages += 1
+            yield state.channels[cid], m
+
+    def lose_chunk(self, p: int, end: int, why: str) -> None:
+        """A chunk that cannot be read: its index's message count is what is lost."""
+        self.state.lost_chunks.append(p)
+        self.state.lost_indexed_messages += _index_message_count(self.mm, end, self.limit)
+        self.damage("corrupt_chunk", p, f"chunk lost: {why}"[:100])
+
+    def garbled(self, p: int, why: str) -> tuple[int, str]:
+        """Damage at ``p``, then (next valid offset, no previous record kind)."""
+        nxt = self.resync(p)
+        self.damage("garbled_record", p, f"{why}; skipped {nxt - p} bytes to the next valid "
+                    "record", nxt - p)
+        return nxt, ""
+
+    def rec_cid(self, p: int) -> int:
+        """The channel id field of the record at ``p`` (-1 past the end)."""
+        return struct.unpack_from("<H", self.mm, p + 9)[0] if p + 11 <= self.size else -1
+
+    # -- the walk -------------------------------------------------------------------
+    def __iter__(self) -> Iterator[tuple[Channel, Message]]:
+        path, state = self.path, self.state
+        size = self.size = state.file_size = path.stat().st_size
+        if size < 8:
+            raise NotARecordingError(f"{path} is not an MCAP file (too short)")
+        with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            self.mm = mm
+            try:
+                yield from self._walk(mm, size)
+            finally:
+                self.mm = None
+        yield from self.release(None, state.file_size)
+
+    def _walk(self, mm: mmap.mmap, size: int) -> Iterator[tuple[Channel, Message]]:
+        path, state = self.path, self.state
+        damage, garbled, take, lose_chunk = self.damage, self.garbled, self.take, self.lose_chunk
+        chunk_at, data_end_ok, rec_cid = self.chunk_at, self.data_end_ok, self.rec_cid
+        verified = self.verified
         if mm[:8] != MAGIC:
             raise NotARecordingError(f"{path} is not an MCAP file (bad magic)")
         footer = _footer_ok(mm, size)
@@ -613,87 +733,14 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
             for ch in summ.channels.values():
                 state.channels.setdefault(ch.id, ch)
         # where the data section ends: the trusted summary's start, else the footer
-        limit = (summ.start if summ.trusted else size - 8 - _FOOTER_LEN) if footer else size
-        # offsets where a valid record is known to start (from the trusted summary)
-        known = sorted({*indexed, *(summ.metadata if summ.trusted else {}), limit})
-        verified: dict[int, tuple[ChunkHead, bytes]] = {}
-
-        def chunk_at(p: int, end: int) -> tuple[ChunkHead, bytes] | Exception:
-            got = verified.pop(p, None)
-            if got is not None:
-                return got
-            try:
-                return read_chunk(mm, p, end, zstd)
-            except Exception as exc:  # noqa: BLE001 - any decode failure = corrupt chunk
-                return exc
-
-        def data_end_ok(end: int) -> bool:
-            """Can the data section end at ``end``: the summary (or footer) follows?"""
-            return end in (limit, size) or (_opcode_ok(mm, end, size) and _OPS.get(mm[end])
-                                            in _SUMMARY_ONLY | {"schema", "channel", "footer"})
-
-        def resync(p: int) -> int:
-            """The next offset after ``p`` where a valid record starts: one the summary
-            indexes, a chunk whose CRC matches, or a Metadata / Data End record whose
-            fields fill it exactly and that a plausible record follows."""
-            stop = known[bisect.bisect_right(known, p)] if p < known[-1] else size
-            for m in _CANDIDATE.finditer(mm, p + 1, stop):
-                q = m.start()
-                if not _opcode_ok(mm, q, stop):
-                    continue
-                op = mm[q]
-                (n,) = struct.unpack_from("<Q", mm, q + 1)
-                if op == 0x06:
-                    if _plausible_chunk(mm, q, stop):
-                        got = chunk_at(q, q + 9 + n)
-                        if not isinstance(got, Exception):
-                            verified[q] = got
-                            return q
-                    continue
-                kind = _OPS[op]
-                if kind == "data_end" and not data_end_ok(q + 9 + n):
-                    continue
-                if (_fields_len(mm, q + 9, q + 9 + n, _LAYOUT[kind]) == n
-                        and (q + 9 + n == stop or _opcode_ok(mm, q + 9 + n, size))):
-                    return q
-            return stop
-
-        def take(records: list[Schema | Channel | Message]) -> int:
-            """Queue a chunk's messages (log-time heap) and learn its schemas and
-            channels; returns how many messages it held."""
-            nonlocal seq
-            n = 0
-            for r in records:
-                if isinstance(r, Message):
-                    n += 1
-                    if want(r.channel_id):
-                        heapq.heappush(heap, (r.log_time, seq, r.channel_id, r))
-                        seq += 1
-                elif isinstance(r, Schema):
-                    state.schemas[r.id] = r
-                else:
-                    state.channels[r.id] = r
-            return n
-
-        def lose_chunk(p: int, end: int, why: str) -> None:
-            state.lost_chunks.append(p)
-            state.lost_indexed_messages += _index_message_count(mm, end, limit)
-            damage("corrupt_chunk", p, f"chunk lost: {why}"[:100])
-
-        def garbled(p: int, why: str) -> tuple[int, str]:
-            nxt = resync(p)
-            damage("garbled_record", p, f"{why}; skipped {nxt - p} bytes to the next valid "
-                   "record", nxt - p)
-            return nxt, ""
-
+        limit = self.limit = (summ.start if summ.trusted else size - 8 - _FOOTER_LEN) \
+            if footer else size
+        known = self.known = sorted({*indexed, *(summ.metadata if summ.trusted else {}), limit})
         pos = 8
         prev = "header"
         section = "data"
         saw_footer = False
         chunked = bool(indexed)  # a file with chunks keeps every message in them
-
-        def rec_cid(p: int) -> int:
-            return struct.unpack_from("<H", mm, p + 9)[0] if p + 11 <= size else -1
 
         while pos < limit:
             if pos + 9 > limit:
@@ -789,13 +836,7 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
                            "disagree with its CRC-checked content; read by its content")
                 pos, prev = end, "chunk"
                 # Everything older than this chunk's first message can go out.
-                while heap and heap[0][0] < first:
-                    _, _, cid, m = heapq.heappop(heap)
-                    if cid not in state.channels:
-                        _unknown_channel(state, cid, pos)
-                        continue
-                    state.messages += 1
-                    yield state.channels[cid], m
+                yield from self.release(first, pos)
                 take(inner)
                 continue
             # a non-chunk record: must be plausible where it stands
@@ -849,9 +890,7 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
                 state.channels.setdefault(rec.id, rec) if section == "summary" \
                     else state.channels.__setitem__(rec.id, rec)
             elif isinstance(rec, Message):
-                if want(rec.channel_id):
-                    heapq.heappush(heap, (rec.log_time, seq, rec.channel_id, rec))
-                    seq += 1
+                self.queue(rec)
             elif isinstance(rec, Metadata):
                 state.metadata[rec.name] = dict(rec.metadata)
             elif isinstance(rec, Statistics):
@@ -879,10 +918,20 @@ def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None
         elif not any(d.kind == "truncated" for d in state.damage):
             state.stopped_at = pos
             damage("truncated", pos, "file ends between records: no footer")
-    while heap:
-        _, _, cid, m = heapq.heappop(heap)
-        if cid not in state.channels:
-            _unknown_channel(state, cid, state.file_size)
-            continue
-        state.messages += 1
-        yield state.channels[cid], m
+
+
+def scan_mcap(path: str | Path, state: ScanState, topics: set[str] | None = None,
+              strict: bool = False) -> Iterator[tuple[Channel, Message]]:
+    """Yield ``(channel, message)`` for every complete message (of ``topics`` if given).
+
+    ``state`` is filled as the scan goes (schemas, channels, metadata, damage). The
+    record framing is walked here (opcode, length) so that every problem has an exact
+    byte offset: a record running past the end of a file without its footer is a
+    truncation; a record that is implausible where it stands (unknown opcode, a record
+    of the other section, fields that do not fill its length, a Footer or Header in
+    the middle) or a chunk that fails to decompress or to match its CRC is corruption,
+    after which the scan resynchronises on the next valid record. A chunk the trusted
+    summary's chunk index lists is read with the index's length whatever its own
+    opcode and length fields say (its CRC still decides).
+    """
+    return iter(McapScan(path, state, topics, strict))
