@@ -74,3 +74,50 @@ def test_marker_array() -> None:
             arr.add(t, ns, mid, ty, **s)
             objs.append(F.marker(t, ns, mid, ty, **s))
         assert arr.bytes() == _ser(F.marker_array(objs), M.MARKER_ARRAY)
+
+
+def test_pose_stamped_read_from_bytes_matches_rosbags() -> None:
+    from dodgelab.log import decode
+
+    rng = np.random.default_rng(5)
+    for frame in ("", "w", "world", "mocap_frame_12"):
+        p, q = rng.normal(size=3), rng.normal(size=4)
+        t = int(rng.integers(0, 2 * 10**18))
+        data = _ser(F.pose_stamped(t, frame, p, q), M.POSE_STAMPED)
+        got = decode.pose_stamped_cdr(data)
+        want = decode.pose(F.ts.deserialize_cdr(data, M.POSE_STAMPED))
+        assert got.t_ns == want[0]
+        np.testing.assert_array_equal(got.p, want[1])
+        np.testing.assert_array_equal(got.q, want[2])
+        with pytest.raises(ValueError):
+            decode.pose_stamped_cdr(data[:-1])
+
+
+def test_frames_read_with_pose_bytes_equal_the_decoded_read() -> None:
+    # the fast path (PoseStamped read from bytes) gives the same tracks and camera poses
+    from pathlib import Path
+
+    from dodgelab.log import open_recording
+    from dodgelab.log import reader as R  # noqa: N812
+
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "smoke" / "smoke-0000.mcap"
+    fast = open_recording(log).read(decode_rgb=False)
+    orig = R.Recording._iter_mcap
+
+    def slow(self, topics, limit_per_topic=None, header_only=False, pose_topics=frozenset()):
+        return orig(self, topics, limit_per_topic, header_only)
+
+    R.Recording._iter_mcap = slow  # type: ignore[method-assign]
+    try:
+        ref = open_recording(log).read(decode_rgb=False)
+    finally:
+        R.Recording._iter_mcap = orig  # type: ignore[method-assign]
+    assert set(fast.tracks) == set(ref.tracks) and len(fast.tracks) >= 2
+    for k in ref.tracks:
+        np.testing.assert_array_equal(fast.tracks[k].t_ns, ref.tracks[k].t_ns)
+        np.testing.assert_array_equal(fast.tracks[k].p, ref.tracks[k].p)
+        np.testing.assert_array_equal(fast.tracks[k].q, ref.tracks[k].q)
+    assert len(fast.frames) == len(ref.frames)
+    for a, b in zip(fast.frames, ref.frames, strict=True):
+        np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
+    assert fast.stats == ref.stats

@@ -9,6 +9,8 @@ inconsistent with the header raise :class:`~dodgelab.errors.EncodingError`.
 from __future__ import annotations
 
 import math
+import struct
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -22,6 +24,35 @@ _IMAGE_ENCODINGS: dict[str, tuple[str, int]] = {
     "mono8": ("u1", 1), "8UC1": ("u1", 1), "8UC3": ("u1", 3),
     "mono16": ("u2", 1), "16UC1": ("u2", 1), "32FC1": ("f4", 1),
 }
+
+
+@dataclass(frozen=True)
+class PoseSample:
+    """A geometry_msgs/PoseStamped read straight from its CDR bytes (:func:`pose_stamped_cdr`):
+    header stamp (ns, as :func:`stamp_ns`), position and quaternion (xyzw)."""
+
+    t_ns: int
+    p: np.ndarray
+    q: np.ndarray
+
+
+_POSE_HEAD = struct.Struct("<iII")
+_POSE_BODY = struct.Struct("<7d")
+
+
+def pose_stamped_cdr(data: bytes | memoryview) -> PoseSample:
+    """Parse a little-endian CDR geometry_msgs/PoseStamped (standard definition: header
+    stamp, frame_id, position x y z, orientation x y z w); ``ValueError`` if it does not
+    fit. The numbers are the float64 fields as stored (the same as rosbags' decoder)."""
+    if len(data) < 16 or data[0] != 0 or data[1] != 1:
+        raise ValueError("not a little-endian CDR PoseStamped")
+    sec, nsec, n = _POSE_HEAD.unpack_from(data, 4)
+    pos = 16 + n
+    pos += -(pos - 4) % 8
+    if n < 1 or pos + 56 > len(data):
+        raise ValueError("PoseStamped shorter than its fields")
+    v = _POSE_BODY.unpack_from(data, pos)
+    return PoseSample(sec * 1_000_000_000 + nsec, np.array(v[:3]), np.array(v[3:]))
 
 
 def stamp_ns(header: Any) -> int:

@@ -63,6 +63,11 @@ class FrameAssembler:
             wanted -= {TopicRef.parse(self.roles[r]).topic for r in IMAGE_ROLES
                        if r in self.roles}
         self.wanted = wanted
+        #: topics read only as whole poses (every role a pose role without a body name):
+        #: their PoseStamped messages come as decode.PoseSample
+        self.pose_topics = frozenset(
+            t for t, rs in self.roles_of.items()
+            if rs and all(r in POSE_ROLES and b is None for r, b in rs))
         self.sink = sink if sink is not None else empty_data()
         st = self.st = self.sink.stats
         st.setdefault("decoded", {})
@@ -139,6 +144,8 @@ class FrameAssembler:
             if body is not None:
                 t = decode.stamp_ns(msg.header) + self.offset_ns
                 samples = [(t, p, q) for name, p, q in decode.rigid_bodies(msg) if name == body]
+            elif isinstance(msg, decode.PoseSample):
+                samples = [(msg.t_ns + self.offset_ns, msg.p, msg.q)]
             else:
                 t, p, q = decode.pose(msg)
                 samples = [(t + self.offset_ns, p, q)]

@@ -131,11 +131,13 @@ class _Decoder:
         self.store_name = store_name
         self.embedded: Typestore | None = None
         self._store_for: dict[str, Typestore] = {}
+        self._standard: dict[str, bool] = {}
 
     def add_schemas(self, schemas: dict[str, str]) -> None:
         """Use the definitions embedded in the bag (``{type: ros2msg text}``) first."""
         self.embedded = embedded_typestore(tuple(schemas.items()))  # order: later wins
         self._store_for.clear()
+        self._standard.clear()
 
     @property
     def fallback(self) -> Typestore:
@@ -157,12 +159,55 @@ class _Decoder:
     def cdr(self, data: bytes | memoryview, msgtype: str) -> Any:
         return self.store(msgtype).deserialize_cdr(data, msgtype)
 
+    def standard_pose(self, msgtype: str) -> bool:
+        """Is ``msgtype`` geometry_msgs/PoseStamped with the standard definition (so that
+        :func:`decode.pose_stamped_cdr` reads it)?"""
+        ok = self._standard.get(msgtype)
+        if ok is None:
+            ok = False
+            if msgtype == POSE_STAMPED:
+                try:
+                    ts = self.store(msgtype)
+                    ok = all(_fields(ts, t) == f for t, f in _STANDARD_POSE.items())
+                except (KeyError, EncodingError):
+                    ok = False
+            self._standard[msgtype] = ok
+        return ok
+
     def has_header(self, msgtype: str) -> bool:
         try:
             fields = self.store(msgtype).fielddefs[msgtype][1]
         except (KeyError, EncodingError):
             return False
         return bool(fields) and fields[0][0] == "header"
+
+
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+_F64 = "float64"
+#: The definitions behind :func:`decode.pose_stamped_cdr`: (field, type) per message type.
+_STANDARD_POSE: dict[str, list[tuple[str, str]]] = {
+    POSE_STAMPED: [("header", "std_msgs/msg/Header"), ("pose", "geometry_msgs/msg/Pose")],
+    "std_msgs/msg/Header": [("stamp", "builtin_interfaces/msg/Time"), ("frame_id", "string")],
+    "builtin_interfaces/msg/Time": [("sec", "int32"), ("nanosec", "uint32")],
+    "geometry_msgs/msg/Pose": [("position", "geometry_msgs/msg/Point"),
+                               ("orientation", "geometry_msgs/msg/Quaternion")],
+    "geometry_msgs/msg/Point": [("x", _F64), ("y", _F64), ("z", _F64)],
+    "geometry_msgs/msg/Quaternion": [("x", _F64), ("y", _F64), ("z", _F64), ("w", _F64)],
+}
+
+
+def _fields(ts: Typestore, msgtype: str) -> list[tuple[str, str]]:
+    """``(name, type)`` of ``msgtype``'s fields (a sequence or array shows as ``seq``)."""
+    out = []
+    for name, (node, detail) in ts.fielddefs[msgtype][1]:
+        kind = getattr(node, "name", str(node))
+        if kind == "NAME":
+            out.append((name, str(detail)))
+        elif kind == "BASE":
+            out.append((name, str(detail[0])))
+        else:
+            out.append((name, "seq"))
+    return out
 
 
 def _norm_type(name: str) -> str:
@@ -310,7 +355,8 @@ class Recording:
         return out
 
     def _iter_mcap(self, topics: set[str] | None, limit_per_topic: int | None = None,
-                   header_only: bool = False) -> Iterator[Message]:
+                   header_only: bool = False, pose_topics: frozenset[str] = frozenset()
+                   ) -> Iterator[Message]:
         total = ScanState()
         seen: dict[str, int] = {}
         for f in self.files:
@@ -336,7 +382,10 @@ class Recording:
                     yield Message(None, ch.topic, ty, m.log_time, m.data)
                     continue
                 try:
-                    msg = self._decoder.cdr(m.data, ty)
+                    if ch.topic in pose_topics and self._decoder.standard_pose(ty):
+                        msg = decode.pose_stamped_cdr(m.data)
+                    else:
+                        msg = self._decoder.cdr(m.data, ty)
                 except EncodingError:
                     raise
                 except Exception as exc:  # noqa: BLE001
@@ -362,13 +411,16 @@ class Recording:
                     continue
                 yield Message(None, conn.topic, conn.msgtype, t, msg)
 
-    def messages(self, topics: set[str] | None = None) -> Iterator[Message]:
+    def messages(self, topics: set[str] | None = None,
+                 pose_topics: frozenset[str] = frozenset()) -> Iterator[Message]:
         """Every decoded message of ``topics`` (all if None) in log-time order.
 
         A message that fails to deserialise is yielded with the exception as ``msg``.
+        PoseStamped messages (standard definition) of ``pose_topics`` come as a
+        :class:`decode.PoseSample` read straight from their bytes (MCAP only).
         """
         if self.kind in ("mcap", "rosbag2-mcap"):
-            yield from self._iter_mcap(topics)
+            yield from self._iter_mcap(topics, pose_topics=pose_topics)
         else:
             yield from self._iter_anyreader(topics)
 
@@ -428,7 +480,7 @@ class Recording:
         from dodgelab.log.frames import FrameAssembler  # it builds on this module
 
         asm = FrameAssembler(self, images=images, sink=sink, decode_rgb=decode_rgb)
-        for m in self.messages(asm.wanted):
+        for m in self.messages(asm.wanted, pose_topics=asm.pose_topics):
             yield from asm.push(m)
         yield from asm.finish()
 
@@ -456,6 +508,8 @@ def _at(exc: EncodingError, topic: str, t_ns: int, clock: str = "log time") -> E
 
 
 def _stamp_of(msg: Any) -> int | None:
+    if isinstance(msg, decode.PoseSample):
+        return msg.t_ns
     hdr = getattr(msg, "header", None)
     return decode.stamp_ns(hdr) if hdr is not None else None
 
