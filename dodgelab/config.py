@@ -159,10 +159,10 @@ class ThreatConfig:
 
     alpha: float = param(0.5, ASSUMED, "R(t) quadratic term (aerodynamics); not published")
     beta: float = param(
-        1.0, ASSUMED, "R(t) linear term, m/s (not published). Tuning seeds: uad dodged "
-        "14/19/24 of ablation30 seed 2 at beta 1/2/3, with 0/0/1 of 4 idle trials at risk; "
-        "2.0 is not the default yet: the planner then fails a constructed near miss in "
-        "tests/test_planners.py (README)")
+        2.0, ASSUMED, "R(t) linear term, m/s (not published). Calibrated on tuning seeds "
+        "only, criterion the most uad dodges on ablation30 seed 2 with no idle trial "
+        "(robustness seed 2) put at risk: beta 1/2/3 dodged 14/19/24 of 30 with 0/0/1 of 4 "
+        "idle trials at risk -> 2.0")
     gamma: float = param(0.1, ASSUMED, "R(t) constant term (initial position error); not published")
     safety_radius_m: float = param(
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
@@ -501,6 +501,14 @@ class BaselineConfig:
         "bearing-only hits alone leave its range and velocity unknown (1 = the hit streak only)")
     depthless_sigma_m: float = param(
         1.0, ASSUMED, "range std of such a bearing-only update: its range carries no information")
+    depthless_birth: bool = param(
+        True, ASSUMED, "a box without valid depth may start a bearing-only track (never reported "
+        "before its measured points; re-initialised at its first one), so the hit streak counts "
+        "from the first frame the ball is seen, not the first with depth")
+    size_range_sigma_frac: float = param(
+        0.3, ASSUMED, "such a track starts at the range of the ball's apparent size "
+        "(fx d / min(w, h)), std this x range: the colour blob is ~6-12 % larger than the "
+        "ball and pixelated at 7 px", minimum=0.0)
     prediction: str = param(
         "idealised", ASSUMED, "'idealised' (fixed-g ballistic LSQ, as FAST-Dynamic-Vision) or "
         "'as_coded' (public code: v not updated, a from the filter); ablation30 tuning seed 2: "
