@@ -125,14 +125,14 @@ def test_notemporal_ignores_an_older_step_and_nospatial_the_radius() -> None:
     # only an older step's candidate is aimed at the UAV; the latest one misses by 3 m
     old = throw(-0.1, created=-0.1)
     miss = throw(-0.02, target=UAV + [0, 3.0, 0], created=0.0)
-    assert UadPlanner().plan(0.0, HOVER, [old, miss], UAV) is not None
-    assert UadNoTemporalPlanner().plan(0.0, HOVER, [old, miss], UAV) is None
+    assert UadPlanner(threat=THREAT).plan(0.0, HOVER, [old, miss], UAV) is not None
+    assert UadNoTemporalPlanner(threat=THREAT).plan(0.0, HOVER, [old, miss], UAV) is None
     # a candidate passing 0.35 m away: outside R_s (0.25) but inside R(t) + R_s
     near = throw(-0.05, target=UAV + [0, 0.35, 0])
-    assert UadNoSpatialPlanner().plan(0.0, HOVER, [near], UAV) is None
-    traj = UadPlanner().plan(0.0, HOVER, [near], UAV)
+    assert UadNoSpatialPlanner(threat=THREAT).plan(0.0, HOVER, [near], UAV) is None
+    traj = UadPlanner(threat=THREAT).plan(0.0, HOVER, [near], UAV)
     assert traj is not None
-    assert margins(traj, [near], 0.0)[0].min() >= -CLEARANCE_TOL_M
+    assert margins(traj, [near], 0.0, threat=THREAT)[0].min() >= -CLEARANCE_TOL_M
 
 
 def test_nospatial_plan_clears_rs_only() -> None:
