@@ -288,3 +288,21 @@ def test_baseline_without_colour_stream_is_scored_not_crashed(tmp_path):
     assert r["error"] is None and r["perception"]["detected"] is False
     assert r["perception"]["skip_reasons"].get("no_rgb", 0) > 0
     assert r["success"] is False and r["d_min_m"] < 0.4  # no detection, no dodge: hit
+
+
+def test_validate_result_refuses_what_the_schema_refuses():
+    """The cached validator says what ``jsonschema.validate`` says (an independent call)."""
+    import jsonschema
+
+    from dodgelab.sim.batch import RESULT_SCHEMA, failure_result
+
+    schema = json.loads(RESULT_SCHEMA.read_text(encoding="utf-8"))
+    good = failure_result("t", "t.mcap", "papt-uad", "uad", "0123456789abcdef", {}, "boom")
+    validate_result(good)
+    jsonschema.validate(good, schema)
+    for bad in ({k: v for k, v in good.items() if k != "trial"}, {**good, "seed": "zero"}):
+        with pytest.raises(jsonschema.ValidationError) as ref:
+            jsonschema.validate(bad, schema)
+        with pytest.raises(ValueError, match="does not match its schema") as got:
+            validate_result(bad)
+        assert str(got.value).endswith(ref.value.message)

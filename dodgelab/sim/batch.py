@@ -12,6 +12,7 @@ file is written under a temporary name and renamed.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from collections.abc import Callable
@@ -30,15 +31,25 @@ if TYPE_CHECKING:
 RESULT_SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "result.schema.json"
 
 
-def validate_result(result: dict[str, Any]) -> None:
-    """Validate against ``dodgelab/schemas/result.schema.json`` (raises ValueError)."""
+@functools.cache
+def _result_validator() -> Any:
+    """The result schema's validator, built (and the schema checked) once per process."""
     import jsonschema
 
     schema = json.loads(RESULT_SCHEMA.read_text(encoding="utf-8"))
-    try:
-        jsonschema.validate(result, schema)
-    except jsonschema.ValidationError as exc:
-        raise ValueError(f"result.json does not match its schema: {exc.message}") from None
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+def validate_result(result: dict[str, Any]) -> None:
+    """Validate against ``dodgelab/schemas/result.schema.json`` (raises ValueError with the
+    most relevant error, as ``jsonschema.validate`` picks it)."""
+    from jsonschema.exceptions import best_match
+
+    err = best_match(_result_validator().iter_errors(result))
+    if err is not None:
+        raise ValueError(f"result.json does not match its schema: {err.message}") from None
 
 
 def recording_id(trial: str, planner: str, seed: int, config_hash: str) -> str:
