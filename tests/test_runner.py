@@ -104,3 +104,15 @@ def test_local_workers_stay_warm_with_one_thread_each() -> None:
     assert all(g["env"] == WORKER_ENV for g in got.values())
     assert all(g["warm"] for g in got.values())  # the initializer imported the stack
     assert {k: os.environ.get(k) for k in WORKER_ENV} == before  # the parent is unchanged
+
+
+def test_dask_workers_get_the_same_environment_and_warm_up() -> None:
+    import pytest
+
+    from dodgelab.runner import dask_available, iter_dask
+
+    if not dask_available():
+        pytest.skip("dask[distributed] not installed")
+    got = dict(iter_dask(worker_facts, [0, 1, 2], jobs=1))
+    assert sorted(got) == [0, 1, 2]
+    assert all(g["env"] == WORKER_ENV and g["warm"] for g in got.values())
