@@ -3,10 +3,12 @@ the whole grid (2 trials with ``--quick``).
 
 The trials are spread evenly over the suite (seed 1), synthesised into the scratch
 folder (timed apart) and replayed in-process with ``uad``, ``uad-notemporal``,
-``uad-nospatial`` and ``hover``. The projection assumes the cores run whole trials in
-parallel with no overhead: full-grid minutes = trials × (replay CPU-s per trial) /
-cores / 60, the same for synthesis. It is a lower bound for a real sweep (process
-start-up, imports and writing outputs come on top).
+``uad-nospatial`` and ``hover`` the way the runner replays them (one perception pass
+per trial shared by the four, :class:`dodgelab.sim.replay.PerceptionCache`). The
+projection assumes the cores run whole trials in parallel with no overhead: full-grid
+minutes = trials × (replay CPU-s per trial) / cores / 60, the same for synthesis. It is
+a lower bound for a real sweep (process start-up, imports and writing outputs come on
+top).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ PLANNERS = ("uad", "uad-notemporal", "uad-nospatial", "hover")
 @benchmark("grid_subset")
 def bench_grid_subset(ctx: BenchContext) -> dict[str, Any]:
     """Replay CPU time per grid trial for the four planners, projected to the full grid."""
-    from dodgelab.sim.replay import run_replay
+    from dodgelab.sim.replay import PerceptionCache, run_replay
     from dodgelab.synth.suites import expand_suite, load_suite, synth_suite
 
     n_total = len(expand_suite(load_suite("grid"), 1))
@@ -41,8 +43,9 @@ def bench_grid_subset(ctx: BenchContext) -> dict[str, Any]:
     for log in logs:
         c0 = time.process_time()
         w0 = time.perf_counter()
+        cache = PerceptionCache()  # as the runner's task group of one trial
         for p in PLANNERS:
-            run_replay(log, p)
+            run_replay(log, p, cache=cache)
         per_trial.append(time.process_time() - c0)
         walls.append((time.perf_counter() - w0) * 1e3)
     cores = max(1, min(2, os.cpu_count() or 1))
