@@ -101,7 +101,9 @@ def test_counts_and_values(trace: ReplayTrace, chunks: dict[str, list]) -> None:
     assert len(ids) == len(trace.perception)
     assert ids[0] == [i for i in range(17) if i != 3]
     assert _column(chunks["/world/people/1/joints"], "Points3D:class_ids")[0] == [0] * 16
-    assert _column(chunks["/world/people/1/joints"], "Points3D:show_labels")[0] == [False]
+    assert _static(chunks["/world/people/1/joints"], "Points3D:show_labels") == [False]
+    assert _static(chunks["/world/camera/image/keypoints/0"], "Points2D:show_labels") == [False]
+    assert _rows(chunks["/world/camera"]) == N_FRAMES  # a camera pose per frame
 
 
 def test_candidate_envelopes(trace: ReplayTrace, chunks: dict[str, list]) -> None:
@@ -128,6 +130,14 @@ def test_image_is_jpeg_of_the_frame(chunks: dict[str, list]) -> None:
     assert img.shape == (480, 640, 3)
     assert np.abs(img[..., ::-1].astype(int) - ref.astype(int)).mean() < 8
     assert len(bytes(blobs[0][0])) < 640 * 480  # compressed, not raw
+    # depth: uint16 mm of every DEPTH_STRIDE-th pixel, in the shape its format says
+    buf = _column(chunks["/world/camera/depth/image"], "DepthImage:buffer")[0][0]
+    fmt = _column(chunks["/world/camera/depth/image"], "DepthImage:format")[0][0]
+    d = make_frames(1)[0].depth_m[::er.DEPTH_STRIDE, ::er.DEPTH_STRIDE]
+    mm = np.frombuffer(bytes(buf), np.uint16).reshape(fmt["height"], fmt["width"])
+    assert mm.shape == d.shape
+    ref = np.clip(np.round(np.nan_to_num(d).astype(float) * 1000), 0, 65535)
+    assert np.abs(mm - ref).max() <= 1 and mm.max() > 1000  # to the mm
 
 
 def test_without_frames_or_camera(tmp_path: Path) -> None:
@@ -199,12 +209,19 @@ def test_blueprint_explains_the_dodge(rrd: Path) -> None:
     views = _views(bp)
     assert bp["/time_panel"]["TimePanelBlueprint:timeline"] == ["trial_time"]
     world, cloud = views["World (3D)"], views["Depth cloud"]
-    assert world["kind"] == cloud["kind"] == "3D"
+    tubes = views["Ivory tubes (all)"]
+    assert world["kind"] == cloud["kind"] == tubes["kind"] == "3D"
     assert "- /world/camera/depth/**" in world["query"]  # no depth cloud in the 3D view
+    assert "- /world/candidates/envelopes" in world["query"]  # nor every ivory tube
     assert "+ /world/camera/depth/**" in cloud["query"]
+    assert "+ /world/candidates/**" in tubes["query"]
     tabs = next(r for r in bp.values() if r.get("ContainerBlueprint:active_tab"))
-    assert tabs["ContainerBlueprint:contents"] == [world["id"], cloud["id"]]
-    assert tabs["ContainerBlueprint:active_tab"] == [world["id"]]  # the cloud's tab is hidden
+    assert tabs["ContainerBlueprint:contents"] == [world["id"], tubes["id"], cloud["id"]]
+    assert tabs["ContainerBlueprint:active_tab"] == [world["id"]]  # the others are hidden
+    # the 3D eye looks from the side at the midpoint of the thrower and the UAV's start
+    eye = bp["/" + world["id"] + "/EyeControls3D"]
+    target = np.asarray(eye["EyeControls3D:look_target"][0])
+    assert np.asarray(eye["EyeControls3D:position"][0])[2] > target[2]
     assert views["Depth"]["kind"] == views["Camera"]["kind"] == "2D"
     for name, leaf in (("UAV–projectile distance (m)", "distance"), ("Risk margin (m)",
                        "risk_margin"), ("Surviving candidates", "surviving"),
@@ -293,16 +310,44 @@ def _messages(path: Path) -> list[tuple[int, bytes]]:
     return out
 
 
-def test_two_runs_write_the_same_stream(trace: ReplayTrace, rrd: Path, tmp_path: Path) -> None:
+def test_two_runs_write_the_same_file(trace: ReplayTrace, rrd: Path, tmp_path: Path) -> None:
     again = er.write_rrd(trace, iter(make_frames(N_FRAMES)), tmp_path / "again.rrd",
                          recording_id=RID)
     a, b = _messages(rrd), _messages(again)
     assert len(a) > 40 and a == b  # every store-info, chunk and blueprint message
-    assert rrd.stat().st_size == again.stat().st_size
-    ids = {c.id for c in RrdReader(rrd).stream()}
-    assert ids == {c.id for c in RrdReader(again).stream()}
+    assert rrd.read_bytes() == again.read_bytes()  # and the footer: the whole file
     assert [s.recording_id for s in RrdReader(rrd).blueprints()] == \
         [s.recording_id for s in RrdReader(again).blueprints()]
+
+
+def _footer_manifests(data: bytes) -> list[list]:
+    tail = len(data) - 32
+    foff, flen = struct.unpack_from("<QQ", data, tail)
+    return [er._pb_fields(raw) for _, _, raw in er._pb_fields(data[foff:foff + flen])]
+
+
+def test_canonical_footer_reads_back(rrd: Path) -> None:
+    """The rewritten footer is what the SDK's footer reader (LazyStore) indexes from: it
+    finds every chunk of the whole-file scan, schemas sorted, manifests by store id."""
+    data = rrd.read_bytes()
+    assert er.canonical_footer(data) == data  # idempotent
+    r = RrdReader(rrd)
+    lazy = {c.id for c in r.store().stream()}
+    assert lazy == {c.id for c in RrdReader(rrd).stream()} and len(lazy) > 30
+    assert {c.id for c in r.store(store=r.blueprints()[0]).stream()} == \
+        {c.id for c in r.stream(store=r.blueprints()[0])}
+    import pyarrow as pa
+    stores = []
+    for m in _footer_manifests(data):
+        f = {num: raw for num, _, raw in m}
+        names = pa.ipc.open_stream(er._pb_fields(f[2])[0][2]).schema.names
+        assert names == sorted(names) and len(names) > 40
+        assert len(f[3]) == 32  # the SDK's SHA-256 of the sorted schema, kept
+        stores.append(f[1])
+    assert len(stores) == 2 and stores == sorted(stores)
+    assert struct.unpack_from("<I", data, len(data) - 16)[0] == er.xxh32(
+        data[len(data) - 32 - struct.unpack_from("<Q", data, len(data) - 24)[0]:len(data) - 32],
+        er.RRD_FOOTER_SEED)
 
 
 def test_xxh32_known_values() -> None:
@@ -311,6 +356,14 @@ def test_xxh32_known_values() -> None:
     assert er.xxh32(b"a", 0) == 0x550D7456
     assert er.xxh32(b"abc", 0) == 0x32D153FF
     assert er.xxh32(b"Nobody inspects the spammish repetition", 0) == 0xE2293B2F
+
+
+def test_compiled_xxh32_matches_the_reference() -> None:
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 3, 4, 15, 16, 17, 31, 64, 1000, 4099):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        for seed in (0, er.RRD_FOOTER_SEED, 2**32 - 1):
+            assert er.xxh32_fast(data, seed) == er.xxh32(data, seed), (n, seed)
 
 
 @pytest.mark.skipif(shutil.which("rerun") is None, reason="rerun CLI not installed")
@@ -325,3 +378,53 @@ def test_rerun_cli_verify_and_compare(trace: ReplayTrace, rrd: Path, tmp_path: P
     r = subprocess.run(["rerun", "rrd", "compare", str(rrd), str(again)], capture_output=True,
                        text=True, env=env, check=False, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_nearest_threat_is_the_one_setting_the_risk_margin(trace: ReplayTrace,
+                                                           chunks: dict[str, list]) -> None:
+    """At each row the emphasised tube belongs to the surviving candidate with the least
+    ‖u − p‖ − R − R_s, found by hand ballistics (as in the risk-margin test)."""
+    a, b, g = trace.ivory
+    seen = [(p.t_visible_s, c) for p in trace.perception for c in p.new_candidates]
+    rows = 0
+    for ch in chunks["/world/nearest_threat/trajectory"]:
+        if ch.is_static:
+            continue
+        rb = ch.to_record_batch()
+        for t_ns, strips in zip(rb.column("trial_time").cast("int64").to_pylist(),
+                                rb.column("LineStrips3D:strips").to_pylist(), strict=True):
+            t = t_ns / 1e9
+            if not 0.0 <= t <= trace.sim_t[-1]:
+                continue
+            u = np.array([0.3 * t, 0.0, 1.5])
+            best, arg = np.inf, None
+            for tv, c in seen:
+                th = t - c.t_release_s
+                if tv > t + 1e-9 or not 0 < th < c.survival_s:
+                    continue
+                p = c.p0 + c.v0 * th + 0.5 * np.array([0, 0, -9.81]) * th**2
+                m = np.linalg.norm(u - p) - (a * th**2 + b * th + g) - trace.safety_radius_m
+                if m < best:
+                    best, arg = m, c
+            assert arg is not None
+            ref = sample_candidate(trace, arg, er.RRD_TRAJ_STEP_S).positions
+            assert np.allclose(np.asarray(strips[0]), ref, atol=1e-5), t
+            rows += 1
+    assert rows >= 3
+
+
+def test_side_eye_geometry(trace: ReplayTrace) -> None:
+    eye = er.side_eye(trace)
+    assert eye is not None
+    J = next(np.asarray(J)[np.asarray(v, bool)] for p in trace.perception
+             for _, J, v in p.joints)
+    mid = 0.5 * (J.mean(axis=0) + trace.sim_p[0])
+    pos = np.asarray(eye.position.as_arrow_array().to_pylist()[0])
+    tgt = np.asarray(eye.look_target.as_arrow_array().to_pylist()[0])
+    assert np.allclose(tgt, mid)
+    axis = (trace.sim_p[0] - J.mean(axis=0)) * [1, 1, 0]
+    off = pos - mid
+    cos = np.dot(off[:2], axis[:2]) / np.linalg.norm(off[:2]) / np.linalg.norm(axis[:2])
+    assert abs(cos) < 1e-5  # perpendicular to thrower–UAV (float32 in the blueprint)
+    assert np.linalg.norm(off[:2]) == pytest.approx(max(5.0, 2 * np.linalg.norm(axis)), rel=1e-5)
+    assert off[2] == pytest.approx(1.0, rel=1e-5)

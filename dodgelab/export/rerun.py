@@ -12,7 +12,10 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
   spheres of R(θ) + R_s every 0.1 s along each surviving trajectory) and ``…/pruned``
   (thin, faded): every candidate from the moment it became visible (``t_visible_s``)
   until :data:`FADE_S` after it expires (``t_release + survival``); see
-  :func:`_log_candidates` for which is which.
+  :func:`_log_candidates` for which is which. ``/world/nearest_threat/tube`` and
+  ``…/trajectory``: at each of those rows, the surviving candidate nearest to the UAV
+  (the one that sets the risk margin) with its ivory tube; the default 3D view shows
+  this tube and leaves every candidate's envelopes to the "Ivory tubes (all)" tab.
 - ``/world/closest_approach`` (static segment UAV–projectile at the closest approach).
 - ``/world/plan`` (LineStrips3D), each accepted plan from ``t_active_s``.
 - ``/world/camera`` (Transform3D from ``T_world_cam`` when frames carry poses),
@@ -36,10 +39,10 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
 Sensor-derived data is logged at its stamp; decisions at the time they took effect.
 Bulk series go through ``send_columns``. The recording is named ``trial / system /
 planner`` (:func:`recording_name`), its start time is the trial's t0 and the default
-timeline is ``trial_time``. With a ``recording_id`` the file is reproducible: every
-message of the stream is byte-identical between runs (:func:`write_rrd`); only the
-footer's manifest, which the SDK lays out in hash-map order, may differ. The recording
-is written under a ``.part`` name and renamed once flushed.
+timeline is ``trial_time``. With a ``recording_id`` the file is reproducible byte for
+byte: every message of the stream is (:func:`write_rrd`), and the footer, which the SDK
+lays out in hash-map order, is rewritten in a canonical order (:func:`canonical_footer`).
+The recording is written under a ``.part`` name and renamed once flushed.
 """
 
 from __future__ import annotations
@@ -60,11 +63,12 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+from numba import njit
 
 from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of, sample_candidate
 from dodgelab.sim.trace import ReplayTrace
 from dodgelab.threat.ivory import ThreatSet, is_finite_candidate, surviving
-from dodgelab.types import COCO17, COCO17_EDGES, Keypoints2D, RgbdFrame
+from dodgelab.types import COCO17, COCO17_EDGES, RgbdFrame
 
 APPLICATION_ID = "dodgelab"
 #: Depth is logged for every N-th frame (10 Hz at 30 fps), subsampled by
@@ -82,6 +86,7 @@ CANDIDATE_DT_S = 1.0 / 30.0
 FADE_S = 0.3
 IMAGE = "/world/camera/image"
 CAND = "/world/candidates"
+NEAREST = "/world/nearest_threat"
 DEPTH = "/world/camera/depth"
 
 _C_SIM = (0, 170, 255)
@@ -91,6 +96,7 @@ _C_PLAN = (40, 220, 60)
 _C_SKEL = (255, 220, 0)
 _C_CAND = (255, 120, 0)
 _C_ENV = (255, 150, 30, 60)
+_C_NEAR = (255, 60, 160, 90)  # the ivory tube nearest to the UAV
 _C_FADED = (255, 200, 150, 70)
 _C_CLOSEST = (255, 0, 255)
 _C_BALL = (210, 255, 40)  # the baseline's tennis-ball tracks
@@ -108,28 +114,65 @@ def _fix_ids(node: Any, key: str) -> None:
 
 #: The default 3D view: everything under /world except the depth (its cloud has its own
 #: hidden view) and the colour image (its frustum and 2D skeleton stay).
-WORLD_CONTENTS = ["+ /world/**", "- /world/camera/depth/**", "- /world/camera/image/rgb"]
+WORLD_CONTENTS = ["+ /world/**", "- /world/camera/depth/**", "- /world/camera/image/rgb",
+                  "- /world/candidates/envelopes"]
 
 
-def default_blueprint(roots: Sequence[str] = ("",), timeline: str = "trial_time"
-                      ) -> rrb.Blueprint:
+def side_eye(trace: ReplayTrace) -> rrb.EyeControls3D | None:
+    """A 3D eye looking from the side at the thrower and the UAV: at the midpoint of the
+    thrower's first seen joints (else the projectile's first position) and the UAV's
+    start, from 2× their distance (at least 5 m) along the horizontal perpendicular, 1 m
+    above; None without both."""
+    joints = [np.asarray(J, float).reshape(-1, 3)[np.asarray(v, bool).reshape(-1)]
+              for p in trace.perception for _, J, v in p.joints]
+    joints = [j[np.all(np.isfinite(j), axis=1)] for j in joints]
+    joints = [j for j in joints if len(j)]
+    sim = np.asarray(trace.sim_p, float).reshape(-1, 3)
+    sim = sim[np.all(np.isfinite(sim), axis=1)]
+    ball = np.asarray(trace.projectile_p, float).reshape(-1, 3)
+    ball = ball[np.all(np.isfinite(ball), axis=1)]
+    if not (joints or len(ball)) or not len(sim):
+        return None
+    # the thrower, or where the projectile is first seen (a baseline trace has no joints)
+    thrower, uav = (joints[0].mean(axis=0) if joints else ball[0]), sim[0]
+    mid = 0.5 * (thrower + uav)
+    axis = (uav - thrower) * np.array([1.0, 1.0, 0.0])
+    n = float(np.linalg.norm(axis))
+    perp = np.array([-axis[1], axis[0], 0.0]) / n if n > 1e-6 else np.array([0.0, -1.0, 0.0])
+    pos = mid + perp * max(5.0, 2.0 * n) + np.array([0.0, 0.0, 1.0])
+    return rrb.EyeControls3D(position=pos.tolist(), look_target=mid.tolist(),
+                             eye_up=[0.0, 0.0, 1.0])
+
+
+def default_blueprint(roots: Sequence[str] = ("",), timeline: str = "trial_time",
+                      eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
     """The layout that explains a dodge (one arm, or several under their entity roots).
 
     Left (3/5 wide): the 3D world (thrower skeleton, candidate trajectories — surviving
-    ones bold with their ivory tubes, pruned/pending ones faded —, accepted plan, flown
-    and recorded UAV, the real projectile, the closest approach) and, in a hidden tab
-    beside it, the depth point cloud. Right: camera image with the 2D skeleton, the depth
-    image, and the time series (UAV–projectile distance, risk margin, surviving
-    candidates, solve time) over one plot each, every arm in the same plot; the events
-    text log at the bottom. Time panel on ``timeline`` (trial time by default).
+    ones bold, pruned/pending ones faded —, the ivory tube nearest to the UAV, accepted
+    plan, flown and recorded UAV, the real projectile, the closest approach) and, in
+    hidden tabs beside it, every surviving candidate's ivory tube (hundreds of spheres
+    that would hide the scene) and the depth point cloud. Right: camera image with the
+    2D skeleton, the depth image, and the time series (UAV–projectile distance, risk
+    margin, surviving candidates, solve time) over one plot each, every arm in the same
+    plot (in its UAV's colour); the events text log at the bottom. Time panel on
+    ``timeline`` (trial time by default); ``eye`` (e.g. :func:`side_eye`) places the 3D
+    views' camera, else the viewer frames the scene.
     """
     multi = len(roots) > 1
     world = rrb.Spatial3DView(
         origin="/" if multi else f"{roots[0]}/world", name="World (3D)",
-        contents=[c.replace("/world", f"{r}/world") for r in roots for c in WORLD_CONTENTS])
+        contents=[c.replace("/world", f"{r}/world") for r in roots for c in WORLD_CONTENTS],
+        eye_controls=eye)
     cloud = rrb.Spatial3DView(origin=f"{roots[0]}/world", name="Depth cloud",
                               contents=[f"+ {roots[0]}/world/camera/depth/**",
                                         f"+ {roots[0]}/world/people/**"])
+    tubes = rrb.Spatial3DView(origin=f"{roots[0]}/world", name="Ivory tubes (all)",
+                              contents=[f"+ {roots[0]}/world/candidates/**",
+                                        f"+ {roots[0]}/world/people/**",
+                                        f"+ {roots[0]}/world/uav/**",
+                                        f"+ {roots[0]}/world/projectile/**"],
+                              eye_controls=eye)
     cam = [rrb.Spatial2DView(origin=f"{r}{IMAGE}", name="Camera") for r in roots[:1]]
     depth = [rrb.Spatial2DView(origin=f"{r}{DEPTH}", name="Depth") for r in roots[:1]]
 
@@ -146,7 +189,7 @@ def default_blueprint(roots: Sequence[str] = ("",), timeline: str = "trial_time"
     right = rrb.Vertical(*([] if multi else cam + depth), *plots, events,
                          row_shares=None if multi else [3, 2, 2, 2, 2, 2])
     bp = rrb.Blueprint(
-        rrb.Horizontal(rrb.Tabs(world, cloud, active_tab=0), right, column_shares=[3, 2]),
+        rrb.Horizontal(rrb.Tabs(world, tubes, cloud, active_tab=0), right, column_shares=[3, 2]),
         rrb.TimePanel(timeline=timeline),
         collapse_panels=True,
     )
@@ -177,6 +220,11 @@ class _Clock:
         rel = int(stamp_ns) - self.t0
         self.rec.set_time("ros_time", timestamp=np.datetime64(int(stamp_ns), "ns"))
         self.rec.set_time("trial_time", duration=np.timedelta64(rel, "ns"))
+
+    def columns_ns(self, stamps_ns: Sequence[int]) -> list[rr.TimeColumn]:
+        ns = np.asarray(stamps_ns, np.int64)
+        return [rr.TimeColumn("ros_time", timestamp=ns.astype("datetime64[ns]")),
+                rr.TimeColumn("trial_time", duration=(ns - self.t0).astype("timedelta64[ns]"))]
 
     def columns(self, t_s: np.ndarray) -> list[rr.TimeColumn]:
         rel = np.round(np.asarray(t_s, float) * 1e9).astype(np.int64)
@@ -224,38 +272,66 @@ def _strips_arrow(strips: Sequence[np.ndarray]) -> pa.Array:
     return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dt)
 
 
+def _points_columns(rec: rr.RecordingStream, clock: _Clock, path: str, kind: Any,
+                    rows: Sequence[tuple[float, np.ndarray, np.ndarray]], dim: int) -> None:
+    """Rows (t, positions (n, dim), keypoint ids (n,)) of one entity in one send_columns
+    call, as points of class 0 (the annotation context names and connects them)."""
+    if not rows:
+        return
+    pos = np.concatenate([r[1] for r in rows]).reshape(-1, dim)
+    ids = np.concatenate([r[2] for r in rows]).astype(np.uint16)
+    rec.send_columns(path, indexes=clock.columns(np.array([r[0] for r in rows])),
+                     columns=kind.columns(positions=pos, keypoint_ids=ids,
+                                          class_ids=np.zeros(len(ids), np.uint16))
+                     .partition([len(r[2]) for r in rows]))
+
+
 def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
-    """Joints as Points3D of class 0: the annotation context draws the COCO skeleton."""
+    """Joints as Points3D of class 0: the annotation context draws the COCO skeleton.
+
+    One column per person (at the image stamps ``t_s``); a person who leaves the view is
+    cleared at the first output without them."""
     shown: set[int] = set()
+    rows: dict[int, list] = {}
     for prec in trace.perception:
-        clock.set(prec.t_s)
         now: set[int] = set()
         for pid, J, valid in prec.joints:
             J = np.asarray(J, float).reshape(-1, 3)
             v = np.asarray(valid, bool).reshape(-1) & np.all(np.isfinite(J), axis=1)
             idx = np.flatnonzero(v)
-            rec.log(f"/world/people/{int(pid)}/joints",
-                    rr.Points3D(J[idx], keypoint_ids=idx, class_ids=np.zeros(len(idx), int),
-                                radii=[0.025], colors=[_C_SKEL], show_labels=False))
+            rows.setdefault(int(pid), []).append((float(prec.t_s), J[idx], idx))
             now.add(int(pid))
         for pid in sorted(shown - now):
+            clock.set(prec.t_s)
             rec.log(f"/world/people/{pid}", rr.Clear(recursive=True))
         shown = now
+    for pid in sorted(rows):
+        path = f"/world/people/{pid}/joints"
+        rec.log(path, rr.Points3D.from_fields(radii=[0.025], colors=[_C_SKEL],
+                                              show_labels=False), static=True)
+        _points_columns(rec, clock, path, rr.Points3D, rows[pid], 3)
 
 
-def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, kp: Keypoints2D | None,
-                   t_s: float) -> None:
-    clock.set(t_s)
-    if kp is None or not kp.persons:
-        rec.log(IMAGE + "/keypoints", rr.Clear(recursive=True))
-        return
-    for i, p in enumerate(kp.persons):
-        uv = np.asarray(p.uv, float).reshape(-1, 2)
-        v = (np.asarray(p.score, float).reshape(-1) > 0.0) & np.all(np.isfinite(uv), axis=1)
-        idx = np.flatnonzero(v)
-        rec.log(f"{IMAGE}/keypoints/{i}",
-                rr.Points2D(uv[idx], keypoint_ids=idx, class_ids=np.zeros(len(idx), int),
-                            colors=[_C_SKEL], radii=[3.0], show_labels=False))
+def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
+    """The pipeline's 2D keypoints at their image stamps: one column per person slot;
+    the whole ``…/keypoints`` subtree is cleared at an output without a person."""
+    rows: dict[int, list] = {}
+    for prec in trace.perception:
+        kp = prec.keypoints
+        if kp is None or not kp.persons:
+            clock.set(prec.t_s)
+            rec.log(IMAGE + "/keypoints", rr.Clear(recursive=True))
+            continue
+        for i, p in enumerate(kp.persons):
+            uv = np.asarray(p.uv, float).reshape(-1, 2)
+            v = (np.asarray(p.score, float).reshape(-1) > 0.0) & np.all(np.isfinite(uv), axis=1)
+            idx = np.flatnonzero(v)
+            rows.setdefault(i, []).append((float(prec.t_s), uv[idx], idx))
+    for i in sorted(rows):
+        path = f"{IMAGE}/keypoints/{i}"
+        rec.log(path, rr.Points2D.from_fields(colors=[_C_SKEL], radii=[3.0],
+                                              show_labels=False), static=True)
+        _points_columns(rec, clock, path, rr.Points2D, rows[i], 2)
 
 
 def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -269,7 +345,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     :data:`CANDIDATE_DT_S` grid, so the row count stays near the frame count however many
     candidates there are (each row holds every shown candidate).
     """
-    start, rel, end, lines, centers, radii = [], [], [], [], [], []
+    start, rel, end, lines, centers, radii, cands = [], [], [], [], [], [], []
     for prec in trace.perception:
         for c in prec.new_candidates:
             until = float(c.t_release_s) + float(c.survival_s)
@@ -282,6 +358,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
             lines.append(sample_candidate(trace, c, RRD_TRAJ_STEP_S).positions)
             centers.append(sph.positions)
             radii.append(sph.radii)
+            cands.append(c)
     if not start:
         return
     t_on, t_l, t_off = np.asarray(start), np.asarray(rel), np.asarray(end)
@@ -289,6 +366,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     grid = np.ceil(grid / CANDIDATE_DT_S - 1e-9) * CANDIDATE_DT_S
     rows = np.unique(np.concatenate([t_on, grid[grid > t_on.min()]]))
     strong, n_strong, faint, n_faint, cen, rad, n_env = [], [], [], [], [], [], []
+    near_t, near_line, near_cen, near_rad = [], [], [], []
     for t in rows:
         shown = (t_on <= t) & (t < t_off + FADE_S)
         live = shown & (t_l < t) & (t < t_off)
@@ -301,11 +379,18 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
         n_strong.append(len(alive))
         n_faint.append(len(faded))
         n_env.append(sum(len(radii[i]) for i in alive))
+        m = candidate_margins(trace, [cands[i] for i in alive], float(t))
+        if alive and np.isfinite(m).any():
+            k = alive[int(np.nanargmin(m))]
+            near_t.append(float(t))
+            near_line.append(lines[k])
+            near_cen.append(centers[k])
+            near_rad.append(radii[k])
     tc = clock.columns(rows)
     rec.log(CAND + "/surviving",
-            rr.LineStrips3D.from_fields(colors=[_C_CAND], radii=[0.014]), static=True)
+            rr.LineStrips3D.from_fields(colors=[_C_CAND], radii=[0.006]), static=True)
     rec.log(CAND + "/pruned",
-            rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.004]), static=True)
+            rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.0025]), static=True)
     rec.log(CAND + "/envelopes",
             rr.Ellipsoids3D.from_fields(colors=[_C_ENV], line_radii=[0.003]), static=True)
     for leaf, strips, n in (("surviving", strong, n_strong), ("pruned", faint, n_faint)):
@@ -317,6 +402,43 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     rec.send_columns(CAND + "/envelopes", indexes=tc,
                      columns=rr.Ellipsoids3D.columns(centers=c, half_sizes=np.repeat(
                          r[:, None], 3, axis=1)).partition(n_env))
+    if near_t:  # the tube that sets the risk margin: the one the planner must dodge
+        nc = clock.columns(np.array(near_t))
+        rec.log(NEAREST + "/tube", rr.Ellipsoids3D.from_fields(
+            colors=[_C_NEAR], line_radii=[0.004],
+            fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
+        rec.send_columns(NEAREST + "/tube", indexes=nc, columns=rr.Ellipsoids3D.columns(
+            centers=np.concatenate(near_cen), half_sizes=np.repeat(
+                np.concatenate(near_rad)[:, None], 3, axis=1)).partition(
+            [len(x) for x in near_rad]))
+        rec.log(NEAREST + "/trajectory",
+                rr.LineStrips3D.from_fields(colors=[_C_NEAR], radii=[0.02]), static=True)
+        rec.send_columns(NEAREST + "/trajectory", indexes=nc,
+                         columns=rr.LineStrips3D.columns(strips=_strips_arrow(near_line)))
+
+
+def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
+    if not len(trace.sim_t) or not trace.sim_t[0] <= t <= trace.sim_t[-1]:
+        return None
+    return np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
+
+
+def candidate_margins(trace: ReplayTrace, cands: Sequence[Any], t: float) -> np.ndarray:
+    """‖p_UAV(t) − p_l(t)‖ − (R(θ) + R_s), θ = t − t_l (eqs. 2–4), for each candidate (NaN
+    where the simulated UAV has no sample at ``t``)."""
+    uav = _uav_at(trace, t)
+    if uav is None or not len(cands):
+        return np.full(len(cands), np.nan)
+    a, b, g = trace.ivory
+    t_l = np.array([float(c.t_release_s) for c in cands])
+    ts = ThreatSet(t_p=float(t), dt=float(t) - t_l,
+                   p0=np.array([np.asarray(c.p0, float).reshape(3) for c in cands]),
+                   v0=np.array([np.asarray(c.v0, float).reshape(3) for c in cands]),
+                   Ts=np.array([float(c.survival_s) for c in cands]), alpha=float(a),
+                   beta=float(b), gamma=float(g), R_s=float(trace.safety_radius_m),
+                   gravity=gravity_of(trace))
+    pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
+    return np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
 
 
 def risk_margin(trace: ReplayTrace, t: float) -> float:
@@ -326,23 +448,9 @@ def risk_margin(trace: ReplayTrace, t: float) -> float:
     the candidates visible by ``t`` count."""
     cands = surviving([c for p in trace.perception if p.t_visible_s <= t
                        for c in p.new_candidates], t)
-    if not cands or not len(trace.sim_t) or not trace.sim_t[0] <= t <= trace.sim_t[-1]:
+    if not cands or _uav_at(trace, t) is None:
         return float("nan")
-    uav = np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
-    a, b, g = trace.ivory
-    best = np.inf
-    for c in cands:
-        ts = ThreatSet(t_p=float(c.t_release_s), dt=np.zeros(1),
-                       p0=np.asarray(c.p0, float).reshape(1, 3),
-                       v0=np.asarray(c.v0, float).reshape(1, 3),
-                       Ts=np.array([float(c.survival_s)]), alpha=float(a), beta=float(b),
-                       gamma=float(g), R_s=float(trace.safety_radius_m),
-                       gravity=gravity_of(trace))
-        theta = np.array([t - float(c.t_release_s)])
-        pos, _ = ts.state(theta[:, None])
-        d = float(np.linalg.norm(uav - pos[:, 0, 0])) - float(ts.radius(theta)[0] + ts.R_s)
-        best = min(best, d)
-    return float(best)
+    return float(np.min(candidate_margins(trace, cands, t)))
 
 
 def _log_plans(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -405,25 +513,45 @@ def _log_pinholes(rec: rr.RecordingStream, K: np.ndarray, width: int, height: in
 
 def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
                 frames: Iterable[RgbdFrame], pinhole_done: bool) -> None:
+    """Camera poses, JPEG colour images and subsampled depth at the frames' stamps,
+    gathered while the frames stream by and sent as one column each."""
     params = [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY]
+    pose_t, pose_T, rgb_t, rgb, depth_t, depth = [], [], [], [], [], []
     for i, fr in enumerate(frames):
         if not pinhole_done and fr.camera is not None:
             _log_pinholes(rec, fr.camera.K, fr.camera.width, fr.camera.height)
             pinhole_done = True
-        clock.set_ns(fr.stamp_ns)
         if fr.T_world_cam is not None:
-            T = np.asarray(fr.T_world_cam, float)
-            rec.log("/world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+            pose_t.append(int(fr.stamp_ns))
+            pose_T.append(np.asarray(fr.T_world_cam, float))
         if fr.rgb is not None:
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR), params)
             if ok:
-                rec.log(IMAGE + "/rgb", rr.EncodedImage(contents=buf.tobytes(),
-                                                        media_type="image/jpeg"))
+                rgb_t.append(int(fr.stamp_ns))
+                rgb.append(buf.tobytes())
         if fr.depth_m is not None and i % DEPTH_EVERY == 0:
             d = np.asarray(fr.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE]
             mm = np.clip(np.nan_to_num(d * 1000.0 + 0.5, nan=0.0, posinf=0.0), 0, 65535)
-            rec.log(DEPTH + "/image", rr.DepthImage(mm.astype(np.uint16), meter=1000.0,
-                                                    colormap="turbo"))
+            depth_t.append(int(fr.stamp_ns))
+            depth.append(mm.astype(np.uint16))
+    if pose_t:
+        T = np.stack(pose_T)
+        rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t),
+                         columns=rr.Transform3D.columns(translation=T[:, :3, 3],
+                                                        mat3x3=T[:, :3, :3]))
+    if rgb_t:
+        rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type="image/jpeg"),
+                static=True)
+        rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
+                         columns=rr.EncodedImage.columns(blob=rgb))
+    if depth_t:
+        rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
+                static=True)
+        fmt = [rr.components.ImageFormat(width=m.shape[1], height=m.shape[0],
+                                         channel_datatype="U16") for m in depth]
+        rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t),
+                         columns=rr.DepthImage.columns(buffer=[m.tobytes() for m in depth],
+                                                       format=fmt))
 
 
 def _skeleton_context() -> rr.AnnotationContext:
@@ -459,8 +587,13 @@ def _log_closest(rec: rr.RecordingStream, trace: ReplayTrace) -> None:
 
 def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
                frames: Iterable[RgbdFrame] | None,
-               sim_color: Sequence[int] | None = None) -> None:
+               sim_color: Sequence[int] | None = None, arm: str | None = None) -> None:
     clock = _Clock(rec, trace.t0_ns)
+
+    def style(name: str, color: Sequence[int]) -> tuple[str, Sequence[int]]:
+        # arms side by side: each arm's series in its UAV's colour, named after the arm
+        return (f"{arm}: {name}", sim_color or color) if arm else (name, color)
+
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     ctx = _skeleton_context()
     rec.log("/world/people", ctx, static=True)
@@ -477,24 +610,23 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     _track(rec, clock, "/world/projectile", trace.projectile_t, trace.projectile_p, _C_PRO, 0.05)
     _log_closest(rec, trace)
     _series(rec, clock, "/metrics/distance", trace.distance_t, trace.distance,
-            "UAV–projectile distance (m)", _C_PRO)
+            *style("UAV–projectile distance (m)", _C_PRO))
     pr = trace.perception
     tv = np.array([p.t_visible_s for p in pr], float)
     _series(rec, clock, "/metrics/surviving", tv,
-            np.array([p.surviving for p in pr], float), "surviving candidates", _C_CAND)
+            np.array([p.surviving for p in pr], float), *style("surviving candidates", _C_CAND))
     margin = np.array([risk_margin(trace, t) for t in tv], float)
     ok = np.isfinite(margin)
     _series(rec, clock, "/metrics/risk_margin", tv[ok], margin[ok],
-            "risk margin (m)", _C_CLOSEST)
+            *style("risk margin (m)", _C_CLOSEST))
     pl = trace.plans
     _series(rec, clock, "/metrics/solve_ms", np.array([p.t_s for p in pl]),
-            np.array([p.solve_ms for p in pl], float), "solve time (ms)", _C_PLAN)
+            np.array([p.solve_ms for p in pl], float), *style("solve time (ms)", _C_PLAN))
     _log_people(rec, clock, trace)
     _log_candidates(rec, clock, trace)
     _log_plans(rec, clock, trace)
     _log_ball(rec, clock, trace)
-    for p in pr:
-        _log_keypoints(rec, clock, p.keypoints, p.t_s)
+    _log_keypoints(rec, clock, trace)
     for name, t in sorted(((k, v) for k, v in trace.events.items()
                            if v is not None and np.isfinite(v)), key=lambda kv: (kv[1], kv[0])):
         clock.set(float(t))
@@ -635,12 +767,66 @@ def xxh32(data: bytes, seed: int) -> int:
     return h ^ (h >> 16)
 
 
+@njit(cache=True)
+def _xxh32_kernel(data: np.ndarray, seed: int) -> int:  # pragma: no cover - compiled
+    p1, p2, p3, p4, p5 = 2654435761, 2246822519, 3266489917, 668265263, 374761393
+    m = 0xFFFFFFFF
+    n = data.shape[0]
+    i = 0
+    if n >= 16:
+        v1 = (seed + p1 + p2) & m
+        v2 = (seed + p2) & m
+        v3 = seed & m
+        v4 = (seed - p1) & m
+        while i + 16 <= n:
+            w = np.empty(4, np.int64)
+            for k in range(4):
+                j = i + 4 * k
+                w[k] = (np.int64(data[j]) | np.int64(data[j + 1]) << 8
+                        | np.int64(data[j + 2]) << 16 | np.int64(data[j + 3]) << 24)
+            x = (v1 + w[0] * p2) & m
+            v1 = (((x << 13) | (x >> 19)) & m) * p1 & m
+            x = (v2 + w[1] * p2) & m
+            v2 = (((x << 13) | (x >> 19)) & m) * p1 & m
+            x = (v3 + w[2] * p2) & m
+            v3 = (((x << 13) | (x >> 19)) & m) * p1 & m
+            x = (v4 + w[3] * p2) & m
+            v4 = (((x << 13) | (x >> 19)) & m) * p1 & m
+            i += 16
+        h = ((((v1 << 1) | (v1 >> 31)) & m) + (((v2 << 7) | (v2 >> 25)) & m)
+             + (((v3 << 12) | (v3 >> 20)) & m) + (((v4 << 18) | (v4 >> 14)) & m)) & m
+    else:
+        h = (seed + p5) & m
+    h = (h + n) & m
+    while i + 4 <= n:
+        w0 = (np.int64(data[i]) | np.int64(data[i + 1]) << 8
+              | np.int64(data[i + 2]) << 16 | np.int64(data[i + 3]) << 24)
+        x = (h + w0 * p3) & m
+        h = (((x << 17) | (x >> 15)) & m) * p4 & m
+        i += 4
+    while i < n:
+        x = (h + np.int64(data[i]) * p5) & m
+        h = (((x << 11) | (x >> 21)) & m) * p1 & m
+        i += 1
+    h ^= h >> 15
+    h = h * p2 & m
+    h ^= h >> 13
+    h = h * p3 & m
+    return h ^ (h >> 16)
+
+
+def xxh32_fast(data: bytes, seed: int) -> int:
+    """:func:`xxh32`, compiled (the footer of a replay is ~100 KB: 0.1 s in Python)."""
+    return int(_xxh32_kernel(np.frombuffer(data, np.uint8), int(seed)))
+
+
 def _scrub_headers(path: Path, blueprint_id: str) -> None:
-    """Make the last wall-clock bytes of an RRD file deterministic.
+    """Make the last wall-clock and hash-order bytes of an RRD file deterministic.
 
     Zeroes the TUIDs of the store-info messages, gives the blueprint store (whose id the
     SDK draws at random) the fixed id ``rec_<blueprint_id>`` (same length) wherever it
-    occurs outside the compressed payloads, and recomputes the footer's checksum.
+    occurs outside the compressed payloads, and puts the footer in canonical order
+    (:func:`canonical_footer`, which recomputes its checksum).
     """
     b = bytearray(path.read_bytes())
     off = 12  # RRD stream header: FourCC, version, options
@@ -659,20 +845,113 @@ def _scrub_headers(path: Path, blueprint_id: str) -> None:
     data = bytes(b)
     for rid in ids:
         data = data.replace(rid, fixed)
+    path.write_bytes(canonical_footer(data))
+
+
+def _pb_fields(buf: bytes) -> list[tuple[int, int, bytes]]:
+    """The top-level fields of a protobuf message: (field number, wire type, raw value)."""
+    out, i = [], 0
+
+    def varint(i: int) -> tuple[int, int]:
+        v = s = 0
+        while True:
+            x = buf[i]
+            v |= (x & 0x7F) << s
+            i, s = i + 1, s + 7
+            if x < 0x80:
+                return v, i
+
+    while i < len(buf):
+        key, i = varint(i)
+        num, wt = key >> 3, key & 7
+        if wt == 0:
+            j = i
+            _, i = varint(i)
+            out.append((num, wt, buf[j:i]))
+        elif wt == 2:
+            n, i = varint(i)
+            out.append((num, wt, buf[i:i + n]))
+            i += n
+        elif wt in (1, 5):
+            n = 8 if wt == 1 else 4
+            out.append((num, wt, buf[i:i + n]))
+            i += n
+        else:
+            raise ValueError(f"protobuf wire type {wt} not expected in an RRD footer")
+    return out
+
+
+def _pb_varint(v: int) -> bytes:
+    out = bytearray()
+    while True:
+        out.append((v & 0x7F) | (0x80 if v > 0x7F else 0))
+        v >>= 7
+        if not v:
+            return bytes(out)
+
+
+def _pb_encode(fields: Sequence[tuple[int, int, bytes]]) -> bytes:
+    """Inverse of :func:`_pb_fields`."""
+    out = bytearray()
+    for num, wt, raw in fields:
+        out += _pb_varint(num << 3 | wt)
+        out += (_pb_varint(len(raw)) + raw) if wt == 2 else raw
+    return bytes(out)
+
+
+def _sorted_schema_ipc(ipc: bytes) -> bytes:
+    """An Arrow IPC schema (stream without batches) with its fields sorted by name."""
+    schema = pa.ipc.open_stream(ipc).schema
+    fields = sorted(schema, key=lambda f: (f.name, str(f.type),
+                                           sorted((f.metadata or {}).items())))
+    sink = pa.BufferOutputStream()
+    pa.ipc.new_stream(sink, pa.schema(fields, metadata=schema.metadata)).close()
+    return sink.getvalue().to_pybytes()
+
+
+def canonical_footer(data: bytes) -> bytes:
+    """``data`` (a whole RRD file) with its footer in a canonical order.
+
+    The footer (an ``RrdFooter`` protobuf: one ``RrdManifest`` per store, each with the
+    store's Sorbet schema, the schema's SHA-256 and the chunk index) is the only part of
+    the file the SDK lays out in hash-map order, seeded per process: the manifests come
+    in any order and the schema's fields in any order (its SHA-256 is defined over the
+    fields sorted by name, and the chunk index is already in a fixed order). Here the
+    manifests are sorted by store id and each schema's fields by name; the End message's
+    length and the stream footer (span, xxHash32 checksum) are rewritten to match. A file
+    without a footer is returned unchanged.
+    """
     tail = len(data) - 32
-    if data[tail + 20:tail + 28] == b"RRF2FOOT":
-        foff, flen = struct.unpack_from("<QQ", data, tail)
-        crc = xxh32(data[foff:foff + flen], RRD_FOOTER_SEED)
-        data = data[:tail + 16] + struct.pack("<I", crc) + data[tail + 20:]
-    path.write_bytes(data)
+    if tail < 12 or data[tail + 20:tail + 28] != b"RRF2FOOT":
+        return data
+    foff, flen = struct.unpack_from("<QQ", data, tail)
+    kind, n = struct.unpack_from("<QQ", data, foff - 16)
+    if kind != 0 or n != flen or foff + flen != tail:
+        return data
+    manifests = []
+    for num, wt, raw in _pb_fields(data[foff:foff + flen]):
+        fields = _pb_fields(raw) if (num, wt) == (1, 2) else []
+        for k, (fnum, fwt, fraw) in enumerate(fields):
+            if (fnum, fwt) == (2, 2):  # sorbet_schema: Schema { bytes arrow_schema = 1 }
+                fields[k] = (2, 2, _pb_encode([(1, 2, _sorted_schema_ipc(v))
+                                               if (m, w) == (1, 2) else (m, w, v)
+                                               for m, w, v in _pb_fields(fraw)]))
+        store = next((v for m, w, v in fields if (m, w) == (1, 2)), b"")
+        manifests.append((store, num, wt, _pb_encode(fields) if fields else raw))
+    footer = _pb_encode([(num, wt, raw) for _, num, wt, raw in sorted(manifests)])
+    head = data[:foff - 16] + struct.pack("<QQ", 0, len(footer))
+    stream_footer = (struct.pack("<QQI", foff, len(footer), xxh32_fast(footer, RRD_FOOTER_SEED))
+                     + data[tail + 20:])
+    return head + footer + stream_footer
 
 
 def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path,
-               sim_color: Sequence[int] | None = None) -> list[Any]:
+               sim_color: Sequence[int] | None = None, arm: str | None = None) -> list[Any]:
     """Log ``trace`` into a scratch file ``tmp`` and return its chunks (file removed).
 
-    ``sim_color`` recolours the flown UAV (arms side by side); the recording's
-    properties (name, start time) are among the chunks.
+    ``sim_color`` recolours the flown UAV and, with ``arm``, the time series, named
+    ``arm: …`` (arms side by side); the recording's properties (name, start time) are
+    among the chunks.
     """
     from rerun.chunk import RrdReader
 
@@ -683,7 +962,7 @@ def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path
     try:
         rec.send_recording_name(recording_name(trace))
         rec.send_recording_start_time_nanos(int(trace.t0_ns))
-        _log_trace(rec, trace, frames, sim_color=sim_color)
+        _log_trace(rec, trace, frames, sim_color=sim_color, arm=arm)
         rec.flush()
     except BaseException:
         rec.disconnect()
@@ -744,4 +1023,5 @@ def write_rrd(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, path: Path
     path = Path(path)
     raw = path.with_name(path.name + ".raw.part")
     chunks = raw_chunks(trace, frames, raw)
-    return write_chunks(chunks, path, default_blueprint(), int(trace.t0_ns), recording_id)
+    return write_chunks(chunks, path, default_blueprint(eye=side_eye(trace)),
+                        int(trace.t0_ns), recording_id)
