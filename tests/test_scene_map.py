@@ -79,3 +79,23 @@ def test_bad_map_file_is_one_config_error(tmp_path: Path, text: str, suffix: str
 def test_bad_metadata_map_is_refused() -> None:
     with pytest.raises(ConfigError, match="planner_map"):
         map_from_metadata({"planner_map": [{"type": "box", "lo": [0, 0]}]})
+
+
+def test_replay_hands_the_metadata_map_to_the_planner(monkeypatch: pytest.MonkeyPatch) -> None:
+    """run_replay builds its planner from the trial metadata's map (no --config needed)."""
+    import dodgelab.planning.registry as registry
+    import dodgelab.sim.replay as replay
+
+    seen: list[list] = []
+    real = registry.get_planner
+
+    def spy(name: str, config: Config | None = None):  # noqa: ANN202 - a test double
+        seen.append(list((config or Config()).planning.obstacles))
+        return real(name, config)
+
+    monkeypatch.setattr(registry, "get_planner", spy)
+    monkeypatch.setattr(replay, "_scenario", lambda rec: _metadata())
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "smoke" / "smoke-0000.mcap"
+    replay.run_replay(log, planner="hover")
+    assert len(seen) == 1 and len(seen[0]) == 1
+    np.testing.assert_allclose(seen[0][0]["lo"], [0.4, 0.85, 0.0], atol=1e-12)

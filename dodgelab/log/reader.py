@@ -249,9 +249,7 @@ class Recording:
         # chunk holding them (corruption) still knows every channel
         self._summary_records: dict[Path, tuple[dict, dict]] = {}
         self._survey()
-        detected = detect_roles(self.topics, self._rigid_bodies)
-        self.detected_roles = dict(detected)
-        merged = dict(detected)
+        merged = dict(detect_roles(self.topics, self._rigid_bodies))
         for role, topic in {**config.topics, **overrides}.items():
             ref = TopicRef.parse(topic)
             if ref.topic not in self.topics:

@@ -95,6 +95,7 @@ from dodgelab.perception.ball_detector import (
     make_detector,
     size_consistent,
 )
+from dodgelab.threat.ballistic import predict, predict_velocity
 from dodgelab.types import CameraModel, RgbdFrame
 
 __all__ = ["LABEL", "BallDetection", "BallOutput", "BallPerception", "BallThreat", "BallTrack",
@@ -348,10 +349,9 @@ def fit_sigma(s_hist: np.ndarray, s: np.ndarray, sigma_m: float) -> np.ndarray:
 
 def predict_idealised(p0: np.ndarray, v0: np.ndarray, s: np.ndarray,
                       g: float = 9.81) -> tuple[np.ndarray, np.ndarray]:
-    """Ballistic positions and velocities at offsets ``s`` (n,) from the fit's t_ref."""
-    s = np.asarray(s, float)[:, None]
-    gv = np.array([0.0, 0.0, -g])
-    return p0 + v0 * s + 0.5 * gv * s * s, v0 + gv * s
+    """Ballistic positions and velocities at offsets ``s`` (n,) from the fit's t_ref (eq. 2)."""
+    s = np.asarray(s, float).reshape(-1)
+    return predict(p0, v0, s, g), predict_velocity(v0, s, g)
 
 
 # ---------------------------------------------------------------------------- 3D-SORT

@@ -39,9 +39,10 @@ from dodgelab.perception.ball import LABEL, BallThreat
 from dodgelab.planning import costs
 from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsParams, minimize
 from dodgelab.planning.minco import Minco
+from dodgelab.planning.objective import MincoObjective
 from dodgelab.planning.protocol import PlannerReport, SolveCounter
 from dodgelab.planning.trajectory import Trajectory
-from dodgelab.planning.uad import PlanResult, QTVector
+from dodgelab.planning.uad import PlanResult
 from dodgelab.types import UavState
 
 FALLBACK = "fallback"
@@ -150,7 +151,7 @@ def clearance_integrand(smp: costs.Samples, t0: float, tracks: Sequence[ThreatTr
                            dPdt.reshape(M, K1))
 
 
-class Lu2022Objective(QTVector):
+class Lu2022Objective(MincoObjective):
     """The cost of the module docstring over x = [q (M-1)x3 row-major, tau (M)]."""
 
     def __init__(self, head: np.ndarray, tail: np.ndarray, M: int, t0: float,

@@ -90,7 +90,6 @@ class PlanResult:
     margin_m: float = float("nan")  # risk margin of the trajectory (§III-B-1), if tested
 
 
-QTVector = MincoObjective  # the former name (planning/lu2022.py still imports it)
 
 
 def obstacle_array(obstacles: Sequence[costs.Obstacle]) -> np.ndarray:

@@ -52,6 +52,7 @@ from dodgelab.log.reader import empty_data
 from dodgelab.metrics.dodging import interp_rows, score, uav_projectile_distance
 from dodgelab.metrics.result import _percentiles
 from dodgelab.planning.protocol import PlannerReport
+from dodgelab.scene_map import config_with_map
 from dodgelab.sim.batch import trial_id
 from dodgelab.sim.latency import LatencyModel
 from dodgelab.sim.trace import EVENT_KEYS, PerceptionRecord, PlanRecord, ReplayTrace
@@ -245,6 +246,8 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
         rec = open_recording(log, topics=topics, config=cfg.log, strict=strict)
         rec.require(["uav", "depth", "camera_info", "tf_static"]
                     + list(sys_cls.required_roles(keypoints)))
+    # J_o: the planner's map from the trial metadata (a map file or config obstacles win)
+    cfg, _ = config_with_map(cfg, _scenario(rec if perc is None else perc.rec))
     plan_obj = get_planner(planner, cfg)
     check_combination(planner, system, plan_obj)
     if hasattr(plan_obj, "reset"):
