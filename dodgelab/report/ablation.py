@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import platform
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,6 +33,8 @@ from dodgelab.report.html import (
     Code,
     FigureBlock,
     Heading,
+    LinkRow,
+    LinksBlock,
     Para,
     TableBlock,
     render_html,
@@ -209,7 +212,7 @@ def build_report(results: list[dict[str, Any]], out_dir: Path, command: str,
                  pd.DataFrame(summary).to_csv(index=False, lineterminator="\n"))
 
     blocks = _document(kept, rows, arms, summary, command, collision, skipped, dup,
-                       runs or {}, title)
+                       runs or {}, title, out_dir)
     for b in blocks:
         if isinstance(b, FigureBlock):
             atomic_write(fig_dir / b.name, b.png)
@@ -230,7 +233,7 @@ def _collision(results: Sequence[dict[str, Any]]) -> float:
 def _document(results: list[dict[str, Any]], rows: list[dict[str, Any]], arms: list[T.Arm],
               summary: list[dict[str, Any]], command: str, collision: float, skipped: int,
               dup: int, runs: dict[tuple[str, str], Path],
-              title: str | None) -> list[Block]:
+              title: str | None, out_dir: Path | None = None) -> list[Block]:
     v = _versions()
     b: list[Block] = [Heading(title or "dodgelab ablation report", 1),
                       Para("Command:"), Code(command or "(not recorded)"),
@@ -320,7 +323,7 @@ def _document(results: list[dict[str, Any]], rows: list[dict[str, Any]], arms: l
         b.append(Para("No factor with two or more levels (hand / wind-up, motion, thrower, "
                       "projectile, occlusion, lighting) within one experiment group of these "
                       "trials (levels are never pooled across groups)."))
-    b += _view_commands(runs, arms)
+    b += _view_commands(runs, arms, out_dir)
     b.append(Heading("Files"))
     b.append(Para("`trials.csv` / `trials.parquet`: one row per trial and arm, every factor "
                   "and metric flattened (`success` 0/1, empty when unscored; "
@@ -339,23 +342,30 @@ def view_command(folders: Sequence[Path], trial: str) -> str:
                      shlex.quote(f"{trial}-side-by-side.rrd"), "--spawn"])
 
 
-def _view_commands(runs: dict[tuple[str, str], Path], arms: list[T.Arm]) -> list[Block]:
-    """Per trial, the command that opens its arms side by side in Rerun (every arm's
+def _view_commands(runs: dict[tuple[str, str], Path], arms: list[T.Arm],
+                   out_dir: Path | None = None) -> list[Block]:
+    """Per trial, each arm's ``result.json`` and ``replay.rrd`` (links relative to
+    ``out_dir``) and the command that opens its arms side by side in Rerun (every arm's
     replay folder with a ``trace.npz``)."""
-    trials = sorted({t for _, t in runs})
-    lines = []
-    for trial in trials:
-        folders = [runs[(a.label, trial)] for a in dict.fromkeys(arms)
-                   if (a.label, trial) in runs and (runs[(a.label, trial)] / "trace.npz").is_file()]
-        if len(folders) >= 2:
-            lines.append(view_command(folders, trial))
-    if not lines:
+    rows = []
+    for trial in sorted({t for _, t in runs}):
+        have = [(a.label, runs[(a.label, trial)]) for a in dict.fromkeys(arms)
+                if (a.label, trial) in runs]
+        links = [(f"{label} {f}", Path(os.path.relpath(d / f, out_dir)).as_posix()
+                  if out_dir is not None else (d / f).as_posix())
+                 for label, d in have for f in ("result.json", "replay.rrd")
+                 if (d / f).is_file()]
+        folders = [d for _, d in have if (d / "trace.npz").is_file()]
+        cmd = view_command(folders, trial) if len(folders) >= 2 else None
+        if links or cmd:
+            rows.append(LinkRow(trial, links, cmd))
+    if not rows:
         return []
-    return [Heading("Arms side by side in Rerun"),
-            Para("Per trial, this command writes one Rerun recording with every arm under its "
-                 "own entity root on one time axis (one 3D view with every flown path) and "
-                 "opens it:"),
-            Code("\n".join(lines))]
+    return [Heading("Per trial: files and arms side by side in Rerun"),
+            Para("Each arm's result and recording, and the command that writes one Rerun "
+                 "recording with every arm under its own entity root on one time axis (one "
+                 "3D view with every flown path) and opens it:"),
+            LinksBlock(rows)]
 
 
 def _timeline_and_paths(rows: list[dict[str, Any]], lane_arms: list[T.Arm],
