@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+from cliout import message_lines
 
 from dodgelab.config import PAPER, Config, describe, load_config
 from dodgelab.errors import ConfigError
@@ -56,7 +57,7 @@ def test_malformed_config_one_clear_line(tmp_path, text, msg):
     r = subprocess.run([sys.executable, "-m", "dodgelab.cli", "config", "--config", str(f)],
                        capture_output=True, text=True, check=False)
     assert r.returncode == 8 and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    assert len(message_lines(r.stderr)) == 1
 
 
 def test_missing_config_file():

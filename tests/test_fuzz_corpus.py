@@ -24,6 +24,7 @@ from pathlib import Path
 import bagfactory as bf
 import numpy as np
 import pytest
+from cliout import message_lines
 
 from dodgelab.log.writer import McapBagWriter
 
@@ -225,7 +226,7 @@ def test_fuzz_special_inputs(tmp_path):
     cases["empty folder"] = (tmp_path / "emptydir", EXIT["not_a_recording"])
     for name, (p, want) in cases.items():
         r = run_cli("info", p)
-        one_line = len(r.err.strip().splitlines()) == 1
+        one_line = len(message_lines(r.err)) == 1
         t.check(name, r.code == want and one_line, f"exit{r.code}",
                 f"exit {r.code} (want {want}): {r.err.strip()[:160]}")
     t.finish()

@@ -10,6 +10,7 @@ from pathlib import Path
 import bagfactory as bf
 import numpy as np
 import pytest
+from cliout import message_lines
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dodgelab.config import Config, LogConfig
@@ -212,7 +213,7 @@ def test_cli_info_json_and_exit_codes(tmp_path):
     r = subprocess.run([sys.executable, "-m", "dodgelab.cli", "info", str(tmp_path / "x.txt")],
                        capture_output=True, text=True, check=False)
     assert r.returncode == 4 and "not a recording" in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    assert len(message_lines(r.stderr)) == 1
 
 
 def test_color_depth_size_mismatch_is_clear(tmp_path, monkeypatch):

@@ -12,6 +12,7 @@ from pathlib import Path
 import bagfactory as bf
 import numpy as np
 import pytest
+from cliout import message_lines
 
 from dodgelab.errors import ConfigError, EncodingError
 from dodgelab.log import open_recording
@@ -41,7 +42,7 @@ def _replay_fails(p: Path, tmp_path: Path, code: int, *needles: str) -> str:
     out = tmp_path / "out"
     r = _cli("replay", p, "--out", out, "--no-rerun")
     assert r.returncode == code, r.stderr
-    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in r.stderr and len(message_lines(r.stderr)) == 1
     for n in needles:
         assert n in r.stderr, r.stderr
     assert not out.exists()

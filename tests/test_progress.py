@@ -41,3 +41,17 @@ def test_plain_heartbeat_during_a_long_step(monkeypatch: pytest.MonkeyPatch,
     lines = capsys.readouterr().err.splitlines()
     assert sum(ln.startswith("metrics long.mcap: running (") for ln in lines) >= 2
     assert lines[-1].startswith("metrics long.mcap: 1/1 long.mcap done (")
+
+
+def test_heartbeat_filter_matches_the_cli_format_and_keeps_errors(capsys) -> None:
+    """tests' message_lines drops exactly the heartbeat lines the CLI prints."""
+    from cliout import message_lines
+
+    from dodgelab.cli import Progress
+
+    p = Progress("replay smoke-0000")
+    p._line(f"{p.what}: running ({p._elapsed()})")
+    beat = capsys.readouterr().err
+    text = beat + "error: /x/y.mcap: no depth topic (running (5.0 s) is not a beat)\n"
+    assert message_lines(text) == [text.splitlines()[1]]
+    assert message_lines(beat) == []

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cliout import message_lines
 
 from dodgelab.config import Config
 from dodgelab.log.mcapio import ScanState, scan_mcap
@@ -240,7 +241,7 @@ def test_failing_commands_leave_no_output_behind(tmp_path):
                            check=False)
         assert r.returncode == code, (args, r.stderr)
         assert words in r.stderr and "Traceback" not in r.stderr
-        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert len(message_lines(r.stderr)) == 1, r.stderr
         assert not out.exists(), args
 
 
