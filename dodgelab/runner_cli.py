@@ -22,8 +22,10 @@ REPORT_ABLATION_EPILOG = ("Example: dodgelab report ablation sample_logs/smoke -
 SWEEP_EPILOG = ("Example: dodgelab sweep sample_logs/smoke --param uad.alpha=0.5,1,2 "
                 "--planners uad --out out/sweep-alpha --executor dask --jobs 2")
 
+# the CLI's consoles: never wrapped without a terminal, no markup
+out = Console(width=None if sys.stdout.isatty() else 160, soft_wrap=not sys.stdout.isatty(),
+              highlight=False, markup=False)
 err = Console(stderr=True, soft_wrap=True, highlight=False, markup=False)
-out = Console(highlight=False, markup=False)
 
 
 def _command() -> str:
@@ -48,21 +50,14 @@ def _load_config(config: Path | None, sets: list[str] | None):
 
 
 def _progress_bar(description: str) -> tuple[object, Callable[[int, int], None]]:
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    """The CLI's progress (a bar on a terminal, plain lines otherwise) and its updater."""
+    from dodgelab.cli import Progress
 
-    prog = Progress("[progress.description]{task.description}", BarColumn(),
-                    MofNCompleteColumn(), TimeElapsedColumn(), "eta", TimeRemainingColumn(),
-                    console=err, transient=True)
-    task = prog.add_task(description, total=None)
+    prog = Progress(description)
 
     def update(done: int, total: int) -> None:
-        prog.update(task, completed=done, total=total)
+        if done:  # a line per finished trial, not one for the start
+            prog.update(done, total)
 
     return prog, update
 

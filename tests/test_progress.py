@@ -29,6 +29,26 @@ def test_replay_prints_one_plain_line_per_trial(tmp_path: Path) -> None:
         f"replay: {k}/3 smoke-000{k - 1} done" for k in (1, 2, 3)]
 
 
+
+def test_report_ablation_prints_plain_lines_and_does_not_wrap(tmp_path: Path) -> None:
+    """Without a terminal, report ablation prints a line per finished replay, no bar, and
+    its closing line unwrapped however long the path."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), CI="true", RERUN_ANALYTICS="0")
+    out = tmp_path / ("a-long-report-folder-name-" * 4)
+    logs = [str(ROOT / "sample_logs" / "smoke" / f"smoke-000{k}.mcap") for k in (1, 2)]
+    with open(tmp_path / "stderr.txt", "w") as fe:
+        r = subprocess.run([sys.executable, "-m", "dodgelab.cli", "report", "ablation", *logs,
+                            "--planners", "hover", "--out", str(out)], stdout=subprocess.PIPE,
+                           stderr=fe, text=True, env=env, cwd=tmp_path, check=False,
+                           timeout=600)
+    assert r.returncode == 0
+    err = (tmp_path / "stderr.txt").read_text()
+    assert "\x1b[" not in err
+    done = [re.sub(r" \(.*\)$", "", ln) for ln in err.splitlines() if " done (" in ln]
+    assert done == ["replay: 1/2 done", "replay: 2/2 done"]
+    (wrote,) = [ln for ln in r.stdout.splitlines() if ln.startswith("wrote ")]
+    assert wrote.endswith(f"in {out}")
+
 def test_plain_heartbeat_during_a_long_step(monkeypatch: pytest.MonkeyPatch,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     from dodgelab import cli
