@@ -40,7 +40,7 @@ from dodgelab.planning import costs
 from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsParams, minimize
 from dodgelab.planning.minco import Minco
 from dodgelab.planning.objective import MincoObjective
-from dodgelab.planning.protocol import PlannerReport, SolveCounter
+from dodgelab.planning.protocol import CountingPlanner
 from dodgelab.planning.trajectory import Trajectory
 from dodgelab.planning.uad import PlanResult
 from dodgelab.types import UavState
@@ -179,7 +179,7 @@ class Lu2022Objective(MincoObjective):
 # ---------------------------------------------------------------------------- planner
 
 
-class Lu2022Planner:
+class Lu2022Planner(CountingPlanner):
     """``lu2022`` — FAPP-style avoidance of the tracked ball (see module doc).
 
     ``plan(t, uav_state, threats, goal)``: keep the latest threat per track
@@ -196,25 +196,14 @@ class Lu2022Planner:
                  planning: PlanningConfig | None = None) -> None:
         self.bl = baseline or BaselineConfig()
         self.planning = planning or PlanningConfig()
-        self.current: Trajectory | None = None
+        CountingPlanner.__init__(self)
         self.last: PlanResult | None = None
-        self._count = SolveCounter()
 
     @classmethod
     def from_config(cls, config: Config | None = None) -> Lu2022Planner:
         """Build from a whole :class:`~dodgelab.config.Config` (defaults if None)."""
         config = config or Config()
         return cls(config.baseline, config.planning)
-
-    def reset(self, plan: Trajectory | None = None) -> None:
-        """Forget the current plan (new trial), or set it."""
-        self.current = plan
-        self.last = None
-        self._count = SolveCounter()
-
-    def report(self) -> PlannerReport:
-        """Solves and cost evaluations since :meth:`reset` (what the latency model charges)."""
-        return self._count.report()
 
     # --- risk ------------------------------------------------------------------------
     def risk(self, t: float, position: np.ndarray | None,

@@ -82,3 +82,26 @@ class SolveCounter:
     def report(self) -> PlannerReport:
         """The totals so far."""
         return PlannerReport(self.solves, self.evaluations, self.wall_ms)
+
+
+class CountingPlanner:
+    """The bookkeeping of a planner that counts its solves: the current plan, the last
+    solve's result and a :class:`SolveCounter`, with :meth:`reset` and :meth:`report`."""
+
+    current: Trajectory | None
+    last: Any  # the planner's own record of its last solve (None before one)
+
+    def __init__(self) -> None:
+        self.current = None
+        self.last = None
+        self._count = SolveCounter()
+
+    def reset(self, plan: Trajectory | None = None) -> None:
+        """Forget the current plan (new trial), or set it."""
+        self.current = plan
+        self.last = None
+        self._count = SolveCounter()
+
+    def report(self) -> PlannerReport:
+        """Solves and cost evaluations since :meth:`reset` (what the latency model charges)."""
+        return self._count.report()

@@ -45,7 +45,7 @@ from dodgelab.planning import costs, kernels
 from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsMemory, LbfgsParams, minimize
 from dodgelab.planning.minco import Minco, eval_pieces
 from dodgelab.planning.objective import MincoObjective
-from dodgelab.planning.protocol import PlannerReport, SolveCounter
+from dodgelab.planning.protocol import CountingPlanner
 from dodgelab.planning.trajectory import Trajectory
 from dodgelab.threat.ivory import Risk, ThreatSet, is_finite_candidate, risk_of
 from dodgelab.types import ReleaseCandidate, UavState
@@ -185,7 +185,7 @@ class UadObjective(MincoObjective):
         return itg
 
 
-class UadPlanner:
+class UadPlanner(CountingPlanner):
     """``uad`` — the paper's planner: every surviving trajectory and the ivory radius.
 
     On each call it keeps the candidates surviving at ``t`` (eq. 7), tests the risk
@@ -211,9 +211,8 @@ class UadPlanner:
         self.threat = threat or ThreatConfig()
         self.obstacles = list(obstacles) if obstacles is not None else obstacles_from_config(
             self.planning.obstacles)
-        self.current: Trajectory | None = None
+        CountingPlanner.__init__(self)
         self.last: PlanResult | None = None
-        self._count = SolveCounter()
         self._memory: LbfgsMemory | None = None  # L-BFGS pairs of the solve behind current
         self._margin: float | None = None  # its risk margin against the threats it faced
 
@@ -225,15 +224,9 @@ class UadPlanner:
 
     def reset(self, plan: Trajectory | None = None) -> None:
         """Forget the current plan (new trial), or set it."""
-        self.current = plan
-        self.last = None
-        self._count = SolveCounter()
+        CountingPlanner.reset(self, plan)
         self._memory = None
         self._margin = None
-
-    def report(self) -> PlannerReport:
-        """Solves and cost evaluations since :meth:`reset` (what the latency model charges)."""
-        return self._count.report()
 
     # --- which threats this variant believes in ------------------------------------
     def select(self, candidates: Sequence[ReleaseCandidate]) -> list[ReleaseCandidate]:
