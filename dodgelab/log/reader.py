@@ -38,7 +38,12 @@ from dodgelab.log import decode
 from dodgelab.log.mcapio import ScanState, read_metadata, scan_mcap, summary_of
 from dodgelab.log.poses import chain_transform, matrix
 from dodgelab.log.topics import GT_PREFIX, RIGID_BODIES, ROLES, TopicRef, detect_roles
-from dodgelab.log.typestore import base_typestore, check_store_name, embedded_typestore
+from dodgelab.log.typestore import (
+    base_typestore,
+    check_store_name,
+    embedded_typestore,
+    norm_type_name,
+)
 from dodgelab.types import CameraModel, Keypoints2D, PoseTrack, RgbdFrame
 
 POSE_ROLES = ("uav", "wrist", "projectile")
@@ -210,13 +215,6 @@ def _fields(ts: Typestore, msgtype: str) -> list[tuple[str, str]]:
     return out
 
 
-def _norm_type(name: str) -> str:
-    if name.count("/") == 1:
-        pkg, n = name.split("/")
-        return f"{pkg}/msg/{n}"
-    return name
-
-
 def _header_stamp_cdr(data: bytes | memoryview) -> int | None:
     """``header.stamp`` of a CDR message starting with std_msgs/Header, without decoding."""
     if len(data) < 12:
@@ -281,7 +279,7 @@ class Recording:
             by_id = {}
             for ch in summary.channels.values():
                 sch = summary.schemas.get(ch.schema_id)
-                ty = _norm_type(sch.name) if sch else ""
+                ty = norm_type_name(sch.name) if sch else ""
                 self.topics[ch.topic] = ty
                 by_id[ch.id] = ch.topic
             if summary.statistics:
@@ -301,7 +299,7 @@ class Recording:
                     self.counts[ch.topic] = self.counts.get(ch.topic, 0) + 1
                 for ch in state.channels.values():
                     sch = state.schemas.get(ch.schema_id)
-                    self.topics.setdefault(ch.topic, _norm_type(sch.name) if sch else "")
+                    self.topics.setdefault(ch.topic, norm_type_name(sch.name) if sch else "")
                 for ch in state.channels.values():
                     self.counts.setdefault(ch.topic, 0)
                 for sch in state.schemas.values():
@@ -312,7 +310,7 @@ class Recording:
                 raise DamagedRecordingError(
                     f"{self.path}: no complete message could be recovered "
                     f"({state.summary_line() or 'empty file'})")
-        self._decoder.add_schemas({_norm_type(k): v for k, v in schemas.items()})
+        self._decoder.add_schemas({norm_type_name(k): v for k, v in schemas.items()})
         rb = [t for t, ty in self.topics.items() if ty == RIGID_BODIES]
         if rb:
             for m in self._iter_mcap(set(rb), limit_per_topic=1):
@@ -367,7 +365,7 @@ class Recording:
                 ty = type_of.get(ch.id)
                 if ty is None:
                     sch = state.schemas.get(ch.schema_id)
-                    ty = _norm_type(sch.name) if sch else self.topics.get(ch.topic, "")
+                    ty = norm_type_name(sch.name) if sch else self.topics.get(ch.topic, "")
                     if sch:
                         type_of[ch.id] = ty
                 if limit_per_topic is not None:

@@ -64,9 +64,9 @@ def parse_embedded(schema_name: str, text: str) -> dict:
     """Parse an MCAP ``ros2msg`` schema (a definition followed by ``MSG:`` sections)."""
     parts = _SEP.split(text)
     types: dict = {}
-    types.update(get_types_from_msg(parts[0], _norm(schema_name)))
+    types.update(get_types_from_msg(parts[0], norm_type_name(schema_name)))
     for i in range(1, len(parts), 2):
-        types.update(get_types_from_msg(parts[i + 1], _norm(parts[i])))
+        types.update(get_types_from_msg(parts[i + 1], norm_type_name(parts[i])))
     return types
 
 
@@ -97,7 +97,8 @@ def embedded_typestore(schemas: tuple[tuple[str, str], ...]) -> Typestore | None
     return ts
 
 
-def _norm(name: str) -> str:
+def norm_type_name(name: str) -> str:
+    """A ROS type name in ``pkg/msg/Name`` form (ROS 1 and short names are ``pkg/Name``)."""
     if name.count("/") == 1:
         pkg, n = name.split("/")
         return f"{pkg}/msg/{n}"
