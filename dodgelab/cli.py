@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import threading
 import time
@@ -32,13 +33,19 @@ app = typer.Typer(
 )
 def _plain_flag_types() -> None:
     """typer 0.29 prints a ``<bool>`` type beside every flag: flags take no value, so their
-    help shows none (an option with a value keeps its type)."""
+    help shows none (an option with a value keeps its type, a repeatable one the type of
+    one value)."""
     from typer.core import TyperArgument, TyperOption
 
     shown = TyperOption.display_type_rich
 
     def display(self: TyperOption, ctx: object) -> str | None:
-        return None if getattr(self, "is_flag", False) else shown(self, ctx)
+        if getattr(self, "is_flag", False):
+            return None
+        text = shown(self, ctx)
+        # a repeatable option shows the type of one value (<str>, not <list[str]>)
+        m = re.fullmatch(r"<list\[(.+)\]>", text or "")
+        return f"<{m.group(1)}>" if m else text
 
     def display_argument(self: TyperArgument, ctx: object) -> str | None:
         return None  # an argument's name already says what it is

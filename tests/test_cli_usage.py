@@ -4,6 +4,7 @@ module the package imports is a declared dependency (a plain install has it)."""
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 import tomllib
@@ -136,6 +137,8 @@ def test_flags_show_no_value_metavar() -> None:
     assert r.returncode == 0
     assert "<bool>" not in r.stdout and "--strict" in r.stdout
     assert "<int>" in r.stdout  # an option that takes a value keeps its type
+    assert "<list[" not in r.stdout  # a repeatable one shows one value's type
+    assert re.search(r"--topic +<str>", r.stdout)
 
 
 @pytest.mark.parametrize("cmd", [

@@ -345,17 +345,54 @@ def test_canonical_footer_reads_back(rrd: Path) -> None:
         assert len(f[3]) == 32  # the SDK's SHA-256 of the sorted schema, kept
         stores.append(f[1])
     assert len(stores) == 2 and stores == sorted(stores)
-    assert struct.unpack_from("<I", data, len(data) - 16)[0] == er.xxh32(
+    assert struct.unpack_from("<I", data, len(data) - 16)[0] == xxh32_reference(
         data[len(data) - 32 - struct.unpack_from("<Q", data, len(data) - 24)[0]:len(data) - 32],
         er.RRD_FOOTER_SEED)
 
 
+XXH_P = (2654435761, 2246822519, 3266489917, 668265263, 374761393)
+M32 = 0xFFFFFFFF
+
+
+def rotl(x: int, r: int) -> int:
+    return ((x << r) | (x >> (32 - r))) & M32
+
+
+def xxh32_reference(data: bytes, seed: int) -> int:
+    """xxHash32 of ``data``, the published XXH32 algorithm in plain Python (the compiled
+    copy in export/rerun.py is checked against it)."""
+    p1, p2, p3, p4, p5 = XXH_P
+    n, i = len(data), 0
+    if n >= 16:
+        v = [(seed + p1 + p2) & M32, (seed + p2) & M32, seed & M32, (seed - p1) & M32]
+        words = struct.unpack_from(f"<{(n // 16) * 4}I", data)
+        for j in range(0, len(words), 4):
+            v = [rotl((v[k] + words[j + k] * p2) & M32, 13) * p1 & M32 for k in range(4)]
+        h = (rotl(v[0], 1) + rotl(v[1], 7) + rotl(v[2], 12) + rotl(v[3], 18)) & M32
+        i = (n // 16) * 16
+    else:
+        h = (seed + p5) & M32
+    h = (h + n) & M32
+    while i + 4 <= n:
+        h = rotl((h + struct.unpack_from("<I", data, i)[0] * p3) & M32, 17) * p4 & M32
+        i += 4
+    while i < n:
+        h = rotl((h + data[i] * p5) & M32, 11) * p1 & M32
+        i += 1
+    h ^= h >> 15
+    h = h * p2 & M32
+    h ^= h >> 13
+    h = h * p3 & M32
+    return h ^ (h >> 16)
+
+
 def test_xxh32_known_values() -> None:
     """Reference values of the XXH32 specification's test vectors."""
-    assert er.xxh32(b"", 0) == 0x02CC5D05
-    assert er.xxh32(b"a", 0) == 0x550D7456
-    assert er.xxh32(b"abc", 0) == 0x32D153FF
-    assert er.xxh32(b"Nobody inspects the spammish repetition", 0) == 0xE2293B2F
+    assert xxh32_reference(b"", 0) == 0x02CC5D05
+    assert xxh32_reference(b"a", 0) == 0x550D7456
+    assert xxh32_reference(b"abc", 0) == 0x32D153FF
+    assert xxh32_reference(b"Nobody inspects the spammish repetition", 0) == 0xE2293B2F
+    assert er.xxh32_fast(b"Nobody inspects the spammish repetition", 0) == 0xE2293B2F
 
 
 def test_compiled_xxh32_matches_the_reference() -> None:
@@ -363,7 +400,7 @@ def test_compiled_xxh32_matches_the_reference() -> None:
     for n in (0, 1, 3, 4, 15, 16, 17, 31, 64, 1000, 4099):
         data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
         for seed in (0, er.RRD_FOOTER_SEED, 2**32 - 1):
-            assert er.xxh32_fast(data, seed) == er.xxh32(data, seed), (n, seed)
+            assert er.xxh32_fast(data, seed) == xxh32_reference(data, seed), (n, seed)
 
 
 @pytest.mark.skipif(shutil.which("rerun") is None, reason="rerun CLI not installed")

@@ -730,41 +730,8 @@ def _blueprint_storage(bp: rrb.Blueprint, tmp: Path, base: int) -> Any:
     return clean.memory_recording().storage
 
 
-_XXH_P = (2654435761, 2246822519, 3266489917, 668265263, 374761393)
-_M32 = 0xFFFFFFFF
 #: Seed of the xxHash32 checksum of the RRD footer (the RRD stream format's constant).
 RRD_FOOTER_SEED = 7850921
-
-
-def _rotl(x: int, r: int) -> int:
-    return ((x << r) | (x >> (32 - r))) & _M32
-
-
-def xxh32(data: bytes, seed: int) -> int:
-    """xxHash32 of ``data`` (the published XXH32 algorithm)."""
-    p1, p2, p3, p4, p5 = _XXH_P
-    n, i = len(data), 0
-    if n >= 16:
-        v = [(seed + p1 + p2) & _M32, (seed + p2) & _M32, seed & _M32, (seed - p1) & _M32]
-        words = struct.unpack_from(f"<{(n // 16) * 4}I", data)
-        for j in range(0, len(words), 4):
-            v = [_rotl((v[k] + words[j + k] * p2) & _M32, 13) * p1 & _M32 for k in range(4)]
-        h = (_rotl(v[0], 1) + _rotl(v[1], 7) + _rotl(v[2], 12) + _rotl(v[3], 18)) & _M32
-        i = (n // 16) * 16
-    else:
-        h = (seed + p5) & _M32
-    h = (h + n) & _M32
-    while i + 4 <= n:
-        h = _rotl((h + struct.unpack_from("<I", data, i)[0] * p3) & _M32, 17) * p4 & _M32
-        i += 4
-    while i < n:
-        h = _rotl((h + data[i] * p5) & _M32, 11) * p1 & _M32
-        i += 1
-    h ^= h >> 15
-    h = h * p2 & _M32
-    h ^= h >> 13
-    h = h * p3 & _M32
-    return h ^ (h >> 16)
 
 
 @njit(cache=True)
@@ -816,7 +783,8 @@ def _xxh32_kernel(data: np.ndarray, seed: int) -> int:  # pragma: no cover - com
 
 
 def xxh32_fast(data: bytes, seed: int) -> int:
-    """:func:`xxh32`, compiled (the footer of a replay is ~100 KB: 0.1 s in Python)."""
+    """xxHash32 of ``data`` (the published XXH32 algorithm), compiled: the footer of a replay
+    is ~100 KB (0.1 s in plain Python; the tests keep a plain-Python reference)."""
     return int(_xxh32_kernel(np.frombuffer(data, np.uint8), int(seed)))
 
 
