@@ -234,11 +234,10 @@ class Lu2022Planner(CountingPlanner):
     def plan(self, t: float, uav_state: UavState, threats: list[BallThreat],
              goal: np.ndarray) -> Trajectory | None:
         """Replan when at risk; ``None`` keeps the current plan (see class docstring)."""
-        p, v, a = (np.asarray(x, float).reshape(3) for x in (uav_state.p, uav_state.v,
-                                                              uav_state.a))
-        goal = np.asarray(goal, float).reshape(3)
-        if not (np.isfinite(t) and np.all(np.isfinite(np.concatenate([p, v, a, goal])))):
+        state = self.finite_state(t, uav_state, goal)
+        if state is None:
             return None
+        p, v, a, goal = state
         act = active_threats(t, threats, self.bl.threat_hold_s)
         if not act:
             return None

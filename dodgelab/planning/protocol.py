@@ -105,3 +105,15 @@ class CountingPlanner:
     def report(self) -> PlannerReport:
         """Solves and cost evaluations since :meth:`reset` (what the latency model charges)."""
         return self._count.report()
+
+    @staticmethod
+    def finite_state(t: float, uav_state: UavState, goal: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(p, v, a, goal)`` as (3,) arrays, or None when ``t`` or any of them is not
+        finite (a planner then keeps its current plan)."""
+        p, v, a = (np.asarray(x, float).reshape(3) for x in (uav_state.p, uav_state.v,
+                                                              uav_state.a))
+        g = np.asarray(goal, float).reshape(3)
+        if not (np.isfinite(t) and np.all(np.isfinite(np.concatenate([p, v, a, g])))):
+            return None
+        return p, v, a, g
