@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
 from dodgelab.errors import UsageError
 
@@ -21,11 +20,6 @@ REPORT_ABLATION_EPILOG = ("Example: dodgelab report ablation sample_logs/smoke -
                           "uad,uad-notemporal,uad-nospatial,hover --out reports/smoke")
 SWEEP_EPILOG = ("Example: dodgelab sweep sample_logs/smoke --param uad.alpha=0.5,1,2 "
                 "--planners uad --out out/sweep-alpha --executor dask --jobs 2")
-
-# the CLI's consoles: never wrapped without a terminal, no markup
-out = Console(width=None if sys.stdout.isatty() else 160, soft_wrap=not sys.stdout.isatty(),
-              highlight=False, markup=False)
-err = Console(stderr=True, soft_wrap=True, highlight=False, markup=False)
 
 
 def _command() -> str:
@@ -121,6 +115,8 @@ def report_ablation(
         path = run_ablation(list(inputs or []), pl, sy, out_dir,
                             from_results=list(from_results or []), jobs=jobs, config=cfg,
                             command=_command(), progress=update)
+    from dodgelab.cli import out
+
     out.print(f"wrote {path} (+ report.html, summary.csv, trials.csv, trials.parquet, "
               f"figures/) in {out_dir}")
     import csv
@@ -180,6 +176,8 @@ def sweep(
         res = run_sweep(list(inputs), list(param or []), pl, out_dir, executor=executor,
                         scheduler=scheduler, jobs=jobs, progress=update, config=cfg,
                         seed=seed, command=_command())
+    from dodgelab.cli import out
+
     out.print(f"{res.ran} run, {res.skipped} already done, {res.total} in the grid "
               f"({res.failed} failed) -> {res.path}")
     if res.failed:
