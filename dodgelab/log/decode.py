@@ -133,9 +133,7 @@ def depth_image(msg: Any, topic: str = "") -> np.ndarray:
         if "compresseddepth" in fmt:
             return _compressed_depth(msg.format, buf, topic)
         if "png" in fmt:
-            import cv2  # only compressed images need it
-
-            raw = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+            raw = _png16(buf)
         else:
             raise EncodingError(f"{topic}: depth CompressedImage format {msg.format!r} unknown; "
                                 "supported: '16UC1; compressedDepth png', png")
@@ -157,6 +155,19 @@ def depth_image(msg: Any, topic: str = "") -> np.ndarray:
                         "encoding (16UC1 millimetres or 32FC1 metres)")
 
 
+def _png16(buf: np.ndarray) -> np.ndarray | None:
+    """PNG bytes -> pixels: 16-bit grey through :mod:`dodgelab.log.pngdecode` (the same
+    pixels, ~3x faster), anything else (or anything it declines) through libpng."""
+    from dodgelab.log.pngdecode import decode_png16
+
+    raw = decode_png16(buf)
+    if raw is not None:
+        return raw
+    import cv2  # only compressed images need it
+
+    return cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+
+
 def _compressed_depth(fmt: str, buf: np.ndarray, topic: str) -> np.ndarray:
     """``compressed_depth_image_transport``'s format: a 12-byte header (int32 format,
     float32 depthParam[2]) then a 16-bit PNG. ``16UC1``: the PNG holds millimetres.
@@ -172,9 +183,7 @@ def _compressed_depth(fmt: str, buf: np.ndarray, topic: str) -> np.ndarray:
                             "supported: 16UC1 (mm), 32FC1 (inverse-depth quantised)")
     if len(buf) <= 12:
         raise EncodingError(f"{topic}: compressedDepth message shorter than its header")
-    import cv2  # only compressed images need it
-
-    raw = cv2.imdecode(buf[12:], cv2.IMREAD_UNCHANGED)  # after the 12-byte header
+    raw = _png16(buf[12:])  # after the 12-byte header
     if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
         raise EncodingError(f"{topic}: compressedDepth data does not decode to one 16-bit "
                             "channel")
