@@ -121,3 +121,43 @@ def test_frames_read_with_pose_bytes_equal_the_decoded_read() -> None:
     for a, b in zip(fast.frames, ref.frames, strict=True):
         np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
     assert fast.stats == ref.stats
+
+
+@pytest.mark.parametrize("frame", ["world", "", "wor", "a_longer_frame_name/x"])
+def test_poses_in_bulk_equal_rosbags_message_by_message(frame: str) -> None:
+    """Column-wise PoseStamped messages and Path elements (whatever the frame's length
+    does to the layout) against rosbags' serializer."""
+    rng = np.random.default_rng(len(frame))
+    for n in (0, 1, 5):
+        P = rng.normal(size=(n, 3))
+        S = np.sort(rng.integers(0, 2 * 10**18, n)).tolist()
+        q = rng.normal(size=4)
+        got = cdr.encode_pose_stamped_many(S, P, frame, q)
+        assert got == [_ser(F.pose_stamped(s, frame, p, q), M.POSE_STAMPED)
+                       for s, p in zip(S, P, strict=True)]
+        assert cdr.encode_path(987_654_321, P, S, frame) == _ser(
+            F.path(987_654_321, P, S, frame), M.PATH)
+
+
+@pytest.mark.parametrize("ns", ["envelope/0", "envelope/12", "e", ""])
+def test_sphere_markers_in_bulk_equal_rosbags(ns: str) -> None:
+    rng = np.random.default_rng(len(ns))
+    for lead in (0, 1, 2):  # markers of other layouts before the bulk ones
+        for n in (0, 1, 6):
+            arr = cdr.MarkerArrayWriter()
+            objs = []
+            for k in range(lead):
+                pts = rng.normal(size=(k + 2, 3))
+                arr.add(9, "trajectory", k, 4, points=pts, scale=(0.02, 0, 0),
+                        lifetime_ns=77)
+                objs.append(F.marker(9, "trajectory", k, 4, points=pts, scale=(0.02, 0, 0),
+                                     lifetime_ns=77))
+            P, d = rng.normal(size=(n, 3)), rng.random(n)
+            S = np.repeat(d[:, None], 3, axis=1)
+            ids = list(range(3, 3 + n))
+            arr.add_points(10**9 + 5, ns, ids, 2, P, S, rgba=(1.0, 0.6, 0.1, 0.15),
+                           lifetime_ns=5 * 10**9 + 3)
+            objs += [F.marker(10**9 + 5, ns, i, 2, position=p, scale=tuple(s),
+                              rgba=(1.0, 0.6, 0.1, 0.15), lifetime_ns=5 * 10**9 + 3)
+                     for i, p, s in zip(ids, P, S.tolist(), strict=True)]
+            assert arr.bytes() == _ser(F.marker_array(objs), M.MARKER_ARRAY)

@@ -142,10 +142,10 @@ def _envelope_markers(arr: cdr.MarkerArrayWriter, trace: ReplayTrace, stamp_ns: 
     arr.add(stamp_ns, "trajectory", k, 4, points=line.positions, scale=(0.02, 0, 0),
             rgba=_TRAJ_RGBA, lifetime_ns=life_ns, frame_id=FRAME)
     sph = sample_candidate(trace, c, SPHERE_STEP_S)
-    for j, (p, r) in enumerate(zip(sph.positions, sph.radii.tolist(), strict=True)):
-        d = 2.0 * r
-        arr.add(stamp_ns, f"envelope/{k}", j, 2, position=p, scale=(d, d, d),
-                rgba=_SPHERE_RGBA, lifetime_ns=life_ns, frame_id=FRAME)
+    d = 2.0 * np.asarray(sph.radii, float)
+    arr.add_points(stamp_ns, f"envelope/{k}", range(len(d)), 2, sph.positions,
+                   np.repeat(d[:, None], 3, axis=1), rgba=_SPHERE_RGBA, lifetime_ns=life_ns,
+                   frame_id=FRAME)
 
 
 def ball_messages(trace: ReplayTrace) -> list[tuple[int, str, bytes]]:
@@ -204,12 +204,11 @@ def _messages(trace: ReplayTrace) -> list[tuple[int, int, int, str, bytes]]:
             cdr.encode_path(_ns(t0, plan.t_s), np.asarray(plan.positions, float), stamps, FRAME))
     sim_t = np.asarray(trace.sim_t, float)
     sim_p = np.asarray(trace.sim_p, float)
-    q_id = _Q_ID.tolist()
-    for i in pose_indices(sim_t).tolist():
-        t_ns = _ns(t0, sim_t[i])
-        w = cdr.CdrWriter()
-        w.pose_stamped(t_ns, FRAME, sim_p[i].tolist(), q_id)
-        add(t_ns, T_UAV_POSE, w.bytes())
+    keep = pose_indices(sim_t)
+    stamps = [_ns(t0, t) for t in sim_t[keep].tolist()]
+    for t_ns, data in zip(stamps, cdr.encode_pose_stamped_many(
+            stamps, sim_p[keep].reshape(-1, 3), FRAME, _Q_ID.tolist()), strict=True):
+        add(t_ns, T_UAV_POSE, data)
     for t, d in zip(np.asarray(trace.distance_t, float).tolist(),
                     np.asarray(trace.distance, float).tolist(), strict=True):
         add(_ns(t0, t), T_DISTANCE, cdr.encode_float64(d))

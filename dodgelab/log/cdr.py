@@ -124,9 +124,75 @@ def encode_path(t_ns: int, positions: np.ndarray, stamps_ns: np.ndarray,
     if len(S) != len(P):
         raise ValueError(f"{len(P)} positions but {len(S)} stamps")
     w.u32(len(P))
+    poses = pose_records(len(w.buf) - 4, S, np.asarray(positions, float).reshape(-1, 3),
+                         frame_id)
+    if poses is not None:
+        w.buf += poses.tobytes()
+        return w.bytes()
     for s, p in zip(S, P, strict=True):
         w.pose_stamped(s, frame_id, p)
     return w.bytes()
+
+
+def _tile(template: bytes, n: int) -> np.ndarray:
+    return np.tile(np.frombuffer(template, np.uint8), (n, 1))
+
+
+def _put(rows: np.ndarray, off: int, values: np.ndarray, dtype: str) -> None:
+    """Write ``values`` (n, k) as ``dtype`` little-endian into bytes [off, off + k*size)."""
+    v = np.ascontiguousarray(np.asarray(values).reshape(rows.shape[0], -1), dtype=dtype)
+    rows[:, off:off + v.shape[1] * v.itemsize] = v.view(np.uint8)
+
+
+def _times(stamps_ns: Sequence[int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(sec, nanosec) of integer-ns stamps as ``CdrWriter.time`` packs them; None when one
+    does not fit its int32 (the writer's own loop then raises as it always did)."""
+    t = [int(x) for x in stamps_ns]
+    sec = [x // 1_000_000_000 for x in t]
+    if any(not -2**31 <= x < 2**31 for x in sec):
+        return None
+    return np.asarray(sec, "<i4"), np.asarray([x % 1_000_000_000 for x in t], "<u4")
+
+
+def pose_records(offset: int, stamps_ns: Sequence[int], positions: np.ndarray,
+                 frame_id: str, q: Sequence[float] = _ID_QUAT) -> np.ndarray | None:
+    """PoseStamped elements (one row of bytes each) as :meth:`CdrWriter.pose_stamped`
+    lays them out one after another from payload ``offset``, written column by column.
+
+    The layout repeats when an element's size is a multiple of 8 (the largest
+    alignment); otherwise (or for a stamp out of range) None, and the caller loops."""
+    n = len(stamps_ns)
+    if n == 0:
+        return np.zeros((0, 0), np.uint8)
+    t_off = -offset % 4  # header.stamp
+    s_end = t_off + 8 + len(_string_bytes(frame_id))
+    d_off = s_end + (-(offset + s_end) % 8)  # position, orientation
+    size = d_off + 56
+    times = _times(stamps_ns)
+    if size % 8 or times is None or positions.shape != (n, 3):
+        return None
+    probe = CdrWriter()
+    probe.buf += bytes(offset % 8)
+    probe.pose_stamped(0, frame_id, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+    rows = _tile(bytes(probe.buf[4 + offset % 8:]), n)
+    assert rows.shape[1] == size, "pose layout"
+    _put(rows, t_off, times[0], "<i4")
+    _put(rows, t_off + 4, times[1], "<u4")
+    _put(rows, d_off, positions, "<f8")
+    _put(rows, d_off + 24, np.tile(np.asarray(q, float).reshape(1, 4), (n, 1)), "<f8")
+    return rows
+
+
+def encode_pose_stamped_many(stamps_ns: Sequence[int], positions: np.ndarray,
+                             frame_id: str = "world",
+                             q: Sequence[float] = _ID_QUAT) -> list[bytes]:
+    """One geometry_msgs/PoseStamped message per row (as :func:`encode_pose_stamped`)."""
+    P = np.asarray(positions, float).reshape(-1, 3)
+    rows = pose_records(0, stamps_ns, P, frame_id, q)
+    if rows is None:
+        return [encode_pose_stamped(int(t), frame_id, p, q) for t, p in zip(
+            stamps_ns, P, strict=True)]
+    return [_HEAD + r for r in map(bytes, rows)]
 
 
 def encode_event(t_ns: int, name: str, detail: str = "", frame_id: str = "world") -> bytes:
@@ -251,6 +317,44 @@ class MarkerArrayWriter:
         """Append one marker (arguments of :func:`marker`)."""
         marker(self.w, t_ns, ns, mid, mtype, **kw)  # type: ignore[arg-type]
         self.n += 1
+
+    def add_points(self, t_ns: int, ns: str, ids: Sequence[int], mtype: int,
+                   positions: np.ndarray, scales: np.ndarray, *,
+                   rgba: Sequence[float] = (1.0, 1.0, 1.0, 1.0), lifetime_ns: int = 0,
+                   frame_id: str = "world") -> None:
+        """Append one marker per row of ``positions`` (n, 3) with ``scales`` (n, 3): the
+        same bytes as :meth:`add` marker by marker (``points`` None, no text), written
+        column by column when the layout repeats."""
+        P = np.asarray(positions, float).reshape(-1, 3)
+        S = np.asarray(scales, float).reshape(-1, 3)
+        ids = [int(i) for i in ids]
+        n = len(ids)
+        if not n:
+            return
+        w = self.w
+        off = len(w.buf) - 4
+        probe = CdrWriter()
+        probe.buf += bytes(off % 8)
+        marker(probe, t_ns, ns, 0, mtype, position=(0.0, 0.0, 0.0), scale=(0.0, 0.0, 0.0),
+               rgba=rgba, lifetime_ns=lifetime_ns, frame_id=frame_id)
+        one = bytes(probe.buf[4 + off % 8:])
+        # the fields' offsets within the marker (as marker() lays them out)
+        o = -off % 4 + 8 + len(_string_bytes(frame_id))
+        o += -(off + o) % 4 + len(_string_bytes(ns))
+        id_off = o + -(off + o) % 4
+        pose_off = id_off + 12 + (-(off + id_off + 12) % 8)
+        if len(one) % 8 or P.shape != (n, 3) or S.shape != (n, 3) or \
+                not all(-2**31 <= i < 2**31 for i in ids):
+            for i, p, sc in zip(ids, P, S.tolist(), strict=True):
+                self.add(t_ns, ns, i, mtype, position=p, scale=sc, rgba=rgba,
+                         lifetime_ns=lifetime_ns, frame_id=frame_id)
+            return
+        rows = _tile(one, n)
+        _put(rows, id_off, np.asarray(ids), "<i4")
+        _put(rows, pose_off, P, "<f8")
+        _put(rows, pose_off + 56, S, "<f8")
+        w.buf += rows.tobytes()
+        self.n += n
 
     def bytes(self) -> bytes:
         """The encoded MarkerArray."""
