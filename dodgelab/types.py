@@ -85,6 +85,8 @@ class RgbdFrame:
     T_world_cam: np.ndarray | None  # (4, 4), None when no pose covers the stamp
     keypoints: Keypoints2D | None = None  # recorded keypoints for this image, if any
     index: int = 0
+    #: (media type, bytes) of a JPEG/PNG colour image as the log carries it (views pass it on)
+    rgb_encoded: tuple[str, bytes] | None = None
 
 
 @dataclass

@@ -19,7 +19,8 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
 - ``/world/closest_approach`` (static segment UAV–projectile at the closest approach).
 - ``/world/plan`` (LineStrips3D), each accepted plan from ``t_active_s``.
 - ``/world/camera`` (Transform3D from ``T_world_cam`` when frames carry poses),
-  ``/world/camera/image`` (Pinhole), ``…/image/rgb`` (JPEG EncodedImage),
+  ``/world/camera/image`` (Pinhole), ``…/image/rgb`` (EncodedImage: the log's own
+  JPEG/PNG bytes, passed through; raw colour is encoded as JPEG),
   ``…/image/keypoints/{i}`` (Points2D of class 0, the same annotation context at
   ``…/image/keypoints``): the pipeline's 2D keypoints at their image stamp;
   ``/world/camera/depth`` (Pinhole at 1/:data:`DEPTH_STRIDE` resolution) and
@@ -516,7 +517,7 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
     """Camera poses, JPEG colour images and subsampled depth at the frames' stamps,
     gathered while the frames stream by and sent as one column each."""
     params = [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY]
-    pose_t, pose_T, rgb_t, rgb, depth_t, depth = [], [], [], [], [], []
+    pose_t, pose_T, rgb_t, rgb, media, depth_t, depth = [], [], [], [], [], [], []
     for i, fr in enumerate(frames):
         if not pinhole_done and fr.camera is not None:
             _log_pinholes(rec, fr.camera.K, fr.camera.width, fr.camera.height)
@@ -524,10 +525,15 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
         if fr.T_world_cam is not None:
             pose_t.append(int(fr.stamp_ns))
             pose_T.append(np.asarray(fr.T_world_cam, float))
-        if fr.rgb is not None:
+        if fr.rgb_encoded is not None:  # the log's own JPEG/PNG bytes, passed through
+            rgb_t.append(int(fr.stamp_ns))
+            media.append(fr.rgb_encoded[0])
+            rgb.append(fr.rgb_encoded[1])
+        elif fr.rgb is not None:
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR), params)
             if ok:
                 rgb_t.append(int(fr.stamp_ns))
+                media.append("image/jpeg")
                 rgb.append(buf.tobytes())
         if fr.depth_m is not None and i % DEPTH_EVERY == 0:
             d = np.asarray(fr.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE]
@@ -540,10 +546,13 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
                          columns=rr.Transform3D.columns(translation=T[:, :3, 3],
                                                         mat3x3=T[:, :3, :3]))
     if rgb_t:
-        rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type="image/jpeg"),
-                static=True)
+        one = len(set(media)) == 1  # one media type (the usual case): logged once, static
+        if one:
+            rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type=media[0]),
+                    static=True)
         rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
-                         columns=rr.EncodedImage.columns(blob=rgb))
+                         columns=rr.EncodedImage.columns(blob=rgb) if one else
+                         rr.EncodedImage.columns(blob=rgb, media_type=media))
     if depth_t:
         rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
                 static=True)

@@ -109,6 +109,20 @@ def color_image(msg: Any, topic: str = "") -> np.ndarray:
     raise EncodingError(f"{topic or 'colour'}: encoding {enc!r} is not a colour image encoding")
 
 
+def encoded_color(msg: Any) -> tuple[str, bytes] | None:
+    """``(media type, bytes)`` of a JPEG or PNG ``CompressedImage`` (by its magic bytes);
+    None for a raw ``Image`` or anything else."""
+    if not hasattr(msg, "format") or "compresseddepth" in (msg.format or "").lower():
+        return None
+    data = msg.data
+    head = bytes(data[:8])
+    if head[:3] == b"\xff\xd8\xff":
+        return "image/jpeg", bytes(data)
+    if head == b"\x89PNG\r\n\x1a\n":
+        return "image/png", bytes(data)
+    return None
+
+
 def _compressed_color(msg: Any, topic: str) -> np.ndarray:
     fmt = (msg.format or "").lower()
     buf = np.asarray(msg.data, dtype=np.uint8)

@@ -49,7 +49,7 @@ class FrameAssembler:
     """
 
     def __init__(self, rec: Recording, images: bool = True,
-                 sink: RecordingData | None = None, decode_rgb: bool = True) -> None:
+                 sink: RecordingData | None = None, decode_rgb: bool | str = True) -> None:
         self.rec = rec
         cfg = self.cfg = rec.config
         self.decode_rgb = decode_rgb
@@ -223,8 +223,10 @@ class FrameAssembler:
     def emit(self, stamp: int, rgb_msg: Any, depth_msg: Any) -> RgbdFrame:
         """Decode one pair into an :class:`RgbdFrame` with its camera pose and keypoints."""
         roles, sink, cfg = self.roles, self.sink, self.cfg
+        encoded = decode.encoded_color(rgb_msg) if rgb_msg is not None else None
+        want = self.decode_rgb is True or (self.decode_rgb == "raw" and encoded is None)
         rgb = decode.color_image(rgb_msg, roles.get("rgb", "")) \
-            if rgb_msg is not None and self.decode_rgb else None
+            if rgb_msg is not None and want else None
         depth = decode.depth_image(depth_msg, roles.get("depth", "")) \
             if depth_msg is not None else None
         if rgb is not None:
@@ -262,7 +264,7 @@ class FrameAssembler:
             if abs(kps[best] - stamp) <= self.kp_tol:
                 kp = self.kp_by_stamp[kps[best]]
         f = RgbdFrame(stamp_ns=stamp, rgb=rgb, depth_m=depth, camera=sink.camera,
-                      T_world_cam=T_wc, keypoints=kp, index=self.index)
+                      T_world_cam=T_wc, keypoints=kp, index=self.index, rgb_encoded=encoded)
         self.index += 1
         return f
 

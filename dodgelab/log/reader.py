@@ -460,7 +460,7 @@ class Recording:
                 f"{missing[0]}=TOPIC{mount}")
 
     def iter_frames(self, images: bool = True, sink: RecordingData | None = None,
-                    decode_rgb: bool = True) -> Iterator[RgbdFrame]:
+                    decode_rgb: bool | str = True) -> Iterator[RgbdFrame]:
         """One time-ordered pass: yield paired RGB-D frames with pose and keypoints.
 
         Poses, keypoints and ground truth seen during the pass are accumulated into
@@ -471,7 +471,9 @@ class Recording:
         bounded. A mount that still changes after frames were emitted is reported in
         ``sink.stats["tf_mount_changes"]``.
         ``decode_rgb=False`` pairs colour with depth but leaves ``frame.rgb`` None (when
-        nothing downstream looks at the pixels, e.g. recorded keypoints without Rerun).
+        nothing downstream looks at the pixels, e.g. recorded keypoints without Rerun);
+        ``"raw"`` decodes only raw ``Image`` colour. A JPEG/PNG ``CompressedImage`` rides
+        on the frame as ``frame.rgb_encoded`` either way (a view passes it on).
         """
         from dodgelab.log.frames import FrameAssembler  # it builds on this module
 

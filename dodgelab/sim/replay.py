@@ -183,7 +183,7 @@ class PerceptionCache:
 
 
 def perceive(rec: Any, sysm: Any, latency: LatencyModel, keep_frames: bool,
-             need_rgb: bool, wall0: float) -> Perceived:
+             need_rgb: bool | str, wall0: float) -> Perceived:
     """Step 1: every frame in stamp order through ``sysm.perceive``; each output visible
     after the latency model's perception latency."""
     data = empty_data()
@@ -205,6 +205,7 @@ def perceive(rec: Any, sysm: Any, latency: LatencyModel, keep_frames: bool,
         elif frame.rgb is not None or frame.depth_m is not None:
             frame.rgb = None
             frame.depth_m = None
+            frame.rgb_encoded = None
     kp_ms = [r.timings_ms["keypoints"] for r in records if "keypoints" in r.timings_ms]
     t0_ns = int(rec.t0_ns) if rec.t0_ns is not None else 0
     return Perceived(rec, data, records, frames_kept, stages, wall_perc, kp_ms, t0_ns,
@@ -258,8 +259,10 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
 
     # ---- 1. perception, open loop, one pass over the recording (or the shared one) -------
     if perc is None:
+        # a view takes the log's JPEG/PNG as it is: only raw colour is decoded for it
         perc = perceive(rec, sysm, latency, keep_frames,
-                        keep_frames or sys_cls.needs_rgb(keypoints), wall0)
+                        True if sys_cls.needs_rgb(keypoints) else
+                        ("raw" if keep_frames else False), wall0)
         if shared and cache is not None:
             cache.put(ckey, perc)
     elif perc.used_wall_clock:
