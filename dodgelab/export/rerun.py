@@ -68,7 +68,7 @@ from numba import njit
 
 from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of, sample_candidate
 from dodgelab.sim.trace import ReplayTrace
-from dodgelab.threat.ivory import ThreatSet, is_finite_candidate, surviving
+from dodgelab.threat.ivory import ThreatSet, is_finite_candidate
 from dodgelab.types import COCO17, COCO17_EDGES, RgbdFrame
 
 APPLICATION_ID = "dodgelab"
@@ -362,6 +362,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
             cands.append(c)
     if not start:
         return
+    tab = _Candidates(trace, cands, start)
     t_on, t_l, t_off = np.asarray(start), np.asarray(rel), np.asarray(end)
     grid = np.concatenate([t_l, t_off, t_off + FADE_S])
     grid = np.ceil(grid / CANDIDATE_DT_S - 1e-9) * CANDIDATE_DT_S
@@ -380,7 +381,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
         n_strong.append(len(alive))
         n_faint.append(len(faded))
         n_env.append(sum(len(radii[i]) for i in alive))
-        m = candidate_margins(trace, [cands[i] for i in alive], float(t))
+        m = tab.margins(np.asarray(alive, np.int64), float(t))
         if alive and np.isfinite(m).any():
             k = alive[int(np.nanargmin(m))]
             near_t.append(float(t))
@@ -424,22 +425,54 @@ def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
     return np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
 
 
+class _Candidates:
+    """Every finite candidate of a trace as arrays (release time, state, survival, when it
+    became visible), for margins at many times without rebuilding Python lists."""
+
+    def __init__(self, trace: ReplayTrace, cands: Sequence[Any] | None = None,
+                 visible: Sequence[float] | None = None) -> None:
+        if cands is None:
+            pairs = [(float(p.t_visible_s), c) for p in trace.perception
+                     for c in p.new_candidates if is_finite_candidate(c)]
+            visible = [v for v, _ in pairs]
+            cands = [c for _, c in pairs]
+        n = len(cands)
+        self.trace = trace
+        self.t_vis = np.asarray(visible if visible is not None else np.zeros(n), float)
+        self.t_l = np.array([float(c.t_release_s) for c in cands], float)
+        self.Ts = np.array([float(c.survival_s) for c in cands], float)
+        self.p0 = np.array([np.asarray(c.p0, float).reshape(3) for c in cands],
+                           float).reshape(n, 3)
+        self.v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in cands],
+                           float).reshape(n, 3)
+
+    def margins(self, idx: np.ndarray, t: float) -> np.ndarray:
+        """:func:`candidate_margins` of the candidates ``idx`` at ``t``."""
+        trace = self.trace
+        uav = _uav_at(trace, t)
+        if uav is None or not len(idx):
+            return np.full(len(idx), np.nan)
+        a, b, g = trace.ivory
+        ts = ThreatSet(t_p=float(t), dt=float(t) - self.t_l[idx], p0=self.p0[idx],
+                       v0=self.v0[idx], Ts=self.Ts[idx], alpha=float(a), beta=float(b),
+                       gamma=float(g), R_s=float(trace.safety_radius_m),
+                       gravity=gravity_of(trace))
+        pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
+        return np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
+
+    def risk_margin(self, t: float) -> float:
+        """:func:`risk_margin` at ``t``."""
+        live = np.flatnonzero((self.t_vis <= t) & (self.t_l < t) & (t < self.t_l + self.Ts))
+        if not len(live) or _uav_at(self.trace, t) is None:
+            return float("nan")
+        return float(np.min(self.margins(live, t)))
+
+
 def candidate_margins(trace: ReplayTrace, cands: Sequence[Any], t: float) -> np.ndarray:
     """‖p_UAV(t) − p_l(t)‖ − (R(θ) + R_s), θ = t − t_l (eqs. 2–4), for each candidate (NaN
     where the simulated UAV has no sample at ``t``)."""
-    uav = _uav_at(trace, t)
-    if uav is None or not len(cands):
-        return np.full(len(cands), np.nan)
-    a, b, g = trace.ivory
-    t_l = np.array([float(c.t_release_s) for c in cands])
-    ts = ThreatSet(t_p=float(t), dt=float(t) - t_l,
-                   p0=np.array([np.asarray(c.p0, float).reshape(3) for c in cands]),
-                   v0=np.array([np.asarray(c.v0, float).reshape(3) for c in cands]),
-                   Ts=np.array([float(c.survival_s) for c in cands]), alpha=float(a),
-                   beta=float(b), gamma=float(g), R_s=float(trace.safety_radius_m),
-                   gravity=gravity_of(trace))
-    pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
-    return np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
+    tab = _Candidates(trace, cands)
+    return tab.margins(np.arange(len(cands)), t)
 
 
 def risk_margin(trace: ReplayTrace, t: float) -> float:
@@ -447,11 +480,7 @@ def risk_margin(trace: ReplayTrace, t: float) -> float:
     (R(θ) + R_s), θ = t − t_l (eqs. 2–4): how far the simulated UAV is outside the nearest
     ivory tube (negative inside); NaN without a surviving candidate or UAV sample. Only
     the candidates visible by ``t`` count."""
-    cands = surviving([c for p in trace.perception if p.t_visible_s <= t
-                       for c in p.new_candidates], t)
-    if not cands or _uav_at(trace, t) is None:
-        return float("nan")
-    return float(np.min(candidate_margins(trace, cands, t)))
+    return _Candidates(trace).risk_margin(t)
 
 
 def _log_plans(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -624,7 +653,8 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     tv = np.array([p.t_visible_s for p in pr], float)
     _series(rec, clock, "/metrics/surviving", tv,
             np.array([p.surviving for p in pr], float), *style("surviving candidates", _C_CAND))
-    margin = np.array([risk_margin(trace, t) for t in tv], float)
+    tab = _Candidates(trace)
+    margin = np.array([tab.risk_margin(t) for t in tv], float)
     ok = np.isfinite(margin)
     _series(rec, clock, "/metrics/risk_margin", tv[ok], margin[ok],
             *style("risk margin (m)", _C_CLOSEST))
