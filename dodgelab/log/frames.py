@@ -10,6 +10,7 @@ and ground truth into a :class:`dodgelab.log.reader.RecordingData` sink.
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
@@ -249,11 +250,11 @@ class FrameAssembler:
             # interpolate from the samples around the stamp only (O(1) per frame)
             k = bisect.bisect_left(ts_u, stamp)
             lo, hi = max(0, k - 4), min(len(ts_u), k + 4)
-            tr = make_track("uav", ts_u[lo:hi], self.pose_p["uav"][lo:hi],
-                            self.pose_q["uav"][lo:hi])
-            p, q, ok = interpolate(tr, np.array([stamp]), int(cfg.pose_max_gap_ms * 1e6))
-            if ok[0]:
-                T_wc = matmul(matrix(p[0], q[0]), sink.T_uav_cam)
+            gap = int(cfg.pose_max_gap_ms * 1e6)
+            T_u = camera_pose(ts_u[lo:hi], self.pose_p["uav"][lo:hi],
+                              self.pose_q["uav"][lo:hi], stamp, gap)
+            if T_u is not None:
+                T_wc = matmul(T_u, sink.T_uav_cam)
                 self.tf_used = True
         kp = None
         kps = self.kp_stamps
@@ -309,3 +310,69 @@ class FrameAssembler:
         if self.rec.scan_state is not None:
             st["damage"] = self.rec.scan_state.summary_line()
         sink.gt.finalize()
+
+
+_ID_Q = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def _sq4(q: list[float], shape: tuple[int, ...]) -> float:
+    """q · q as :func:`dodgelab.quaternion.normalize` sums it: numpy's einsum over an
+    array of ``shape`` (its summation order is numpy's, so it is called, not copied)."""
+    a = np.array(q, float).reshape(shape)
+    return float(np.einsum("...k,...k->...", a, a).reshape(-1)[0])
+
+
+def _normalized(q: list[float], shape: tuple[int, ...]) -> list[float]:
+    """:func:`dodgelab.quaternion.normalize` of one quaternion, as plain floats."""
+    n = math.sqrt(_sq4(q, shape))
+    return [x / n for x in q] if n > 0 else [0.0, 0.0, 0.0, 1.0]
+
+
+def camera_pose(ts: list[int], P: list[np.ndarray], Q: list[np.ndarray], stamp: int,
+                max_gap_ns: int) -> np.ndarray | None:
+    """The 4x4 pose at ``stamp`` from a few samples around it, or None outside them or in
+    a gap longer than ``max_gap_ns``: bit for bit ``matrix(*interpolate(make_track(...),
+    [stamp], max_gap_ns))`` (linear position, slerp), computed on plain floats for the
+    one stamp; only the quaternion sums go through numpy (in numpy's order). Samples not
+    strictly increasing take that numpy path itself."""
+    n = len(ts)
+    if n < 2 or any(ts[j] >= ts[j + 1] for j in range(n - 1)):
+        tr = make_track("uav", ts, P, Q)
+        p, q, ok = interpolate(tr, np.array([stamp]), max_gap_ns)
+        return matrix(p[0], q[0]) if ok[0] else None
+    i = min(max(bisect.bisect_right(ts, stamp) - 1, 0), n - 2)
+    t0, t1 = ts[i], ts[i + 1]
+    if not (ts[0] <= stamp <= ts[-1] and t1 - t0 <= max_gap_ns):
+        return None
+    # make_track's unit quaternions (np.linalg.norm over the rows, as it does)
+    Qs = np.asarray([Q[i], Q[i + 1]], float).reshape(2, 4)
+    nq = np.linalg.norm(Qs, axis=1, keepdims=True)
+    Qs = np.where(nq > 0, Qs / np.where(nq > 0, nq, 1), _ID_Q).tolist()
+    w = min(max((stamp - t0) / float(t1 - t0), 0.0), 1.0)
+    pa = np.asarray(P[i], float).reshape(3).tolist()
+    pb = np.asarray(P[i + 1], float).reshape(3).tolist()
+    p = [a * (1 - w) + b * w for a, b in zip(pa, pb, strict=True)]
+    # slerp (dodgelab.quaternion.slerp) on rows of shape (1, 4)
+    q0 = _normalized(Qs[0], (1, 4))
+    q1 = _normalized(Qs[1], (1, 4))
+    a0 = np.array(q0).reshape(1, 4)
+    dot = float(np.einsum("...k,...k->...", a0, np.array(q1).reshape(1, 4))[0])
+    if dot < 0:
+        q1 = [-x for x in q1]
+    dot = min(abs(dot), 1.0)
+    omega = math.acos(dot)
+    so = math.sin(omega)
+    if so < 1e-9:
+        ca, cb = 1.0 - w, w
+    else:
+        ca, cb = math.sin((1.0 - w) * omega) / so, math.sin(w * omega) / so
+    q = _normalized([ca * x + cb * y for x, y in zip(q0, q1, strict=True)], (1, 4))
+    # matrix(p, q): quat_to_matrix normalises the (4,) quaternion again
+    x, y, z, ww = _normalized(q, (4,))
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = ww * x, ww * y, ww * z
+    return np.array([[1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy), p[0]],
+                     [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx), p[1]],
+                     [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy), p[2]],
+                     [0.0, 0.0, 0.0, 1.0]])
