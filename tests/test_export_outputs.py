@@ -256,3 +256,14 @@ def test_non_finite_candidates_are_left_out(tmp_path: Path) -> None:
     first = next(m for m in msgs if m[0] == om.T_CANDIDATES)[3]
     assert len(first.candidates) == good
     assert "closest_approach" not in [m[3].name for m in msgs if m[0] == om.T_EVENTS]
+
+
+def test_stamps_in_bulk_equal_one_by_one() -> None:
+    from dodgelab.export.outputs_mcap import _ns, ns_many
+
+    rng = np.random.default_rng(2)
+    t = np.concatenate([rng.uniform(-3, 40, 500), np.arange(-8, 9) * 0.5e-9,  # ties
+                        [0.0, 1.5e-9, 2.5e-9, -1.0]])
+    for t0 in (0, 5, 1_700_000_000_123_456_789):
+        assert ns_many(t0, t) == [_ns(t0, x) for x in t.tolist()]
+    assert ns_many(7, np.zeros(0)) == []

@@ -132,6 +132,15 @@ def _ns(t0_ns: int, t_s: float) -> int:
     return max(0, int(t0_ns) + round(float(t_s) * 1e9))
 
 
+def ns_many(t0_ns: int, t_s: np.ndarray) -> list[int]:
+    """:func:`_ns` of every time in ``t_s`` at once (``round`` and ``np.rint`` both round
+    half to even; the products are far below 2**53)."""
+    rel = np.rint(np.asarray(t_s, float) * 1e9)
+    if not len(rel) or not np.all(np.abs(rel) < 2.0**53):
+        return [_ns(t0_ns, t) for t in np.asarray(t_s, float).tolist()]
+    return np.maximum(int(t0_ns) + rel.astype(np.int64), 0).tolist()
+
+
 def _envelope_markers(arr: cdr.MarkerArrayWriter, trace: ReplayTrace, stamp_ns: int,
                       log_s: float, k: int, c: ReleaseCandidate) -> None:
     life_s = float(c.t_release_s) + float(c.survival_s) - log_s
@@ -199,13 +208,13 @@ def _messages(trace: ReplayTrace) -> list[tuple[int, int, int, str, bytes]]:
     for plan in trace.plans:
         if not plan.accepted:
             continue
-        stamps = [_ns(t0, s) for s in np.asarray(plan.stamps_s, float)]
+        stamps = ns_many(t0, plan.stamps_s)
         add(_ns(t0, plan.t_active_s), T_PLAN,
             cdr.encode_path(_ns(t0, plan.t_s), np.asarray(plan.positions, float), stamps, FRAME))
     sim_t = np.asarray(trace.sim_t, float)
     sim_p = np.asarray(trace.sim_p, float)
     keep = pose_indices(sim_t)
-    stamps = [_ns(t0, t) for t in sim_t[keep].tolist()]
+    stamps = ns_many(t0, sim_t[keep])
     for t_ns, data in zip(stamps, cdr.encode_pose_stamped_many(
             stamps, sim_p[keep].reshape(-1, 3), FRAME, _Q_ID.tolist()), strict=True):
         add(t_ns, T_UAV_POSE, data)

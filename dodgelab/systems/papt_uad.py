@@ -14,7 +14,7 @@ from dodgelab.perception.keypoints.registry import get_keypoint_source
 from dodgelab.perception.papt import Papt
 from dodgelab.sim.trace import PerceptionRecord
 from dodgelab.systems.base import PathFn, camera_position
-from dodgelab.threat.ivory import assess_risk, surviving
+from dodgelab.threat.ivory import assess_risk, is_finite_candidate
 from dodgelab.types import ReleaseCandidate, RgbdFrame
 
 
@@ -46,6 +46,8 @@ class PaptUadSystem:
         # one surviving trajectory per possible release time t_l).
         self._by_key: dict[tuple[int, int, int], ReleaseCandidate] = {}
         self._candidates: list[ReleaseCandidate] = []
+        #: is_finite_candidate of every held candidate, by id (each tested once)
+        self._finite: dict[int, bool] = {}
         self._spatial = bool(getattr(planner, "spatial", True))
 
     @staticmethod
@@ -85,6 +87,12 @@ class PaptUadSystem:
         for c in record.new_candidates:
             self._by_key[(c.person_id, c.joint, int(round(c.t_release_s * 1e4)))] = c
         self._candidates[:] = list(self._by_key.values())
+        # the new objects are tested; every other held one was held before (alive, so
+        # its id is its own)
+        old = self._finite
+        fresh = {id(c): is_finite_candidate(c) for c in record.new_candidates}
+        self._finite = {id(c): fresh[id(c)] if id(c) in fresh else old[id(c)]
+                        for c in self._candidates}
 
     def threats(self) -> list[ReleaseCandidate]:
         """Every candidate so far (the planner prunes by survival time itself)."""
@@ -96,7 +104,17 @@ class PaptUadSystem:
 
     def surviving(self, t: float) -> int:
         """Candidates the planner believes in that are still possible at ``t`` (eq. 7)."""
-        return len(surviving(self._selected(), t))
+        fin = self._finite
+        n = 0
+        for c in self._selected():  # eq. 7's window, then finiteness (as ivory.surviving)
+            try:
+                if not c.t_release_s < t < c.t_release_s + c.survival_s:
+                    continue
+            except (TypeError, ValueError):  # malformed times: never surviving
+                continue
+            ok = fin.get(id(c))
+            n += bool(is_finite_candidate(c) if ok is None else ok)
+        return n
 
     def at_risk(self, t: float, position: np.ndarray, ahead: PathFn) -> bool:
         """§III-B-1: the position and the path ahead against every surviving envelope
