@@ -141,10 +141,3 @@ def test_depth_image_falls_back_to_libpng_on_its_errors() -> None:
     with pytest.raises(EncodingError, match="16-bit"):
         decode.depth_image(Msg(head + b"\x89PNG\r\n\x1a\n garbage"))
 
-
-def test_scaled_output_is_numpys_float32_product() -> None:
-    rng = np.random.default_rng(7)
-    img = rng.integers(0, 65536, (31, 29), dtype=np.uint16)
-    got = decode_png16(_png(img, [1, 4, 2]), 1e-3)
-    ref = np.multiply(img, np.float32(1e-3), dtype=np.float32)
-    assert got is not None and got.dtype == np.float32 and np.array_equal(got, ref)

@@ -169,13 +169,12 @@ def depth_image(msg: Any, topic: str = "") -> np.ndarray:
                         "encoding (16UC1 millimetres or 32FC1 metres)")
 
 
-def _png16(buf: np.ndarray, scale: float | None = None) -> np.ndarray | None:
+def _png16(buf: np.ndarray) -> np.ndarray | None:
     """PNG bytes -> pixels: 16-bit grey through :mod:`dodgelab.log.pngdecode` (the same
-    pixels, ~3x faster; with ``scale`` straight to float32 ``pixel * float32(scale)``),
-    anything else (or anything it declines) through libpng, unscaled."""
+    pixels, ~2x faster), anything else (or anything it declines) through libpng."""
     from dodgelab.log.pngdecode import decode_png16
 
-    raw = decode_png16(buf, scale)
+    raw = decode_png16(buf)
     if raw is not None:
         return raw
     import cv2  # only compressed images need it
@@ -198,13 +197,7 @@ def _compressed_depth(fmt: str, buf: np.ndarray, topic: str) -> np.ndarray:
                             "supported: 16UC1 (mm), 32FC1 (inverse-depth quantised)")
     if len(buf) <= 12:
         raise EncodingError(f"{topic}: compressedDepth message shorter than its header")
-    if enc != "32FC1":  # millimetres -> metres in the decoder's own pass when it can
-        mm = _png16(buf[12:], 1e-3)  # after the 12-byte header
-        if mm is not None and mm.dtype == np.float32:
-            return mm
-    else:
-        mm = _png16(buf[12:])
-    raw = mm
+    raw = _png16(buf[12:])  # after the 12-byte header
     if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
         raise EncodingError(f"{topic}: compressedDepth data does not decode to one 16-bit "
                             "channel")

@@ -40,7 +40,8 @@ def _unfilter2(raw: np.ndarray, h: int, stride: int) -> np.ndarray:  # pragma: n
     (h, stride) uint8, or an empty array when a row has an unknown filter type. The row
     above the first and the bytes left of each row's first pixel are zeros (PNG spec
     §9.2); ``a`` (left) and ``c`` (upper left) ride in registers, one pair per byte lane."""
-    out = np.zeros((h + 1) * stride, np.uint8)  # a zero row above the image
+    out = np.empty((h + 1) * stride, np.uint8)
+    out[:stride] = 0  # the zero row above the image
     for r in range(h):
         ft = raw[r * (stride + 1)]
         src = r * (stride + 1) + 1
@@ -80,23 +81,9 @@ def _unfilter2(raw: np.ndarray, h: int, stride: int) -> np.ndarray:  # pragma: n
     return out[stride:].reshape(h, stride)
 
 
-@njit(cache=True, nogil=True)
-def _scaled(rows: np.ndarray, h: int, w: int, scale: np.float32) -> np.ndarray:  # pragma: no cover
-    """Big-endian 16-bit samples ``rows`` (h, 2w) -> float32 ``sample * scale`` (one
-    float32 product each, as ``np.multiply(u16, np.float32(scale), dtype=np.float32)``)."""
-    out = np.empty((h, w), np.float32)
-    for r in range(h):
-        for c in range(w):
-            v = (np.uint32(rows[r, 2 * c]) << 8) | np.uint32(rows[r, 2 * c + 1])
-            out[r, c] = np.float32(v) * scale
-    return out
-
-
-def decode_png16(data: bytes | memoryview | np.ndarray,
-                 scale: float | None = None) -> np.ndarray | None:
-    """(H, W) uint16 pixels of a 16-bit grey, non-interlaced PNG (with ``scale``: float32
-    pixels times ``np.float32(scale)``); ``None`` for anything else or anything
-    inconsistent (the caller then falls back to libpng)."""
+def decode_png16(data: bytes | memoryview | np.ndarray) -> np.ndarray | None:
+    """(H, W) uint16 pixels of a 16-bit grey, non-interlaced PNG; ``None`` for anything
+    else or anything inconsistent (the caller then falls back to libpng)."""
     b = data.tobytes() if isinstance(data, np.ndarray) else bytes(data)
     if b[:8] != _SIGNATURE:
         return None
@@ -141,6 +128,4 @@ def decode_png16(data: bytes | memoryview | np.ndarray,
     rows = _unfilter2(np.frombuffer(raw, np.uint8), h, stride)
     if rows.shape[0] != h:
         return None
-    if scale is not None:
-        return _scaled(rows, h, w, np.float32(scale))
     return rows.view(">u2").reshape(h, w).astype(np.uint16)
