@@ -134,3 +134,30 @@ def test_consecutive_runs_follow_the_replay_clock():
     m2 = _model()
     ts2, P2, _ = m2.run(0.0, float(cuts[-1]), ref)
     assert abs(m.p[0] - m2.p[0]) < 2e-3 and abs(ts2[-1] - cuts[-1]) < 1e-12
+
+
+def test_plan_reference_in_bulk_equals_one_call_per_step() -> None:
+    """The UAV model evaluates a plan once per run (batch): the same rows, and the same
+    flown states, as one reference call per step."""
+    import numpy as np
+
+    from dodgelab.config import SimConfig
+    from dodgelab.planning.trajectory import Trajectory
+    from dodgelab.sim.replay import _plan_reference
+    from dodgelab.sim.uav import UavModel
+
+    rng = np.random.default_rng(5)
+    traj = Trajectory(t0=0.3, T=np.array([0.2, 0.35, 0.1]), coeffs=rng.normal(size=(3, 6, 3)))
+    ref = _plan_reference(traj)
+    ts = np.concatenate([np.linspace(0.3, traj.t_end, 40), [traj.t_end + 0.01, 2.0]])
+    P, V, A = ref.batch(ts)
+    for i, t in enumerate(ts.tolist()):
+        p, v, a = ref(t)
+        assert p.tobytes() == P[i].tobytes() and v.tobytes() == V[i].tobytes()
+        assert a.tobytes() == A[i].tobytes()
+    runs = []
+    for r in (ref, lambda t: ref(t)):  # with batch, and a plain callable without it
+        m = UavModel(np.zeros(3), np.zeros(3), np.zeros(3), SimConfig())
+        runs.append(m.run(0.3, 1.2, r))
+    for x, y in zip(*runs, strict=True):
+        assert x.tobytes() == y.tobytes()

@@ -99,15 +99,38 @@ class _RecordedPath:
         return self._at(self.p, ts)[0], self._at(self.v, ts)[0], self._at(self.a, ts)[0]
 
 
-def _plan_reference(traj: Any) -> Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    def ref(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+class _PlanReference:
+    """A plan as the UAV model's reference: position, velocity, acceleration at ``t``; at
+    rest at its end state from ``t_end`` on. ``batch(ts)`` gives the same rows for many
+    times in three evaluations (the plan's evaluation is per time, so the values are
+    those of one call per step)."""
+
+    def __init__(self, traj: Any) -> None:
+        self.traj = traj
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        traj = self.traj
         if t >= traj.t_end:
             p = np.asarray(traj.evaluate(traj.t_end, 0), float).reshape(3)
             return p, np.zeros(3), np.zeros(3)
         return tuple(np.asarray(traj.evaluate(t, k), float).reshape(3)  # type: ignore
                      for k in range(3))
 
-    return ref
+    def batch(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        traj = self.traj
+        ts = np.asarray(ts, float)
+        n = len(ts)
+        P, V, A = (np.asarray(traj.evaluate(ts, k), float).reshape(n, 3) for k in range(3))
+        done = ts >= traj.t_end
+        if done.any():
+            P[done] = np.asarray(traj.evaluate(traj.t_end, 0), float).reshape(3)
+            V[done] = 0.0
+            A[done] = 0.0
+        return P, V, A
+
+
+def _plan_reference(traj: Any) -> Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    return _PlanReference(traj)
 
 
 @dataclass

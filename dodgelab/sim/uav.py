@@ -77,15 +77,19 @@ class UavModel:
         rem = span - n_full * dt
         if rem > 1e-9:
             steps.append(rem)
-        ts = np.empty(len(steps))
+        ts = np.array([t0 + dt * (i + 1) if i < n_full else t1 for i in range(len(steps))])
         P = np.empty((len(steps), 3))
         V = np.empty((len(steps), 3))
-        t = t0
+        # a reference with ``batch(ts) -> (P, V, A)`` (the same values as one call per
+        # step) is evaluated once for the whole run: it never depends on the state
+        batch = getattr(reference, "batch", None)
+        refs = batch(ts) if callable(batch) else None
         for i, h in enumerate(steps):
-            t = t0 + dt * (i + 1) if i < n_full else t1
-            pr, vr, ar = reference(float(t))
+            if refs is not None:
+                pr, vr, ar = refs[0][i], refs[1][i], refs[2][i]
+            else:
+                pr, vr, ar = reference(float(ts[i]))
             self.step(h, pr, vr, ar)
-            ts[i] = t
             P[i] = self.p
             V[i] = self.v
         return ts, P, V
