@@ -98,7 +98,7 @@ def write_trace_npz(trace: ReplayTrace, path: Path) -> Path:
             info.compress_type = zipfile.ZIP_DEFLATED
             b = io.BytesIO()
             np.lib.format.write_array(b, np.ascontiguousarray(arr), allow_pickle=False)
-            z.writestr(info, b.getvalue())
+            z.writestr(info, b.getvalue(), compresslevel=1)  # speed over size: a view
     tmp = path.with_name(path.name + ".part")
     tmp.write_bytes(buf.getvalue())
     tmp.replace(path)

@@ -51,12 +51,15 @@ def _unfilter2(raw: np.ndarray, h: int, stride: int) -> np.ndarray:  # pragma: n
         if ft == 0:  # None
             for i in range(stride):
                 out[cur + i] = raw[src + i]
-        elif ft == 1:  # Sub: x + a
+        elif ft == 1:  # Sub: x + a (uint8 sums wrap modulo 256, as PNG's)
+            s8 = raw[src:src + stride]
+            o8 = out[cur:cur + stride]
+            u0 = u1 = np.uint8(0)
             for i in range(0, stride, 2):
-                a0 = (a0 + np.int32(raw[src + i])) & 0xFF
-                a1 = (a1 + np.int32(raw[src + i + 1])) & 0xFF
-                out[cur + i] = a0
-                out[cur + i + 1] = a1
+                u0 = np.uint8(u0 + s8[i])
+                u1 = np.uint8(u1 + s8[i + 1])
+                o8[i] = u0
+                o8[i + 1] = u1
         elif ft == 2:  # Up: x + b
             for i in range(stride):
                 out[cur + i] = raw[src + i] + out[up + i]
