@@ -363,6 +363,11 @@ class SynthConfig:
     exposure_ms: list = param(
         [4.0, 16.0], ASSUMED, "colour exposure drawn per trial (auto-exposure indoors); dim "
         "light doubles it, capped at the 33 ms frame time at 30 Hz; spot/overexposed halve it")
+    keypoint_occluded_score: list = param(
+        [0.05, 0.3], ASSUMED, "score of a joint the z-buffer hides (body, obstacle, or the "
+        "wrist behind its own hand), uniform in [lo, hi): below rtmlib's 0.3 cut, which is "
+        "there to drop unseen joints. Set on the tracking tuning seed 11 (README: the old "
+        "[0.1, 0.35] passed 20 % of them, RMSE 0.048 m)")
     keypoint_miss_rate: float = param(0.01, ASSUMED, "frames where the person is not detected")
     keypoint_swap_rate: float = param(0.004, ASSUMED, "rare left/right confusions of a detector")
     jpeg_quality: int = param(80, ASSUMED, "image_transport default is 80 (compressed transport)")

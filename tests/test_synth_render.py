@@ -159,3 +159,33 @@ def test_detector_error_matches_the_coco_model() -> None:
     zb = np.full((480, 640), 2.0, np.float32)
     _, score, _, _ = S.detect(Pc, uv, zb, m, rng)
     assert (score < 0.4).all()
+
+
+def test_a_wrist_hidden_by_its_hand_scores_below_the_keypoint_cut() -> None:
+    """The z-buffer hides a wrist when its hand lies 10 cm nearer the camera at its pixel
+    (beyond the wrist's 8 cm tolerance); a hidden joint scores uniformly in the synth
+    config's ``keypoint_occluded_score``, below PAPT's ``keypoint_min_score``, so PAPT
+    drops it. The wrist's own surface 3 cm nearer than its centre leaves it visible."""
+    from dodgelab.config import Config
+
+    cfg = Config()
+    lo, hi = cfg.synth.keypoint_occluded_score
+    m = S.DetectorModel(oks_scale=1e-6, miss_rate=0.0, swap_rate=0.0,
+                        occluded_score=(lo, hi))
+    Pc = np.column_stack([np.linspace(-0.3, 0.3, 17), np.linspace(-0.8, 0.8, 17), np.full(17, 3.0)])
+    uv = np.column_stack([FX * Pc[:, 0] / 3 + CX, FY * Pc[:, 1] / 3 + CY])
+    rw = 10  # right_wrist
+    u, v = int(uv[rw, 0]), int(uv[rw, 1])
+    hand = np.full((480, 640), np.inf, np.float32)
+    hand[v - 3:v + 4, u - 3:u + 4] = 3.0 - 0.10
+    skin = hand.copy()
+    skin[v - 3:v + 4, u - 3:u + 4] = 3.0 - 0.03
+    rng = np.random.default_rng(5)
+    hidden = np.array([S.detect(Pc, uv, hand, m, rng)[1][rw] for _ in range(2000)])
+    shown = np.array([S.detect(Pc, uv, skin, m, rng)[1][rw] for _ in range(200)])
+    assert hidden.max() < cfg.perception.keypoint_min_score
+    assert hidden.min() >= lo - 1e-6
+    # uniform on [lo, hi): mean (lo + hi) / 2, SD (hi - lo) / sqrt(12)
+    assert hidden.mean() == pytest.approx((lo + hi) / 2, abs=0.01)
+    assert hidden.std() == pytest.approx((hi - lo) / np.sqrt(12), rel=0.06)
+    assert shown.min() > cfg.perception.keypoint_min_score

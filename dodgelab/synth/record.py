@@ -186,7 +186,8 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
                       z_min=cfg.depth_min_m, z_max=cfg.depth_max_m)
     det = S.DetectorModel(cfg.keypoint_oks_scale, cfg.keypoint_miss_rate,
                           cfg.keypoint_swap_rate, cfg.keypoint_latency_ms,
-                          cfg.keypoint_latency_sd_ms, cfg.keypoint_blur_score_px)
+                          cfg.keypoint_latency_sd_ms, cfg.keypoint_blur_score_px,
+                          tuple(cfg.keypoint_occluded_score))
     exposure_s = exposure_time(plan, cfg, np.random.default_rng(seeds[6]))
     rec["exposure_ms"] = exposure_s * 1e3
     uv_vel = _image_velocities(plan, t_cam, cfg)

@@ -191,6 +191,7 @@ class DetectorModel:
     latency_ms: float = 20.0
     latency_sd_ms: float = 3.0
     blur_score_px: float = 12.0
+    occluded_score: tuple[float, float] = (0.05, 0.3)
 
     def mean_oks(self) -> float:
         """Expected OKS of a visible keypoint: ``1 / (1 + oks_scale^2 / 4)``.
@@ -241,9 +242,10 @@ def detect(Pc: np.ndarray, uv: np.ndarray, zbuf: np.ndarray, m: DetectorModel,
     times that for occluded ones (the network guesses); a joint moving at ``uv_vel`` px/s
     is smeared over ``|uv_vel| exposure_s`` px and reported anywhere along the smear
     (uniform, the stamp at mid-exposure) with its score divided by
-    ``1 + (smear / blur_score_px)^2``. Border joints are clamped with low score. The person
-    is missed with ``miss_rate`` (more when the image is clipped by overexposure) or when
-    fewer than 4 joints are visible.
+    ``1 + (smear / blur_score_px)^2``. A joint the z-buffer hides scores uniformly in
+    ``occluded_score`` (below the usual 0.3 cut). Border joints are clamped with low score.
+    The person is missed with ``miss_rate`` (more when the image is clipped by overexposure)
+    or when fewer than 4 joints are visible.
     """
     inside, vis = visibility(Pc, uv, zbuf)
     z = np.maximum(Pc[:, 2], 0.1)
@@ -262,8 +264,9 @@ def detect(Pc: np.ndarray, uv: np.ndarray, zbuf: np.ndarray, m: DetectorModel,
     out[:, 1] = np.clip(out[:, 1], 0, H - 1)
     base = np.clip(0.95 - 0.015 * z, 0.55, 0.97) * quality * (1.0 - 0.6 * clipped)
     base = base / (1.0 + (smear / m.blur_score_px) ** 2)
+    lo, hi = m.occluded_score
     score = np.where(vis, base - 0.05 * rng.random(17),
-                     np.where(inside, 0.1 + 0.25 * rng.random(17), 0.1 * rng.random(17)))
+                     np.where(inside, lo + (hi - lo) * rng.random(17), 0.1 * rng.random(17)))
     p_miss = m.miss_rate + 0.8 * clipped**2 + (0.03 if quality < 0.8 else 0.0)
     detected = bool(vis.sum() >= 4 and rng.random() >= p_miss)
     swapped = bool(rng.random() < m.swap_rate)
