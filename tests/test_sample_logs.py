@@ -90,5 +90,5 @@ def test_six_metre_smoke_trial_keeps_the_throwing_wrist():
         assert abs(int(gt_t[k]) - int(t)) < 20_000_000
         truth = data.gt.joints[k][0][1][LEFT_WRIST]  # the one attacker
         err.append(float(np.linalg.norm(p - truth)))
-    # measured: 14 frames, median 0.06 m, worst 0.33 m (wind-up behind the body)
+    # measured: 14 frames, median 0.08 m, worst 0.33 m (wind-up behind the body)
     assert max(err) < 0.5 and float(np.median(err)) < 0.1, err
