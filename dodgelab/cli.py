@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, get_args
 
 import typer
 from rich.console import Console
@@ -55,6 +55,93 @@ def _plain_flag_types() -> None:
 
 
 _plain_flag_types()
+
+_MISS = object()
+_INT = re.compile(r"-?(0|[1-9][0-9]{0,17})")
+_FLOAT = re.compile(r"-?[0-9]{1,15}(\.[0-9]{1,15})?")
+
+
+def _lean_value(annotation: object, info: Any, value: object) -> object:
+    """``value`` converted as typer's pydantic adapter would, for the plain cases dodgelab's
+    options use (a str, a Path, a decimal int or float within the bounds, lists of them);
+    :data:`_MISS` for anything else, which then goes to typer's own adapter."""
+    if annotation is Path and isinstance(value, Path):
+        return value
+    if isinstance(annotation, type) and type(value) is annotation:
+        if annotation in (int, float) and not (
+                (info.min is None or value >= info.min) and (info.max is None
+                                                              or value <= info.max)):
+            return _MISS
+        return value  # a default of the right type, or a str for a str option
+    if type(value) is not str:
+        return _MISS
+    if annotation is Path:
+        return Path(value) if value and "\0" not in value else _MISS
+    if annotation is int and _INT.fullmatch(value):
+        got: object = int(value)
+    elif annotation is float and _FLOAT.fullmatch(value):
+        got = float(value)
+    else:
+        return _MISS
+    if (info.min is not None and got < info.min) or (info.max is not None and got > info.max):
+        return _MISS  # out of bounds: typer's adapter words the error
+    return got
+
+
+def _lean_coercion() -> None:
+    """typer 0.29 coerces every option value through a pydantic ``TypeAdapter``: importing
+    pydantic and building the adapters costs ~0.2 s of CPU per command. The plain values
+    dodgelab's options take are converted here directly (same results: tested against the
+    adapter); anything else, and every value the direct path rejects, goes to typer's
+    adapter, so error messages stay typer's own."""
+    import typer._coercion as co
+    from typer._param_types import coerce_cli_path
+    from typer.core import _TyperParameter
+
+    plain = (str, int, float, bool, Path)
+
+    class Lean(co.RuntimeParam):
+        def _coerce_value(self, value: Any, param: Any, ctx: Any) -> Any:
+            ann, info = self.annotation, self.parameter_info
+            leaf = get_args(ann)[0] if getattr(ann, "__origin__", None) is list else None
+            if leaf is not None and isinstance(value, (list, tuple)):
+                got = [_lean_value(leaf, info, v) for v in value]
+                got = _MISS if any(g is _MISS for g in got) else got
+            elif leaf is None:
+                got = _lean_value(ann, info, value)
+            else:
+                got = _MISS
+            if got is _MISS:
+                return co.build_runtime_param(param.type_descriptor)._coerce_value(
+                    value, param=param, ctx=ctx)
+            if Path in (ann, leaf):  # typer's own stat/readability checks on the Path
+                if isinstance(got, list):
+                    return [coerce_cli_path(g, info, path_type=Path, param=param, ctx=ctx)
+                            for g in got]
+                return coerce_cli_path(got, info, path_type=Path, param=param, ctx=ctx)
+            return got
+
+    def eligible(desc: Any) -> bool:
+        ann, info = desc.annotation, desc.parameter_info
+        if getattr(ann, "__origin__", None) is list:
+            args = get_args(ann)
+            ann = args[0] if len(args) == 1 else None
+        return (ann in plain and desc.file_annotation is None and info.parser is None
+                and not info.clamp and getattr(info, "click_type", None) is None
+                and (ann is Path or info.path_type is None))
+
+    original = _TyperParameter.get_runtime_param
+
+    def get_runtime_param(self: Any) -> Any:
+        if self._runtime_param is None and eligible(self.type_descriptor):
+            d = self.type_descriptor
+            self._runtime_param = Lean(parameter_info=d.parameter_info, annotation=d.annotation)
+        return original(self)
+
+    _TyperParameter.get_runtime_param = get_runtime_param  # type: ignore[method-assign]
+
+
+_lean_coercion()
 
 
 out = Console(width=None if sys.stdout.isatty() else 160, soft_wrap=not sys.stdout.isatty(),

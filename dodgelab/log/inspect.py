@@ -18,12 +18,23 @@ from dodgelab.log.reader import (
 from dodgelab.log.topics import ROLES, TopicRef
 
 
+def median(a: np.ndarray) -> float:
+    """``np.median`` of a finite 1-D array, without importing ``numpy.ma`` (which
+    ``np.median`` does, ~0.09 s of the ``info`` path): the middle element, or the mean of
+    the middle two added and halved in float64 as ``np.mean`` does."""
+    s = np.sort(np.asarray(a).ravel())
+    n = len(s)
+    if n % 2:
+        return float(s[n // 2])
+    return (float(s[n // 2 - 1]) + float(s[n // 2])) / 2.0
+
+
 def _gaps(stamps: np.ndarray, factor: float = 1.5) -> dict[str, Any]:
     """Dropped-frame gaps: intervals longer than ``factor`` x the median interval."""
     if len(stamps) < 3:
         return {"count": 0, "dropped_frames": 0, "largest_ms": 0.0}
     d = np.diff(np.sort(stamps)).astype(float)
-    med = float(np.median(d))
+    med = median(d)
     if med <= 0:
         return {"count": 0, "dropped_frames": 0, "largest_ms": 0.0}
     big = d > factor * med
@@ -90,7 +101,7 @@ def info(rec: Recording, check: bool = False) -> dict[str, Any]:
         t = TopicRef.parse(ref).topic
         if t in hdr_t and len(hdr_t[t]) == len(log_t[t]):
             d = np.asarray(log_t[t], np.int64) - np.asarray(hdr_t[t], np.int64)
-            lat[role] = round(float(np.median(d)) * 1e-6, 3)
+            lat[role] = round(median(d) * 1e-6, 3)
     hints = {"log_minus_stamp_ms": lat}
     if "rgb" in lat and "uav" in lat:
         hints["camera_vs_mocap_ms"] = round(lat["rgb"] - lat["uav"], 3)
