@@ -4,7 +4,6 @@ Every user error is a :class:`dodgelab.errors.DodgelabError`, printed as one red
 on stderr with a documented exit code (see :mod:`dodgelab.errors`).
 """
 
-from __future__ import annotations
 
 import json
 import os
@@ -171,7 +170,7 @@ class Progress:
         self._stop = threading.Event()
         self._beat: threading.Thread | None = None
 
-    def __enter__(self) -> Progress:
+    def __enter__(self) -> "Progress":
         if interactive():
             from rich.progress import BarColumn, SpinnerColumn, TimeElapsedColumn
             from rich.progress import Progress as Bar

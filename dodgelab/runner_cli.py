@@ -4,7 +4,6 @@
 Wire them into the main app with :func:`register` (or by hand, see its docstring).
 """
 
-from __future__ import annotations
 
 import shlex
 import sys
