@@ -1,3 +1,56 @@
 """dodgelab: the lab bench for threat-aware UAV dodging of human-thrown projectiles."""
 
 __version__ = "0.1.0"
+
+
+def skip_numba_blas_probe() -> None:
+    """Let numba skip its BLAS probe in this process (the ``dodgelab`` command and its
+    workers call this; importing dodgelab as a library does not).
+
+    At its first compile or cache load numba imports ``numba.np.arraymath``, which probes
+    for BLAS by importing ``scipy.linalg.cython_blas``: all of ``scipy.linalg`` with its
+    array-API layer (which imports ``numpy.f2py``), ~0.3 s of CPU per process; and
+    ``numba.core.typing.cffi_utils``, which builds a ``cffi.FFI()`` (pycparser, ~25 ms)
+    to recognise cffi functions. dodgelab's kernels call no BLAS (their results must not
+    depend on the CPU's BLAS kernels) and no cffi function, so while each of those two
+    modules loads, its probe's module is unavailable: numba registers no
+    ``np.dot``/``np.linalg`` and no cffi support for compiled code. ``scipy.linalg`` and
+    ``cffi`` import normally after. A probe whose module is already loaded is left alone.
+    """
+    import importlib.abc
+    import importlib.util
+    import sys
+
+    probes = {m: p for m, p in (("numba.np.arraymath", "scipy.linalg"),
+                                ("numba.core.typing.cffi_utils", "cffi"))
+              if m not in sys.modules}
+    if not probes or any(type(f).__name__ == "_NoProbe" for f in sys.meta_path):
+        return
+
+    class _NoProbe(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path, target=None):  # type: ignore[no-untyped-def]
+            probe = probes.pop(name, None)
+            if probe is None:
+                return None
+            sys.meta_path.remove(self)  # the module's own spec, found without this finder
+            try:
+                spec = importlib.util.find_spec(name)
+            finally:
+                if probes:
+                    sys.meta_path.insert(0, self)
+            if spec is None or spec.loader is None or probe in sys.modules:
+                return spec
+            load = spec.loader.exec_module
+
+            def exec_module(module):  # type: ignore[no-untyped-def]
+                sys.modules[probe] = None  # type: ignore[assignment]  # import -> ImportError
+                try:
+                    load(module)
+                finally:
+                    if sys.modules.get(probe, 0) is None:
+                        del sys.modules[probe]
+
+            spec.loader.exec_module = exec_module  # type: ignore[method-assign]
+            return spec
+
+    sys.meta_path.insert(0, _NoProbe())

@@ -980,6 +980,9 @@ def legacy_json_path(argv: list[str]) -> list[str]:
 
 def main() -> None:
     """Console-script entry point: run the app, turning user errors into one line."""
+    from dodgelab import skip_numba_blas_probe
+
+    skip_numba_blas_probe()
     try:
         app(args=legacy_json_path(sys.argv[1:]), standalone_mode=False)
     except DodgelabError as exc:

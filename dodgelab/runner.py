@@ -209,6 +209,9 @@ def warm_worker() -> bool:
         threadpool_limits(1)
     except ImportError:  # the environment (WORKER_ENV) already holds the threads
         pass
+    from dodgelab import skip_numba_blas_probe
+
+    skip_numba_blas_probe()
     import numba
 
     import dodgelab.export.outputs_mcap  # noqa: F401

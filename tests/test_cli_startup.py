@@ -35,3 +35,38 @@ def test_info_imports_no_heavy_module() -> None:
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+_NUMBA_FIRST_CALL = """
+import sys
+{setup}
+import numba
+import numpy as np
+
+@numba.njit(cache=False)
+def total(a):
+    s = 0.0
+    for x in a:
+        s += x
+    return s
+
+assert total(np.arange(4.0)) == 6.0
+print(sorted(m for m in ('scipy.linalg', 'cffi', 'numpy.f2py') if m in sys.modules))
+import scipy.linalg
+assert scipy.linalg.det(np.eye(2)) == 1.0
+"""
+
+
+def _first_call(setup: str) -> str:
+    r = subprocess.run([sys.executable, "-c", _NUMBA_FIRST_CALL.format(setup=setup)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
+def test_numba_first_call_skips_the_blas_and_cffi_probes() -> None:
+    """With the skip, numba's first call loads neither scipy.linalg nor cffi (which
+    scipy.linalg still imports afterwards); without it, it does (the check can fail)."""
+    got = _first_call("from dodgelab import skip_numba_blas_probe; skip_numba_blas_probe()")
+    assert got == "[]", got
+    assert "scipy.linalg" in _first_call("")
