@@ -15,8 +15,10 @@
   ``report ablation`` keeps results in memory and hands them to
   :func:`dodgelab.report.ablation.build_report`, which only turns results into documents.
 
-**Warm workers.** A local pool starts ``jobs`` spawned processes once; each imports the
-replay stack once (its initializer) and then takes group after group. BLAS, OpenMP and
+**Warm workers.** A local pool of ``jobs`` is this process plus ``jobs - 1`` spawned
+processes, started once; each imports the replay stack once (its initializer) and then
+takes group after group, while this process replays groups itself, so the workers'
+start-up overlaps useful work. BLAS, OpenMP and
 numba are held to one thread per worker through the environment the workers are
 spawned with (set before anything is imported there), so two workers on two cores do
 not fight over threads. Dask workers get the same environment (a ``LocalCluster``
@@ -194,15 +196,11 @@ def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
 # executors
 # ---------------------------------------------------------------------------------------
 
-def _one_more(x: int) -> int:
-    return x + 1
-
-
 def warm_worker() -> bool:
-    """A worker's one-time start: one thread for BLAS pools already loaded, the replay
-    stack imported, and numba's compiler context set up by one trivial function (about
-    0.9 CPU-s on the 2-core development machine, that the first cached kernel would pay
-    inside the first task)."""
+    """A worker's one-time start: one thread for BLAS pools already loaded, numba's BLAS
+    and cffi probes skipped (:func:`dodgelab.skip_numba_blas_probe`) and the replay stack
+    imported. numba's compiler context is set up by the first cached kernel, inside the
+    first task (compiling a throw-away function here to do it cost ~0.2 CPU-s more)."""
     try:
         from threadpoolctl import threadpool_limits
 
@@ -212,15 +210,12 @@ def warm_worker() -> bool:
     from dodgelab import skip_numba_blas_probe
 
     skip_numba_blas_probe()
-    import numba
-
     import dodgelab.export.outputs_mcap  # noqa: F401
     import dodgelab.metrics.result  # noqa: F401
     import dodgelab.planning.uad  # noqa: F401
     import dodgelab.sim.replay  # noqa: F401
     import dodgelab.systems.papt_uad  # noqa: F401
 
-    numba.njit(cache=False)(_one_more)(1)
     return True
 
 
@@ -242,21 +237,37 @@ class _WorkerEnv:
 def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int
                ) -> Iterator[tuple[int, Any]]:
     """``(index, fn(item))`` as they finish: in-process for ``jobs <= 1`` (or one item),
-    else on ``jobs`` warm spawned workers (see the module docstring)."""
+    else on this process plus ``jobs - 1`` warm spawned workers (see the module
+    docstring). This process takes items itself while the workers start, so their
+    start-up overlaps useful work; each worker always has its next item queued."""
     if jobs <= 1 or len(items) <= 1:
         for i, it in enumerate(items):
             yield i, fn(it)
         return
-    ex = ProcessPoolExecutor(max_workers=min(jobs, len(items)),
-                             mp_context=mp.get_context("spawn"), initializer=warm_worker)
+    workers = min(jobs, len(items)) - 1
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=warm_worker)
+    todo = list(range(len(items)))
+    todo.reverse()  # pop() takes the items in order
+    pending: dict[Any, int] = {}
     try:
-        with _WorkerEnv():  # spawned workers start with one thread per pool
-            index = {ex.submit(fn, it): i for i, it in enumerate(items)}
-        pending = set(index)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in sorted(done, key=index.__getitem__):
-                yield index[fut], fut.result()
+        while todo or pending:
+            with _WorkerEnv():  # spawned workers start with one thread per pool
+                # one running and one queued per worker; near the end one each, so the
+                # last items are not left queued behind a busy worker
+                depth = 2 * workers if len(todo) > 2 * workers else workers
+                while todo and len(pending) < depth:
+                    i = todo.pop()
+                    pending[ex.submit(fn, items[i])] = i
+            for fut in sorted((f for f in pending if f.done()), key=pending.__getitem__):
+                yield pending.pop(fut), fut.result()
+            if todo:  # this process's share
+                i = todo.pop()
+                yield i, fn(items[i])
+            elif pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in sorted(done, key=pending.__getitem__):
+                    yield pending.pop(fut), fut.result()
     finally:
         ex.shutdown(wait=True, cancel_futures=True)
 

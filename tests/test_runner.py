@@ -100,9 +100,12 @@ def test_local_workers_stay_warm_with_one_thread_each() -> None:
     got = dict(iter_local(worker_facts, list(range(8)), jobs=2))
     assert sorted(got) == list(range(8))
     pids = {g["pid"] for g in got.values()}
-    assert len(pids) <= 2 and os.getpid() not in pids  # two processes took all eight
-    assert all(g["env"] == WORKER_ENV for g in got.values())
-    assert all(g["warm"] for g in got.values())  # the initializer imported the stack
+    # two processes took all eight: this one (while the worker started) and one worker
+    assert len(pids) == 2 and os.getpid() in pids
+    spawned = [g for g in got.values() if g["pid"] != os.getpid()]
+    assert len({g["pid"] for g in spawned}) == 1
+    assert all(g["env"] == WORKER_ENV for g in spawned)
+    assert all(g["warm"] for g in spawned)  # the initializer imported the stack
     assert {k: os.environ.get(k) for k in WORKER_ENV} == before  # the parent is unchanged
 
 

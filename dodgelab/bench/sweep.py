@@ -1,17 +1,21 @@
 """Benchmark ``sweep_throughput``: replays per second with 1 and 2 workers, Dask and local.
 
-The smoke sample logs × a small ``threat.alpha`` grid run through :func:`run_sweep`
+Dask: the smoke sample logs × a small ``threat.alpha`` grid run through :func:`run_sweep`
 on a ``LocalCluster`` of 1, then 2 worker processes (one thread each, the runner's
 worker environment). Cluster start-up and the first imports on every worker are
 excluded (the cluster is started and warmed first); the clock runs from submitting the
 grid to the last result on disk. Figures: ``trials_per_s_1w``, ``trials_per_s_2w`` and
 their ratio, plus p50/p95 of the per-task time with one worker (the gaps between
-completions). The same grid then runs on the local executor (``--executor local``,
-warm spawned workers, start-up included: what a user waits for):
-``local_trials_per_s_1w`` (in-process), ``local_trials_per_s_2w`` and
-``local_ratio_2w_1w`` (target ≥ 1.8 on 2 cores), with the CPU seconds the two
-workers spent (``local_cpu_s_2w``, start-up included) beside the in-process CPU
-(``local_cpu_s_1w``).
+completions).
+
+Local: what a user waits for. The whole command ``dodgelab sweep LOGS --param
+threat.alpha=... --planners uad --jobs N`` runs as a fresh process, start-up, imports
+and writing included, with ``--jobs 1`` (everything in that one process: "one") and
+``--jobs 2`` (that process plus one spawned warm worker). ``local_tasks`` replays each
+(24; 6 with ``--quick``); figures ``local_wall_s_1w``/``_2w``, the CPU seconds of each
+command with its workers (``local_cpu_s_1w``/``_2w``) and ``local_ratio_2w_1w`` = wall
+of ``--jobs 1`` / wall of ``--jobs 2`` (target ≥ 1.8 on 2 cores; other load on the
+machine lowers it: ``load_avg_1min`` is printed beside it).
 """
 
 from __future__ import annotations
@@ -24,14 +28,6 @@ from typing import Any
 import numpy as np
 
 from dodgelab.bench import BenchContext, benchmark
-
-
-def _cpu() -> float:
-    """CPU seconds of this process and its finished children (the pool's workers)."""
-    import resource
-
-    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
-                                                 resource.getrusage(resource.RUSAGE_CHILDREN)))
 
 
 def _skip(why: str) -> dict[str, Any]:
@@ -48,13 +44,15 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
     if not logs:
         return _skip(f"no sample logs under {ctx.sample_logs / 'smoke'} (generate them as "
                      "sample_logs/README.md says)")
+    # other load on the machine skews the ratios: report it beside the figures
+    out: dict[str, Any] = {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}
+    out.update(_local_commands(ctx, logs))
     if not dask_available():
-        return _skip("dask[distributed] not installed: pip install -e '.[dask]'")
+        return {**out, **_skip("the Dask half needs dask[distributed]: pip install -e "
+                               "'.[dask]' (the local figures are measured)")}
     from distributed import Client, LocalCluster
 
     alphas = "0.5,1" if ctx.quick else "0.25,0.5,1,2"
-    # other load on the machine skews the ratio: report it beside the figures
-    out: dict[str, Any] = {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}
     gaps_1w: list[float] = []
     for workers in (1, 2):
         scratch = ctx.scratch / f"sweep-{workers}w"
@@ -77,18 +75,45 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
         if workers == 1:
             gaps_1w = list(np.diff([t0, *stamps[1:]]))
     out["ratio_2w_1w"] = out["trials_per_s_2w"] / out["trials_per_s_1w"]
-    for workers in (1, 2):
-        scratch = ctx.scratch / f"sweep-local-{workers}w"
-        shutil.rmtree(scratch, ignore_errors=True)
-        c0 = _cpu()
-        t0 = time.perf_counter()
-        res = run_sweep(logs, [f"threat.alpha={alphas}"], ["uad"], scratch, executor="local",
-                        jobs=workers)
-        out[f"local_trials_per_s_{workers}w"] = res.ran / (time.perf_counter() - t0)
-        out[f"local_cpu_s_{workers}w"] = _cpu() - c0
-        out["failed"] += res.failed
-    out["local_ratio_2w_1w"] = out["local_trials_per_s_2w"] / out["local_trials_per_s_1w"]
     ms = np.asarray(gaps_1w) * 1e3
     out.update({"p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
                 "n": int(ms.size)})
+    return out
+
+
+def _local_commands(ctx: BenchContext, logs: list) -> dict[str, Any]:
+    """The whole ``dodgelab sweep`` command with ``--jobs 1`` and ``--jobs 2`` (see the
+    module docstring): wall and CPU seconds, start-up included."""
+    import resource
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import dodgelab
+
+    alphas = "0.5,1" if ctx.quick else "0.25,0.5,0.75,1,1.5,2,3,4"
+    env = dict(os.environ)
+    here = str(Path(dodgelab.__file__).resolve().parents[1])  # the dodgelab measured here
+    env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [env.get("PYTHONPATH")])])
+    out: dict[str, Any] = {}
+    for jobs in (1, 2):
+        scratch = ctx.scratch / f"sweep-local-{jobs}w"
+        shutil.rmtree(scratch, ignore_errors=True)
+        cmd = [sys.executable, "-m", "dodgelab.cli", "sweep", *map(str, logs), "--param",
+               f"threat.alpha={alphas}", "--planners", "uad", "--out", str(scratch),
+               "--jobs", str(jobs)]
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if done.returncode != 0:
+            raise RuntimeError(f"sweep --jobs {jobs} failed: {done.stderr.strip()[-400:]}")
+        lines = (scratch / "results.jsonl").read_text(encoding="utf-8").splitlines()
+        out["local_tasks"] = len(lines)
+        out[f"local_wall_s_{jobs}w"] = wall
+        out[f"local_cpu_s_{jobs}w"] = (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)
+        out[f"local_trials_per_s_{jobs}w"] = len(lines) / wall
+    out["local_ratio_2w_1w"] = out["local_wall_s_1w"] / out["local_wall_s_2w"]
+    out["local_load_avg_1min"] = os.getloadavg()[0]
     return out
