@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -247,8 +248,10 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int
     workers = min(jobs, len(items)) - 1
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                              initializer=warm_worker)
-    todo = list(range(len(items)))
-    todo.reverse()  # pop() takes the items in order
+    # this process takes items from the front, the workers from the back: callers order
+    # items trial by trial, so each side keeps to its own trials and their cached
+    # perception (only the trial where the two meet is perceived twice)
+    todo = deque(range(len(items)))
     pending: dict[Any, int] = {}
     try:
         while todo or pending:
@@ -262,7 +265,7 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int
             for fut in sorted((f for f in pending if f.done()), key=pending.__getitem__):
                 yield pending.pop(fut), fut.result()
             if todo:  # this process's share
-                i = todo.pop()
+                i = todo.popleft()
                 yield i, fn(items[i])
             elif pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
