@@ -978,11 +978,21 @@ def legacy_json_path(argv: list[str]) -> list[str]:
     return args
 
 
+#: Commands that call no BLAS/LAPACK (replays are machine-independent: no BLAS on their
+#: path): they start OpenBLAS/OpenMP with one thread, as the runner's workers do, unless
+#: the environment already says otherwise (~0.04 CPU-s less at numpy's import).
+ONE_THREAD_COMMANDS = ("info", "replay", "sweep", "report", "config", "view")
+ONE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def main() -> None:
     """Console-script entry point: run the app, turning user errors into one line."""
     from dodgelab import skip_numba_blas_probe
 
     skip_numba_blas_probe()
+    if len(sys.argv) > 1 and sys.argv[1] in ONE_THREAD_COMMANDS and "numpy" not in sys.modules:
+        for k in ONE_THREAD_ENV:
+            os.environ.setdefault(k, "1")
     try:
         app(args=legacy_json_path(sys.argv[1:]), standalone_mode=False)
     except DodgelabError as exc:

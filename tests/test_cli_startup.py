@@ -3,6 +3,7 @@ numpy-free median is ``np.median``."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -31,10 +32,18 @@ def test_info_imports_no_heavy_module() -> None:
             "try:\n    main()\nexcept SystemExit:\n    pass\n"
             "bad = [m for m in ('numpy.ma', 'scipy', 'numba', 'pydantic', 'cv2', 'rerun')\n"
             "       if m in sys.modules]\n"
-            "assert not bad, bad\n")
+            "assert not bad, bad\n"
+            "import os\nprint(os.environ.get('OPENBLAS_NUM_THREADS'))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS",
+                                                            "OMP_NUM_THREADS")}
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                       timeout=120)
+                       timeout=120, env=env)
     assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "1"  # info starts BLAS with one thread
+    env["OPENBLAS_NUM_THREADS"] = "2"  # ... unless the environment says otherwise
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120, env=env)
+    assert r.returncode == 0 and r.stdout.strip().splitlines()[-1] == "2", r.stderr
 
 
 _NUMBA_FIRST_CALL = """
