@@ -99,12 +99,15 @@ def _local_commands(ctx: BenchContext, logs: list) -> dict[str, Any]:
     for jobs in (1, 2):
         scratch = ctx.scratch / f"sweep-local-{jobs}w"
         shutil.rmtree(scratch, ignore_errors=True)
-        cmd = [sys.executable, "-m", "dodgelab.cli", "sweep", *map(str, logs), "--param",
+        cmd = [sys.executable, "-m", "dodgelab.cli", "sweep",
+               *(str(Path(p).resolve()) for p in logs), "--param",
                f"threat.alpha={alphas}", "--planners", "uad", "--out", str(scratch),
                "--jobs", str(jobs)]
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+        # run from the scratch folder: a dodgelab in the current folder would shadow ``here``
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False,
+                              cwd=ctx.scratch)
         wall = time.perf_counter() - t0
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if done.returncode != 0:
