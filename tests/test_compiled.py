@@ -199,3 +199,69 @@ def test_landed_and_malformed_candidates_do_not_change_the_threat_set() -> None:
     b = ThreatSet.build(mixed, 10.0, ThreatConfig())
     for f in ("dt", "p0", "v0", "Ts"):
         assert np.array_equal(getattr(a, f), getattr(b, f))
+
+
+def _same_result(a, b) -> None:  # noqa: ANN001 - two LbfgsResult
+    assert (a.n_iter, a.n_evals, a.status) == (b.n_iter, b.n_evals, b.status)
+    assert a.f == b.f or (np.isnan(a.f) and np.isnan(b.f))
+    assert a.x.tobytes() == b.x.tobytes()
+    assert a.g.tobytes() == b.g.tobytes()
+    assert (a.memory is None) == (b.memory is None)
+    if a.memory is not None:
+        assert len(a.memory.S) == len(b.memory.S)
+        for sa, sb, ya, yb in zip(a.memory.S, b.memory.S, a.memory.Y, b.memory.Y, strict=True):
+            assert sa.tobytes() == sb.tobytes() and ya.tobytes() == yb.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_compiled_lbfgs_equals_the_python_loop_bit_for_bit(seed: int) -> None:
+    """``UadObjective.minimize`` (L-BFGS and line search compiled around the kernel) against
+    ``lbfgs.minimize`` calling the same kernel from Python: same iterates, evaluations,
+    status and memory to the last bit, cold and warm (seeded memory), bisection and
+    interpolation, short and long memories, capped and converged solves."""
+    from dodgelab.planning.lbfgs import LbfgsParams, minimize
+
+    rng = np.random.default_rng(100 + seed)
+    M = int(rng.integers(1, 7))
+    cfg = PlanningConfig(pieces=M)
+    ts = _threats(rng, int(rng.integers(1, 40)), 10.0, spatial=bool(seed % 2))
+    ts = dataclasses.replace(ts, R_s=ts.R_s + 0.1)
+    obstacles = [Sphere(rng.normal([1.0, 0.5, 1.5], 0.3), 0.4)][: seed % 2]
+    head = np.stack([[0.0, 0.0, 1.5], rng.normal(0, 1.0, 3), rng.normal(0, 2.0, 3)])
+    tail = np.stack([[0.3, 0.0, 1.5], np.zeros(3), np.zeros(3)])
+    obj = UadObjective(head, tail, M, ts, cfg, obstacles, T_cover=float(rng.uniform(0, 2)),
+                       T_max=float(rng.uniform(2, 5)))
+    x0 = obj.join(head[0] + rng.normal(0.0, 0.8, (M - 1, 3)), rng.uniform(0.05, 1.5, M))
+    p = LbfgsParams(mem_size=int(rng.choice([1, 3, 16])), past=int(rng.choice([0, 3])),
+                    max_iterations=int(rng.choice([0, 5, 40])), interpolate=bool(seed % 3 == 0),
+                    g_epsilon=float(rng.choice([0.0, 1e-3])))
+    ref = minimize(obj, x0, p)
+    n0 = obj.n_evals
+    got = obj.minimize(x0, p)
+    assert obj.n_evals - n0 == got.n_evals
+    _same_result(got, ref)
+    assert ref.n_evals > 1
+    # warm: seeded with the memory of the first solve, from a perturbed point
+    x1 = ref.x + rng.normal(0.0, 0.05, ref.x.shape)
+    _same_result(obj.minimize(x1, p, ref.memory), minimize(obj, x1, p, ref.memory))
+    # a non-finite start
+    bad = x0.copy()
+    bad[-1] = np.nan
+    _same_result(obj.minimize(bad, p), minimize(obj, bad, p))
+
+
+def test_escape_margins_against_numpy_brute_force() -> None:
+    """min over (time, threat) of ‖p0 + D n − p_pro‖ − radius, against numpy elementwise
+    arithmetic in the same operation order (so equal to the bit)."""
+    rng = np.random.default_rng(7)
+    pp = rng.normal(0.0, 2.0, (3, 24, 13))
+    rad = rng.uniform(0.0, 1.5, (24, 13))
+    p0 = rng.normal(0.0, 1.0, 3)
+    dirs = rng.normal(0.0, 1.0, (8, 3))
+    D = np.linspace(0.25, 3.0, 12)
+    got = kernels.escape_margins(p0, dirs, D, pp, rad)
+    e = p0[None, None, :] + D[None, :, None] * dirs[:, None, :]  # (8, 12, 3)
+    r = [e[..., k, None, None] - pp[k][None, None] for k in range(3)]  # (8, 12, 24, 13)
+    want = np.min(np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) - rad, axis=(2, 3))
+    assert got.shape == (8, 12)
+    assert got.tobytes() == want.tobytes()

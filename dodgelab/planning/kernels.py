@@ -651,23 +651,29 @@ def escape_margins(p0: np.ndarray, dirs: np.ndarray, D: np.ndarray, pp: np.ndarr
     ``dirs[a]`` (A, 3) and distance ``D[b]``: (A, B). ``pp`` (3, n, L), ``rad`` (n, L)."""
     A = dirs.shape[0]
     B = D.shape[0]
-    n = pp.shape[1]
-    L = pp.shape[2]
+    N = pp.shape[1] * pp.shape[2]
+    # (time, threat) flattened; each point's distances in one loop without a reduction
+    # (it vectorises), then their minimum (order-free: a minimum needs no reassociation)
+    px = pp[0].copy().reshape(N)
+    py = pp[1].copy().reshape(N)
+    pz = pp[2].copy().reshape(N)
+    rr = rad.copy().reshape(N)
+    v = np.empty(N)
     out = np.full((A, B), np.inf)
     for a in range(A):
         for b in range(B):
             e0 = p0[0] + D[b] * dirs[a, 0]
             e1 = p0[1] + D[b] * dirs[a, 1]
             e2 = p0[2] + D[b] * dirs[a, 2]
+            for j in range(N):
+                r0 = e0 - px[j]
+                r1 = e1 - py[j]
+                r2 = e2 - pz[j]
+                v[j] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - rr[j]
             m = np.inf
-            for i in range(n):
-                for l in range(L):
-                    r0 = e0 - pp[0, i, l]
-                    r1 = e1 - pp[1, i, l]
-                    r2 = e2 - pp[2, i, l]
-                    v = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - rad[i, l]
-                    if v < m:
-                        m = v
+            for j in range(N):
+                if v[j] < m:
+                    m = v[j]
             out[a, b] = m
     return out
 
@@ -701,3 +707,221 @@ def eval_pieces(coeffs: np.ndarray, T: np.ndarray, t: np.ndarray, order: int) ->
                 v += (_FALL[order, k] * tp[k - order]) * coeffs[i, k, x]
             out[s, x] = v
     return out
+
+
+#: order of the scalars in the ``lp`` vector of :func:`uad_lbfgs` (fields of
+#: :class:`dodgelab.planning.lbfgs.LbfgsParams`; ``interpolate`` as 0/1)
+LBFGS_PARAMS = ("past", "delta", "g_epsilon", "max_iterations", "max_linesearch",
+                "min_step", "max_step", "f_dec_coeff", "s_curv_coeff", "cautious_factor",
+                "machine_prec", "interpolate")
+
+#: ``status`` codes of :func:`uad_lbfgs`, in the order of these names in lbfgs.py
+LBFGS_STATUS = ("converged", "gradient", "max_iterations", "linesearch_failed", "not_finite")
+
+
+@_jit
+def _vdot(a: np.ndarray, b: np.ndarray) -> float:  # pragma: no cover - compiled
+    # lbfgs._dot: Σ a_i b_i in index order
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@_jit
+def _lbfgs_direction(g: np.ndarray, S: np.ndarray, Y: np.ndarray, RHO: np.ndarray,
+                     k: int, d: np.ndarray, alphas: np.ndarray) -> None:
+    # pragma: no cover - compiled
+    # −H g by the two-loop recursion over the k oldest-first pairs (lbfgs._two_loop)
+    n = g.shape[0]
+    for t in range(n):
+        d[t] = -g[t]
+    for i in range(k - 1, -1, -1):
+        a = RHO[i] * _vdot(S[i], d)
+        alphas[i] = a
+        for t in range(n):
+            d[t] = d[t] - a * Y[i, t]
+    if k:
+        h0 = _vdot(S[k - 1], Y[k - 1]) / _vdot(Y[k - 1], Y[k - 1])
+        for t in range(n):
+            d[t] = d[t] * h0
+    for i in range(k):
+        b = RHO[i] * _vdot(Y[i], d)
+        for t in range(n):
+            d[t] = d[t] + (alphas[i] - b) * S[i, t]
+
+
+@_jit
+def _lbfgs_push(S: np.ndarray, Y: np.ndarray, RHO: np.ndarray, k: int, s: np.ndarray,
+                y: np.ndarray, rho: float) -> int:  # pragma: no cover - compiled
+    # lbfgs._Pairs.push: drop the oldest pair when full, append (s, y, ρ); returns k
+    m = S.shape[0]
+    if k == m:
+        for i in range(m - 1):
+            S[i] = S[i + 1]
+            Y[i] = Y[i + 1]
+            RHO[i] = RHO[i + 1]
+        k -= 1
+    S[k] = s
+    Y[k] = y
+    RHO[k] = rho
+    return k + 1
+
+
+@_jit
+def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.ndarray,
+              params: np.ndarray, mem_S: np.ndarray, mem_Y: np.ndarray, m: int,
+              lp: np.ndarray):  # pragma: no cover - compiled
+    """:func:`dodgelab.planning.lbfgs.minimize` of :func:`uad_eval` in one compiled call,
+    operation for operation (the Python function is the reference the tests compare
+    against: same iterates, evaluations and memory to the last bit).
+
+    ``mem_S``/``mem_Y`` (r, n): curvature pairs to seed (already cut to the newest m of
+    the right shape); ``lp``: the settings named by :data:`LBFGS_PARAMS`. Returns
+    (x, f, g, n_iter, n_evals, status index into :data:`LBFGS_STATUS`, S, Y, k): the
+    memory is the first k rows of S and Y.
+    """
+    past = int(lp[0])
+    delta = lp[1]
+    g_eps = lp[2]
+    max_it = int(lp[3])
+    max_ls = int(lp[4])
+    min_step = lp[5]
+    max_step = lp[6]
+    c1 = lp[7]
+    c2 = lp[8]
+    cautious = lp[9]
+    mprec = lp[10]
+    interp = lp[11] != 0.0
+    n = x0.shape[0]
+    S = np.empty((m, n))
+    Y = np.empty((m, n))
+    RHO = np.empty(m)
+    k = 0
+    x = x0.copy()
+    f, g = uad_eval(x, ends, thr, obstacles, params)
+    n_evals = 1
+    finite = math.isfinite(f)
+    for i in range(n):
+        if not math.isfinite(g[i]):
+            finite = False
+    if not finite:
+        return x, f, g, 0, n_evals, 4, S, Y, -1
+    for r in range(mem_S.shape[0]):
+        sy = _vdot(mem_S[r], mem_Y[r])
+        if sy > 0.0:
+            k = _lbfgs_push(S, Y, RHO, k, mem_S[r], mem_Y[r], 1.0 / sy)
+    nh = past + 1 if past > 0 else 1
+    hist = np.empty(nh)  # the newest ≤ past + 1 costs, a ring
+    hist[0] = f
+    n_hist = 1
+    if math.sqrt(_vdot(g, g)) == 0.0:
+        return x, f, g, 0, n_evals, 1, S, Y, k
+    d = np.empty(n)
+    alphas = np.empty(m)
+    xt = np.empty(n)
+    _lbfgs_direction(g, S, Y, RHO, k, d, alphas)
+    if _vdot(d, g) >= 0.0:
+        k = 0
+        for t in range(n):
+            d[t] = -g[t]
+    step = 1.0 if k else 1.0 / math.sqrt(_vdot(d, d))
+    it = 0
+    status = 2
+    while True:
+        # --- the Lewis–Overton weak-Wolfe line search (lbfgs._line_search) ----------
+        dg0 = _vdot(g, d)
+        lo = 0.0
+        hi = np.inf
+        f_lo = f
+        dg_lo = dg0
+        f_hi = np.inf
+        evals = 0
+        ok = False
+        ft = f
+        gt = g
+        while True:
+            for t in range(n):
+                xt[t] = x[t] + step * d[t]
+            ft, gt = uad_eval(xt, ends, thr, obstacles, params)
+            evals += 1
+            if not math.isfinite(ft):
+                hi = step
+                f_hi = np.inf
+            elif ft > f + c1 * step * dg0:
+                hi = step
+                f_hi = ft
+            else:
+                dgt = _vdot(gt, d)
+                if dgt < c2 * dg0:
+                    lo = step
+                    f_lo = ft
+                    dg_lo = dgt
+                else:
+                    ok = True
+                    break
+            if evals >= max_ls:
+                break
+            if math.isfinite(hi):
+                if hi - lo < mprec * hi:
+                    break
+                w = hi - lo
+                mid = lo + 0.5 * w
+                step = mid
+                if interp and math.isfinite(f_hi):
+                    curv = f_hi - f_lo - dg_lo * w
+                    if curv > 0.0:
+                        a = lo - 0.5 * dg_lo * w * w / curv
+                        b = lo + 0.1 * w
+                        if b > a:  # Python's max(a, b), then min(·, mid)
+                            a = b
+                        step = mid if mid < a else a
+            else:
+                s2 = 2.0 * step
+                step = max_step if max_step < s2 else s2
+                if step >= max_step:
+                    break
+            if step < min_step:
+                break
+        n_evals += evals
+        if not ok:
+            status = 3
+            break
+        # s = x_new − x, y = g_new − g into the free row of the memory below
+        s_new = xt - x
+        y_new = gt - g
+        gprev = g
+        x = xt.copy()
+        f = ft
+        g = gt
+        it += 1
+        hist[n_hist % nh] = f
+        n_hist += 1
+        if g_eps > 0:
+            gx = math.sqrt(_vdot(x, x))
+            if math.sqrt(_vdot(g, g)) / (gx if gx > 1.0 else 1.0) < g_eps:
+                status = 1
+                break
+        if past > 0 and n_hist > past:
+            fpast = hist[(n_hist - 1 - past) % nh]
+            af = abs(f)
+            if abs(fpast - f) / (af if af > 1.0 else 1.0) < delta:
+                status = 0
+                break
+        if max_it and it >= max_it:
+            status = 2
+            break
+        # cautious update (Li–Fukushima): keep the pair only with enough curvature
+        sy = _vdot(s_new, y_new)
+        if sy > cautious * _vdot(s_new, s_new) * math.sqrt(_vdot(gprev, gprev)):
+            k = _lbfgs_push(S, Y, RHO, k, s_new, y_new, 1.0 / sy)
+        _lbfgs_direction(g, S, Y, RHO, k, d, alphas)
+        if _vdot(d, g) >= 0.0:  # not a descent direction: restart from steepest descent
+            k = 0
+            for t in range(n):
+                d[t] = -g[t]
+            nd = math.sqrt(_vdot(d, d))
+            step = 1.0 / (1e-300 if nd < 1e-300 else nd)  # Python's max(nd, 1e-300)
+        else:
+            step = 1.0
+    return x, f, g, it, n_evals, status, S, Y, k

@@ -42,7 +42,7 @@ from dodgelab.config import Config, PlanningConfig, ThreatConfig
 from dodgelab.detlinalg import norm3
 from dodgelab.errors import ConfigError
 from dodgelab.planning import costs, kernels
-from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsMemory, LbfgsParams, minimize
+from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsMemory, LbfgsParams, LbfgsResult
 from dodgelab.planning.minco import Minco, eval_pieces
 from dodgelab.planning.objective import MincoObjective
 from dodgelab.planning.protocol import CountingPlanner
@@ -148,6 +148,30 @@ class UadObjective(MincoObjective):
             raise ValueError(f"x has shape {x.shape}, expected ({4 * self.M - 3},)")
         J, g = kernels.uad_eval(np.ascontiguousarray(x, dtype=float), *self._args)
         return float(J), g
+
+    def minimize(self, x0: np.ndarray, params: LbfgsParams,
+                 memory: LbfgsMemory | None = None) -> LbfgsResult:
+        """:func:`~dodgelab.planning.lbfgs.minimize` of this objective as one compiled call
+        (:func:`dodgelab.planning.kernels.uad_lbfgs`): the same iterates, evaluations,
+        status and memory (the tests compare the two); the evaluations count in
+        ``n_evals``."""
+        x = np.array(x0, dtype=float)
+        n = x.shape[0]
+        if x.shape != (4 * self.M - 3,):
+            raise ValueError(f"x has shape {x.shape}, expected ({4 * self.M - 3},)")
+        m = max(1, params.mem_size)
+        rows = [] if memory is None else [
+            (si, yi) for si, yi in zip(memory.S[-m:], memory.Y[-m:], strict=True)
+            if si.shape == x.shape]
+        mS = np.array([np.asarray(si, float) for si, _ in rows]).reshape(len(rows), n)
+        mY = np.array([np.asarray(yi, float) for _, yi in rows]).reshape(len(rows), n)
+        lp = np.array([float(getattr(params, k)) for k in kernels.LBFGS_PARAMS])
+        xo, f, g, it, ev, st, S, Y, k = kernels.uad_lbfgs(x, *self._args,
+                                                           mS, mY, m, lp)
+        self.n_evals += int(ev)
+        mem = None if k < 0 else LbfgsMemory([S[i].copy() for i in range(k)],
+                                             [Y[i].copy() for i in range(k)])
+        return LbfgsResult(xo, float(f), g, int(it), int(ev), kernels.LBFGS_STATUS[st], mem)
 
     def reference(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """The same cost and gradient by the numpy code of :class:`MincoObjective`."""
@@ -315,11 +339,11 @@ class UadPlanner(CountingPlanner):
                              max_iterations=max_iterations if max_iterations is not None
                              else c.lbfgs_warm_max_iterations if is_warm
                              else c.lbfgs_max_iterations, interpolate=c.lbfgs_interpolate)
-        res = minimize(obj, best_x, params, memory)
+        res = obj.minimize(best_x, params, memory)
         if np.isfinite(res.f) and c.lbfgs_extra_iterations > 0 and self._at_risk(
                 obj, res.x, threats):
             # the capped solve still fails the risk test: keep iterating
-            more = minimize(obj, res.x, dataclasses.replace(
+            more = obj.minimize(res.x, dataclasses.replace(
                 params, max_iterations=c.lbfgs_extra_iterations), res.memory)
             if more.f <= res.f:
                 more.n_iter += res.n_iter
