@@ -265,3 +265,54 @@ def test_escape_margins_against_numpy_brute_force() -> None:
     want = np.min(np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) - rad, axis=(2, 3))
     assert got.shape == (8, 12)
     assert got.tobytes() == want.tobytes()
+
+
+def _escape_reference(p0, pp, vp, rad, theta, dt, min_height, escape_margin):  # noqa: ANN001, ANN202
+    """The escape-point choice written with numpy (what ``escape_choice`` replaced)."""
+    from dodgelab.detlinalg import norm3
+
+    d = p0[:, None, None] - pp
+    margin = np.sqrt(np.einsum("knl,knl->nl", d, d)) - rad
+    i, l = np.unravel_index(int(np.argmin(margin)), margin.shape)
+    t_arr = float(theta[i, l] - dt[l])
+    vhat = vp[:, i, l] / max(norm3(vp[:, i, l]), 1e-9)
+    side = np.array([-vhat[1], vhat[0], 0.0])
+    if norm3(side) < 1e-6:
+        side = np.array([1.0, 0.0, 0.0])
+    side /= norm3(side)
+    up = np.array([vhat[1] * side[2] - vhat[2] * side[1], vhat[2] * side[0] - vhat[0] * side[2],
+                   vhat[0] * side[1] - vhat[1] * side[0]])
+    ang = np.arange(8) * (np.pi / 4)
+    dirs = np.cos(ang)[:, None] * side + np.sin(ang)[:, None] * up
+    D = np.linspace(0.25, 3.0, 12)
+    pts = p0 + dirs[:, None, :] * D[None, :, None]
+    marg = kernels.escape_margins(p0, np.ascontiguousarray(dirs), D, pp, rad)
+    marg[pts[..., 2] < min_height] = -np.inf
+    clear = marg >= escape_margin
+    first = np.where(clear.any(1), clear.argmax(1), len(D) - 1)
+    order = np.lexsort((-marg[np.arange(8), first], np.where(clear.any(1), first, 99)))
+    return order, first, pts, t_arr
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_escape_choice_equals_the_numpy_reference(seed: int) -> None:
+    """Same order, first clear distances, points and time to the bit; some cases with
+    every direction blocked, ties of the sort keys, a vertical threat velocity."""
+    from dodgelab.planning.uad import _ESC_COS, _ESC_D, _ESC_S, _ESC_SIN
+
+    rng = np.random.default_rng(300 + seed)
+    ts = _threats(rng, int(rng.integers(1, 50)), 10.0, spatial=bool(seed % 2))
+    theta = _ESC_S[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
+    pp, vp = ts.state(theta)
+    if seed == 3:
+        vp[:2] = 0.0  # straight down: the side vector degenerates
+    rad = ts.radius(theta) + ts.R_s
+    p0 = rng.normal([0.0, 0.0, 1.5], 1.0 if seed % 3 else 0.05)
+    min_h, esc = float(rng.choice([0.3, 1.4])), float(rng.choice([0.1, 0.5, 5.0]))
+    want = _escape_reference(p0, pp, vp, rad, theta, ts.dt, min_h, esc)
+    got = kernels.escape_choice(p0, pp, vp, np.ascontiguousarray(rad), theta, ts.dt,
+                                _ESC_COS, _ESC_SIN, _ESC_D, min_h, esc)
+    assert got[0].tolist() == want[0].tolist()
+    assert got[1].tolist() == want[1].tolist()
+    assert got[2].tobytes() == want[2].tobytes()
+    assert got[3] == want[3]

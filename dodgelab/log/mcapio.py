@@ -31,6 +31,7 @@ import re
 import struct
 import zlib
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -325,6 +326,19 @@ def read_chunk(mm, pos: int, end: int,
     return head, data
 
 
+#: chunks of a trusted chunk index read ahead of the scan (:meth:`McapScan.prefetch`)
+PREFETCH_DEPTH = 2
+
+
+def _chunk_or_error(mm, pos: int, end: int,
+                    zstd: zstandard.ZstdDecompressor) -> tuple[ChunkHead, bytes] | Exception:
+    """:func:`read_chunk`, or the exception that says why the bytes are not a chunk."""
+    try:
+        return read_chunk(mm, pos, end, zstd)
+    except Exception as exc:  # noqa: BLE001 - any decode failure = corrupt chunk
+        return exc
+
+
 _MSG_HEAD = struct.Struct("<HIQQ")
 
 
@@ -584,6 +598,12 @@ class McapScan:
         self.limit = 0  # where the data section ends
         self.known: list[int] = []  # offsets where a valid record is known to start
         self.verified: dict[int, tuple[ChunkHead, bytes]] = {}  # chunks resync read
+        # read-ahead of the trusted chunk index's chunks (see :meth:`prefetch`)
+        self.pool: ThreadPoolExecutor | None = None
+        self.ahead: dict[int, tuple[int, Future]] = {}  # offset -> (end, pending read)
+        self.plan: list[tuple[int, int]] = []  # indexed chunks (offset, end), in order
+        self.plan_at: dict[int, int] = {}  # offset -> its place in ``plan``
+        self.zstd_ahead: zstandard.ZstdDecompressor | None = None  # the read-ahead's own
 
     # -- the named steps --------------------------------------------------------------
     def want(self, cid: int) -> bool:
@@ -612,10 +632,42 @@ class McapScan:
         got = self.verified.pop(p, None)
         if got is not None:
             return got
-        try:
-            return read_chunk(self.mm, p, end, self.zstd)
-        except Exception as exc:  # noqa: BLE001 - any decode failure = corrupt chunk
-            return exc
+        pending = self.ahead.pop(p, None)
+        if pending is not None:
+            self._submit(self.plan_at[p] + PREFETCH_DEPTH)
+            if pending[0] == end:
+                return pending[1].result()
+        return _chunk_or_error(self.mm, p, end, self.zstd)
+
+    def prefetch(self, chunks: dict[int, int]) -> None:
+        """Decompress and CRC-check the chunks of a trusted chunk index (offset -> record
+        length) ahead of the walk, ``PREFETCH_DEPTH`` at a time on one thread (zstd and
+        the CRC release the GIL, so this overlaps with the consumer's decoding). The walk
+        still decides every record; :meth:`chunk_at` hands it a read-ahead result only
+        for exactly the bytes it asks for."""
+        if len(chunks) < 2:
+            return
+        self.plan = sorted((o, o + n) for o, n in chunks.items())
+        self.plan_at = {o: i for i, (o, _) in enumerate(self.plan)}
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="mcap-read-ahead")
+        self.zstd_ahead = zstandard.ZstdDecompressor()  # used by that one thread only
+        for i in range(PREFETCH_DEPTH):
+            self._submit(i)
+
+    def _submit(self, i: int) -> None:
+        if self.pool is not None and i < len(self.plan):
+            o, end = self.plan[i]
+            self.ahead[o] = (end, self.pool.submit(_chunk_or_error, self.mm, o, end,
+                                                   self.zstd_ahead))
+
+    def stop_prefetch(self) -> None:
+        """Drop the read-ahead (before the file's map closes)."""
+        if self.pool is not None:
+            for _end, fut in self.ahead.values():
+                fut.cancel()
+            self.pool.shutdown(wait=True)
+            self.pool = None
+        self.ahead.clear()
 
     def data_end_ok(self, end: int) -> bool:
         """Can the data section end at ``end``: the summary (or footer) follows?"""
@@ -711,6 +763,7 @@ class McapScan:
             try:
                 yield from self._walk(mm, size)
             finally:
+                self.stop_prefetch()
                 self.mm = None
         yield from self.release(None, state.file_size)
 
@@ -732,6 +785,7 @@ class McapScan:
                 state.schemas.setdefault(sch.id, sch)
             for ch in summ.channels.values():
                 state.channels.setdefault(ch.id, ch)
+            self.prefetch(indexed)
         # where the data section ends: the trusted summary's start, else the footer
         limit = self.limit = (summ.start if summ.trusted else size - 8 - _FOOTER_LEN) \
             if footer else size

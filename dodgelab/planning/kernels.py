@@ -925,3 +925,100 @@ def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.n
         else:
             step = 1.0
     return x, f, g, it, n_evals, status, S, Y, k
+
+
+@_jit
+def _sorts_before(x: float, y: float) -> bool:  # pragma: no cover - compiled
+    # numpy's sort order for floats: NaN after everything
+    return x < y or (y != y and x == x)
+
+
+@_jit
+def escape_choice(p0: np.ndarray, pp: np.ndarray, vp: np.ndarray, rad: np.ndarray,
+                  theta: np.ndarray, dt: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray,
+                  D: np.ndarray, min_height: float, escape_margin: float):
+    # pragma: no cover - compiled
+    """The escape points of ``UadPlanner._escape_guesses`` (its numpy reference is in the
+    tests): the most dangerous (time, threat) sample (first minimum of ‖p0 − p_pro‖ −
+    radius, numpy's ``argmin``), the directions ``cos_a·side + sin_a·up`` across its
+    velocity, points p0 + D_b n_a, their margins (:func:`escape_margins`, −inf below
+    ``min_height``), each direction's first clear distance, and the directions ordered
+    as ``numpy.lexsort((−margin at it, first clear or 99))``.
+    Returns (order (A,), first (A,), points (A, B, 3), time to the sample)."""
+    n = pp.shape[1]
+    L = pp.shape[2]
+    bi = 0
+    bl = 0
+    best = np.inf
+    found = False
+    for i in range(n):  # numpy argmin: the first minimum, or the first NaN
+        for l in range(L):
+            d0 = p0[0] - pp[0, i, l]
+            d1 = p0[1] - pp[1, i, l]
+            d2 = p0[2] - pp[2, i, l]
+            m = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - rad[i, l]
+            if m != m:
+                bi, bl, found = i, l, True
+                break
+            if m < best:
+                best, bi, bl = m, i, l
+        if found:
+            break
+    t_arr = theta[bi, bl] - dt[bl]
+    v0 = vp[0, bi, bl]
+    v1 = vp[1, bi, bl]
+    v2 = vp[2, bi, bl]
+    nv = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    nv = 1e-9 if nv < 1e-9 else nv  # Python's max(nv, 1e-9)
+    h0 = v0 / nv
+    h1 = v1 / nv
+    h2 = v2 / nv
+    s0 = -h1
+    s1 = h0
+    s2 = 0.0
+    if math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) < 1e-6:
+        s0, s1, s2 = 1.0, 0.0, 0.0
+    ns = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    s0 /= ns
+    s1 /= ns
+    s2 /= ns
+    u0 = h1 * s2 - h2 * s1  # v̂ × side
+    u1 = h2 * s0 - h0 * s2
+    u2 = h0 * s1 - h1 * s0
+    A = cos_a.shape[0]
+    B = D.shape[0]
+    dirs = np.empty((A, 3))
+    for a in range(A):
+        dirs[a, 0] = cos_a[a] * s0 + sin_a[a] * u0
+        dirs[a, 1] = cos_a[a] * s1 + sin_a[a] * u1
+        dirs[a, 2] = cos_a[a] * s2 + sin_a[a] * u2
+    pts = np.empty((A, B, 3))
+    for a in range(A):
+        for b in range(B):
+            for k in range(3):
+                pts[a, b, k] = p0[k] + dirs[a, k] * D[b]
+    marg = escape_margins(p0, dirs, D, pp, rad)
+    first = np.empty(A, dtype=np.int64)
+    key = np.empty(A, dtype=np.int64)
+    neg = np.empty(A)
+    for a in range(A):
+        first[a] = -1
+        for b in range(B):
+            if pts[a, b, 2] < min_height:  # do not dodge into the floor
+                marg[a, b] = -np.inf
+            if first[a] < 0 and marg[a, b] >= escape_margin:
+                first[a] = b
+        key[a] = first[a] if first[a] >= 0 else 99
+        if first[a] < 0:
+            first[a] = B - 1
+        neg[a] = -marg[a, first[a]]
+    order = np.arange(A)
+    for a in range(1, A):  # stable insertion sort: by key, then by −margin
+        o = order[a]
+        j = a - 1
+        while j >= 0 and (key[o] < key[order[j]] or (
+                key[o] == key[order[j]] and _sorts_before(neg[o], neg[order[j]]))):
+            order[j + 1] = order[j]
+            j -= 1
+        order[j + 1] = o
+    return order, first, pts, t_arr

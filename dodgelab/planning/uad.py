@@ -51,6 +51,13 @@ from dodgelab.threat.ivory import Risk, ThreatSet, is_finite_candidate, risk_of
 from dodgelab.types import ReleaseCandidate, UavState
 
 _T_MIN = 0.02  # s: shortest piece of an initial guess
+# the escape guesses' grid: 24 times over each candidate's flight, eight directions
+# across the most dangerous one's path, twelve distances (as numpy computes them)
+_ESC_S = np.linspace(0.0, 1.0, 24)
+_ESC_ANG = np.arange(8) * (np.pi / 4)
+_ESC_COS = np.cos(_ESC_ANG)
+_ESC_SIN = np.sin(_ESC_ANG)
+_ESC_D = np.linspace(0.25, 3.0, 12)
 
 
 def obstacles_from_config(items: Sequence[dict]) -> list[costs.Obstacle]:
@@ -415,33 +422,13 @@ class UadPlanner(CountingPlanner):
             Tu = max(norm3(goal - p0) / (0.5 * c.v_max), M * _T_MIN, 0.5)
             s = np.arange(1, M) / M
             return [(p0 + s[:, None] * (goal - p0), np.full(M, Tu / M))]
-        n = 24
-        theta = np.linspace(0.0, 1.0, n)[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
+        theta = _ESC_S[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
         pp, vp = ts.state(theta)  # (3, n, L)
         rad = ts.radius(theta) + ts.R_s
-        d = p0[:, None, None] - pp
-        margin = np.sqrt(np.einsum("knl,knl->nl", d, d)) - rad
-        i, l = np.unravel_index(int(np.argmin(margin)), margin.shape)
-        t_arr = float(theta[i, l] - ts.dt[l])
-        vhat = vp[:, i, l] / max(norm3(vp[:, i, l]), 1e-9)
-        side = np.array([-vhat[1], vhat[0], 0.0])  # e_z × v̂
-        if norm3(side) < 1e-6:
-            side = np.array([1.0, 0.0, 0.0])
-        side /= norm3(side)
-        up = np.array([vhat[1] * side[2] - vhat[2] * side[1],  # v̂ × side
-                       vhat[2] * side[0] - vhat[0] * side[2],
-                       vhat[0] * side[1] - vhat[1] * side[0]])
-        ang = np.arange(8) * (np.pi / 4)
-        dirs = np.cos(ang)[:, None] * side + np.sin(ang)[:, None] * up  # (8, 3)
-        D = np.linspace(0.25, 3.0, 12)
-        pts = p0 + dirs[:, None, :] * D[None, :, None]  # (8, 12, 3)
-        marg = kernels.escape_margins(np.ascontiguousarray(p0, dtype=float),
-                                      np.ascontiguousarray(dirs), D,
-                                      np.ascontiguousarray(pp), np.ascontiguousarray(rad))
-        marg[pts[..., 2] < c.min_height_m] = -np.inf  # do not dodge into the floor
-        clear = marg >= c.escape_margin
-        first = np.where(clear.any(1), clear.argmax(1), len(D) - 1)
-        order = np.lexsort((-marg[np.arange(8), first], np.where(clear.any(1), first, 99)))
+        order, first, pts, t_arr = kernels.escape_choice(
+            np.ascontiguousarray(p0, dtype=float), pp, vp, np.ascontiguousarray(rad),
+            theta, np.ascontiguousarray(ts.dt, dtype=float), _ESC_COS, _ESC_SIN, _ESC_D,
+            float(c.min_height_m), float(c.escape_margin))
         out = []
         Tu = max(T_max, T_cover)
         for k in order[:2]:
