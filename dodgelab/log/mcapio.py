@@ -242,11 +242,19 @@ def _opcode_ok(buf, q: int, size: int) -> bool:
     return q + 9 + n <= size
 
 
+#: the non-chunk records the scan reads (the others it only checks)
+_PARSED = {"message", "schema", "channel", "metadata", "statistics"}
+
+
 def _record_problem(buf, pos: int, kind: str, length: int, size: int) -> str | None:
     """Why the non-chunk record ``kind`` of ``length`` at ``pos`` is implausible (None: it
     is fine): its fields must fill its length exactly, or leave extra bytes (fields a
     later spec version adds) only when a plausible record follows."""
     start, end = pos + 9, pos + 9 + length
+    if kind == "message_index" and length >= 6:  # the common case: channel id, one map
+        (n,) = struct.unpack_from("<I", buf, start + 2)
+        if n % 16 == 0 and length == 6 + n:
+            return None  # what _fields_len finds for fields that fill it exactly
     if kind == "message":
         return None if length >= 22 else f"message record of {length} bytes (< 22)"
     if kind == "footer":
@@ -920,10 +928,13 @@ class McapScan:
             if problem:
                 pos, prev = garbled(pos, problem)
                 continue
-            body = ReadDataStream(io.BytesIO(mm[pos + 9:end]))
+            parsed = kind in _PARSED and not (kind == "statistics" and footer)
+            body = ReadDataStream(io.BytesIO(mm[pos + 9:end])) if parsed else None
             try:
                 rec: object = None
-                if kind == "message":
+                if body is None:  # a record the scan checks but does not read
+                    pass
+                elif kind == "message":
                     rec = Message.read(body, length)
                 elif kind == "schema":
                     rec = Schema.read(body)
