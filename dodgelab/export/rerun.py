@@ -19,7 +19,8 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
 - ``/world/closest_approach`` (static segment UAV–projectile at the closest approach).
 - ``/world/plan`` (LineStrips3D), each accepted plan from ``t_active_s``.
 - ``/world/camera`` (Transform3D from ``T_world_cam`` when frames carry poses),
-  ``/world/camera/image`` (Pinhole), ``…/image/rgb`` (JPEG EncodedImage),
+  ``/world/camera/image`` (Pinhole), ``…/image/rgb`` (EncodedImage: the log's own
+  JPEG/PNG bytes, passed through; raw colour is encoded as JPEG),
   ``…/image/keypoints/{i}`` (Points2D of class 0, the same annotation context at
   ``…/image/keypoints``): the pipeline's 2D keypoints at their image stamp;
   ``/world/camera/depth`` (Pinhole at 1/:data:`DEPTH_STRIDE` resolution) and
@@ -67,7 +68,7 @@ from numba import njit
 
 from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of, sample_candidate
 from dodgelab.sim.trace import ReplayTrace
-from dodgelab.threat.ivory import ThreatSet, is_finite_candidate, surviving
+from dodgelab.threat.ivory import ThreatSet, is_finite_candidate
 from dodgelab.types import COCO17, COCO17_EDGES, RgbdFrame
 
 APPLICATION_ID = "dodgelab"
@@ -361,6 +362,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
             cands.append(c)
     if not start:
         return
+    tab = _Candidates(trace, cands, start)
     t_on, t_l, t_off = np.asarray(start), np.asarray(rel), np.asarray(end)
     grid = np.concatenate([t_l, t_off, t_off + FADE_S])
     grid = np.ceil(grid / CANDIDATE_DT_S - 1e-9) * CANDIDATE_DT_S
@@ -379,7 +381,7 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
         n_strong.append(len(alive))
         n_faint.append(len(faded))
         n_env.append(sum(len(radii[i]) for i in alive))
-        m = candidate_margins(trace, [cands[i] for i in alive], float(t))
+        m = tab.margins(np.asarray(alive, np.int64), float(t))
         if alive and np.isfinite(m).any():
             k = alive[int(np.nanargmin(m))]
             near_t.append(float(t))
@@ -423,22 +425,54 @@ def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
     return np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
 
 
+class _Candidates:
+    """Every finite candidate of a trace as arrays (release time, state, survival, when it
+    became visible), for margins at many times without rebuilding Python lists."""
+
+    def __init__(self, trace: ReplayTrace, cands: Sequence[Any] | None = None,
+                 visible: Sequence[float] | None = None) -> None:
+        if cands is None:
+            pairs = [(float(p.t_visible_s), c) for p in trace.perception
+                     for c in p.new_candidates if is_finite_candidate(c)]
+            visible = [v for v, _ in pairs]
+            cands = [c for _, c in pairs]
+        n = len(cands)
+        self.trace = trace
+        self.t_vis = np.asarray(visible if visible is not None else np.zeros(n), float)
+        self.t_l = np.array([float(c.t_release_s) for c in cands], float)
+        self.Ts = np.array([float(c.survival_s) for c in cands], float)
+        self.p0 = np.array([np.asarray(c.p0, float).reshape(3) for c in cands],
+                           float).reshape(n, 3)
+        self.v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in cands],
+                           float).reshape(n, 3)
+
+    def margins(self, idx: np.ndarray, t: float) -> np.ndarray:
+        """:func:`candidate_margins` of the candidates ``idx`` at ``t``."""
+        trace = self.trace
+        uav = _uav_at(trace, t)
+        if uav is None or not len(idx):
+            return np.full(len(idx), np.nan)
+        a, b, g = trace.ivory
+        ts = ThreatSet(t_p=float(t), dt=float(t) - self.t_l[idx], p0=self.p0[idx],
+                       v0=self.v0[idx], Ts=self.Ts[idx], alpha=float(a), beta=float(b),
+                       gamma=float(g), R_s=float(trace.safety_radius_m),
+                       gravity=gravity_of(trace))
+        pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
+        return np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
+
+    def risk_margin(self, t: float) -> float:
+        """:func:`risk_margin` at ``t``."""
+        live = np.flatnonzero((self.t_vis <= t) & (self.t_l < t) & (t < self.t_l + self.Ts))
+        if not len(live) or _uav_at(self.trace, t) is None:
+            return float("nan")
+        return float(np.min(self.margins(live, t)))
+
+
 def candidate_margins(trace: ReplayTrace, cands: Sequence[Any], t: float) -> np.ndarray:
     """‖p_UAV(t) − p_l(t)‖ − (R(θ) + R_s), θ = t − t_l (eqs. 2–4), for each candidate (NaN
     where the simulated UAV has no sample at ``t``)."""
-    uav = _uav_at(trace, t)
-    if uav is None or not len(cands):
-        return np.full(len(cands), np.nan)
-    a, b, g = trace.ivory
-    t_l = np.array([float(c.t_release_s) for c in cands])
-    ts = ThreatSet(t_p=float(t), dt=float(t) - t_l,
-                   p0=np.array([np.asarray(c.p0, float).reshape(3) for c in cands]),
-                   v0=np.array([np.asarray(c.v0, float).reshape(3) for c in cands]),
-                   Ts=np.array([float(c.survival_s) for c in cands]), alpha=float(a),
-                   beta=float(b), gamma=float(g), R_s=float(trace.safety_radius_m),
-                   gravity=gravity_of(trace))
-    pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
-    return np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
+    tab = _Candidates(trace, cands)
+    return tab.margins(np.arange(len(cands)), t)
 
 
 def risk_margin(trace: ReplayTrace, t: float) -> float:
@@ -446,11 +480,7 @@ def risk_margin(trace: ReplayTrace, t: float) -> float:
     (R(θ) + R_s), θ = t − t_l (eqs. 2–4): how far the simulated UAV is outside the nearest
     ivory tube (negative inside); NaN without a surviving candidate or UAV sample. Only
     the candidates visible by ``t`` count."""
-    cands = surviving([c for p in trace.perception if p.t_visible_s <= t
-                       for c in p.new_candidates], t)
-    if not cands or _uav_at(trace, t) is None:
-        return float("nan")
-    return float(np.min(candidate_margins(trace, cands, t)))
+    return _Candidates(trace).risk_margin(t)
 
 
 def _log_plans(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -516,7 +546,7 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
     """Camera poses, JPEG colour images and subsampled depth at the frames' stamps,
     gathered while the frames stream by and sent as one column each."""
     params = [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY]
-    pose_t, pose_T, rgb_t, rgb, depth_t, depth = [], [], [], [], [], []
+    pose_t, pose_T, rgb_t, rgb, media, depth_t, depth = [], [], [], [], [], [], []
     for i, fr in enumerate(frames):
         if not pinhole_done and fr.camera is not None:
             _log_pinholes(rec, fr.camera.K, fr.camera.width, fr.camera.height)
@@ -524,10 +554,15 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
         if fr.T_world_cam is not None:
             pose_t.append(int(fr.stamp_ns))
             pose_T.append(np.asarray(fr.T_world_cam, float))
-        if fr.rgb is not None:
+        if fr.rgb_encoded is not None:  # the log's own JPEG/PNG bytes, passed through
+            rgb_t.append(int(fr.stamp_ns))
+            media.append(fr.rgb_encoded[0])
+            rgb.append(fr.rgb_encoded[1])
+        elif fr.rgb is not None:
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR), params)
             if ok:
                 rgb_t.append(int(fr.stamp_ns))
+                media.append("image/jpeg")
                 rgb.append(buf.tobytes())
         if fr.depth_m is not None and i % DEPTH_EVERY == 0:
             d = np.asarray(fr.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE]
@@ -540,10 +575,13 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
                          columns=rr.Transform3D.columns(translation=T[:, :3, 3],
                                                         mat3x3=T[:, :3, :3]))
     if rgb_t:
-        rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type="image/jpeg"),
-                static=True)
+        one = len(set(media)) == 1  # one media type (the usual case): logged once, static
+        if one:
+            rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type=media[0]),
+                    static=True)
         rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
-                         columns=rr.EncodedImage.columns(blob=rgb))
+                         columns=rr.EncodedImage.columns(blob=rgb) if one else
+                         rr.EncodedImage.columns(blob=rgb, media_type=media))
     if depth_t:
         rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
                 static=True)
@@ -615,7 +653,8 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     tv = np.array([p.t_visible_s for p in pr], float)
     _series(rec, clock, "/metrics/surviving", tv,
             np.array([p.surviving for p in pr], float), *style("surviving candidates", _C_CAND))
-    margin = np.array([risk_margin(trace, t) for t in tv], float)
+    tab = _Candidates(trace)
+    margin = np.array([tab.risk_margin(t) for t in tv], float)
     ok = np.isfinite(margin)
     _series(rec, clock, "/metrics/risk_margin", tv[ok], margin[ok],
             *style("risk margin (m)", _C_CLOSEST))

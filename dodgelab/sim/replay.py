@@ -99,15 +99,38 @@ class _RecordedPath:
         return self._at(self.p, ts)[0], self._at(self.v, ts)[0], self._at(self.a, ts)[0]
 
 
-def _plan_reference(traj: Any) -> Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    def ref(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+class _PlanReference:
+    """A plan as the UAV model's reference: position, velocity, acceleration at ``t``; at
+    rest at its end state from ``t_end`` on. ``batch(ts)`` gives the same rows for many
+    times in three evaluations (the plan's evaluation is per time, so the values are
+    those of one call per step)."""
+
+    def __init__(self, traj: Any) -> None:
+        self.traj = traj
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        traj = self.traj
         if t >= traj.t_end:
             p = np.asarray(traj.evaluate(traj.t_end, 0), float).reshape(3)
             return p, np.zeros(3), np.zeros(3)
         return tuple(np.asarray(traj.evaluate(t, k), float).reshape(3)  # type: ignore
                      for k in range(3))
 
-    return ref
+    def batch(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        traj = self.traj
+        ts = np.asarray(ts, float)
+        n = len(ts)
+        P, V, A = (np.asarray(traj.evaluate(ts, k), float).reshape(n, 3) for k in range(3))
+        done = ts >= traj.t_end
+        if done.any():
+            P[done] = np.asarray(traj.evaluate(traj.t_end, 0), float).reshape(3)
+            V[done] = 0.0
+            A[done] = 0.0
+        return P, V, A
+
+
+def _plan_reference(traj: Any) -> Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    return _PlanReference(traj)
 
 
 @dataclass
@@ -183,7 +206,7 @@ class PerceptionCache:
 
 
 def perceive(rec: Any, sysm: Any, latency: LatencyModel, keep_frames: bool,
-             need_rgb: bool, wall0: float) -> Perceived:
+             need_rgb: bool | str, wall0: float) -> Perceived:
     """Step 1: every frame in stamp order through ``sysm.perceive``; each output visible
     after the latency model's perception latency."""
     data = empty_data()
@@ -205,6 +228,7 @@ def perceive(rec: Any, sysm: Any, latency: LatencyModel, keep_frames: bool,
         elif frame.rgb is not None or frame.depth_m is not None:
             frame.rgb = None
             frame.depth_m = None
+            frame.rgb_encoded = None
     kp_ms = [r.timings_ms["keypoints"] for r in records if "keypoints" in r.timings_ms]
     t0_ns = int(rec.t0_ns) if rec.t0_ns is not None else 0
     return Perceived(rec, data, records, frames_kept, stages, wall_perc, kp_ms, t0_ns,
@@ -258,8 +282,10 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
 
     # ---- 1. perception, open loop, one pass over the recording (or the shared one) -------
     if perc is None:
+        # a view takes the log's JPEG/PNG as it is: only raw colour is decoded for it
         perc = perceive(rec, sysm, latency, keep_frames,
-                        keep_frames or sys_cls.needs_rgb(keypoints), wall0)
+                        True if sys_cls.needs_rgb(keypoints) else
+                        ("raw" if keep_frames else False), wall0)
         if shared and cache is not None:
             cache.put(ckey, perc)
     elif perc.used_wall_clock:
