@@ -649,8 +649,9 @@ class McapScan:
 
     def prefetch(self, chunks: dict[int, int]) -> None:
         """Decompress and CRC-check the chunks of a trusted chunk index (offset -> record
-        length) ahead of the walk, ``PREFETCH_DEPTH`` at a time on one thread (zstd and
-        the CRC release the GIL, so this overlaps with the consumer's decoding). The walk
+        length) ahead of the walk, ``PREFETCH_DEPTH`` at a time on one thread
+        (python-zstandard releases the GIL while it decompresses, so this can overlap with
+        the consumer's decoding where a core is free). The walk
         still decides every record; :meth:`chunk_at` hands it a read-ahead result only
         for exactly the bytes it asks for."""
         if len(chunks) < 2:
