@@ -199,3 +199,120 @@ def test_landed_and_malformed_candidates_do_not_change_the_threat_set() -> None:
     b = ThreatSet.build(mixed, 10.0, ThreatConfig())
     for f in ("dt", "p0", "v0", "Ts"):
         assert np.array_equal(getattr(a, f), getattr(b, f))
+
+
+def _same_result(a, b) -> None:  # noqa: ANN001 - two LbfgsResult
+    assert (a.n_iter, a.n_evals, a.status) == (b.n_iter, b.n_evals, b.status)
+    assert a.f == b.f or (np.isnan(a.f) and np.isnan(b.f))
+    assert a.x.tobytes() == b.x.tobytes()
+    assert a.g.tobytes() == b.g.tobytes()
+    assert (a.memory is None) == (b.memory is None)
+    if a.memory is not None:
+        assert len(a.memory.S) == len(b.memory.S)
+        for sa, sb, ya, yb in zip(a.memory.S, b.memory.S, a.memory.Y, b.memory.Y, strict=True):
+            assert sa.tobytes() == sb.tobytes() and ya.tobytes() == yb.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_compiled_lbfgs_equals_the_python_loop_bit_for_bit(seed: int) -> None:
+    """``UadObjective.minimize`` (L-BFGS and line search compiled around the kernel) against
+    ``lbfgs.minimize`` calling the same kernel from Python: same iterates, evaluations,
+    status and memory to the last bit, cold and warm (seeded memory), bisection and
+    interpolation, short and long memories, capped and converged solves."""
+    from dodgelab.planning.lbfgs import LbfgsParams, minimize
+
+    rng = np.random.default_rng(100 + seed)
+    M = int(rng.integers(1, 7))
+    cfg = PlanningConfig(pieces=M)
+    ts = _threats(rng, int(rng.integers(1, 40)), 10.0, spatial=bool(seed % 2))
+    ts = dataclasses.replace(ts, R_s=ts.R_s + 0.1)
+    obstacles = [Sphere(rng.normal([1.0, 0.5, 1.5], 0.3), 0.4)][: seed % 2]
+    head = np.stack([[0.0, 0.0, 1.5], rng.normal(0, 1.0, 3), rng.normal(0, 2.0, 3)])
+    tail = np.stack([[0.3, 0.0, 1.5], np.zeros(3), np.zeros(3)])
+    obj = UadObjective(head, tail, M, ts, cfg, obstacles, T_cover=float(rng.uniform(0, 2)),
+                       T_max=float(rng.uniform(2, 5)))
+    x0 = obj.join(head[0] + rng.normal(0.0, 0.8, (M - 1, 3)), rng.uniform(0.05, 1.5, M))
+    p = LbfgsParams(mem_size=int(rng.choice([1, 3, 16])), past=int(rng.choice([0, 3])),
+                    max_iterations=int(rng.choice([0, 5, 40])), interpolate=bool(seed % 3 == 0),
+                    g_epsilon=float(rng.choice([0.0, 1e-3])))
+    ref = minimize(obj, x0, p)
+    n0 = obj.n_evals
+    got = obj.minimize(x0, p)
+    assert obj.n_evals - n0 == got.n_evals
+    _same_result(got, ref)
+    assert ref.n_evals > 1
+    # warm: seeded with the memory of the first solve, from a perturbed point
+    x1 = ref.x + rng.normal(0.0, 0.05, ref.x.shape)
+    _same_result(obj.minimize(x1, p, ref.memory), minimize(obj, x1, p, ref.memory))
+    # a non-finite start
+    bad = x0.copy()
+    bad[-1] = np.nan
+    _same_result(obj.minimize(bad, p), minimize(obj, bad, p))
+
+
+def test_escape_margins_against_numpy_brute_force() -> None:
+    """min over (time, threat) of ‖p0 + D n − p_pro‖ − radius, against numpy elementwise
+    arithmetic in the same operation order (so equal to the bit)."""
+    rng = np.random.default_rng(7)
+    pp = rng.normal(0.0, 2.0, (3, 24, 13))
+    rad = rng.uniform(0.0, 1.5, (24, 13))
+    p0 = rng.normal(0.0, 1.0, 3)
+    dirs = rng.normal(0.0, 1.0, (8, 3))
+    D = np.linspace(0.25, 3.0, 12)
+    got = kernels.escape_margins(p0, dirs, D, pp, rad)
+    e = p0[None, None, :] + D[None, :, None] * dirs[:, None, :]  # (8, 12, 3)
+    r = [e[..., k, None, None] - pp[k][None, None] for k in range(3)]  # (8, 12, 24, 13)
+    want = np.min(np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) - rad, axis=(2, 3))
+    assert got.shape == (8, 12)
+    assert got.tobytes() == want.tobytes()
+
+
+def _escape_reference(p0, pp, vp, rad, theta, dt, min_height, escape_margin):  # noqa: ANN001, ANN202
+    """The escape-point choice written with numpy (what ``escape_choice`` replaced)."""
+    from dodgelab.detlinalg import norm3
+
+    d = p0[:, None, None] - pp
+    margin = np.sqrt(np.einsum("knl,knl->nl", d, d)) - rad
+    i, l = np.unravel_index(int(np.argmin(margin)), margin.shape)
+    t_arr = float(theta[i, l] - dt[l])
+    vhat = vp[:, i, l] / max(norm3(vp[:, i, l]), 1e-9)
+    side = np.array([-vhat[1], vhat[0], 0.0])
+    if norm3(side) < 1e-6:
+        side = np.array([1.0, 0.0, 0.0])
+    side /= norm3(side)
+    up = np.array([vhat[1] * side[2] - vhat[2] * side[1], vhat[2] * side[0] - vhat[0] * side[2],
+                   vhat[0] * side[1] - vhat[1] * side[0]])
+    ang = np.arange(8) * (np.pi / 4)
+    dirs = np.cos(ang)[:, None] * side + np.sin(ang)[:, None] * up
+    D = np.linspace(0.25, 3.0, 12)
+    pts = p0 + dirs[:, None, :] * D[None, :, None]
+    marg = kernels.escape_margins(p0, np.ascontiguousarray(dirs), D, pp, rad)
+    marg[pts[..., 2] < min_height] = -np.inf
+    clear = marg >= escape_margin
+    first = np.where(clear.any(1), clear.argmax(1), len(D) - 1)
+    order = np.lexsort((-marg[np.arange(8), first], np.where(clear.any(1), first, 99)))
+    return order, first, pts, t_arr
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_escape_choice_equals_the_numpy_reference(seed: int) -> None:
+    """Same order, first clear distances, points and time to the bit; some cases with
+    every direction blocked, ties of the sort keys, a vertical threat velocity."""
+    from dodgelab.planning.uad import _ESC_COS, _ESC_D, _ESC_S, _ESC_SIN
+
+    rng = np.random.default_rng(300 + seed)
+    ts = _threats(rng, int(rng.integers(1, 50)), 10.0, spatial=bool(seed % 2))
+    theta = _ESC_S[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
+    pp, vp = ts.state(theta)
+    if seed == 3:
+        vp[:2] = 0.0  # straight down: the side vector degenerates
+    rad = ts.radius(theta) + ts.R_s
+    p0 = rng.normal([0.0, 0.0, 1.5], 1.0 if seed % 3 else 0.05)
+    min_h, esc = float(rng.choice([0.3, 1.4])), float(rng.choice([0.1, 0.5, 5.0]))
+    want = _escape_reference(p0, pp, vp, rad, theta, ts.dt, min_h, esc)
+    got = kernels.escape_choice(p0, pp, vp, np.ascontiguousarray(rad), theta, ts.dt,
+                                _ESC_COS, _ESC_SIN, _ESC_D, min_h, esc)
+    assert got[0].tolist() == want[0].tolist()
+    assert got[1].tolist() == want[1].tolist()
+    assert got[2].tobytes() == want[2].tobytes()
+    assert got[3] == want[3]

@@ -42,7 +42,7 @@ from dodgelab.config import Config, PlanningConfig, ThreatConfig
 from dodgelab.detlinalg import norm3
 from dodgelab.errors import ConfigError
 from dodgelab.planning import costs, kernels
-from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsMemory, LbfgsParams, minimize
+from dodgelab.planning.lbfgs import NOT_FINITE, LbfgsMemory, LbfgsParams, LbfgsResult
 from dodgelab.planning.minco import Minco, eval_pieces
 from dodgelab.planning.objective import MincoObjective
 from dodgelab.planning.protocol import CountingPlanner
@@ -51,6 +51,13 @@ from dodgelab.threat.ivory import Risk, ThreatSet, is_finite_candidate, risk_of
 from dodgelab.types import ReleaseCandidate, UavState
 
 _T_MIN = 0.02  # s: shortest piece of an initial guess
+# the escape guesses' grid: 24 times over each candidate's flight, eight directions
+# across the most dangerous one's path, twelve distances (as numpy computes them)
+_ESC_S = np.linspace(0.0, 1.0, 24)
+_ESC_ANG = np.arange(8) * (np.pi / 4)
+_ESC_COS = np.cos(_ESC_ANG)
+_ESC_SIN = np.sin(_ESC_ANG)
+_ESC_D = np.linspace(0.25, 3.0, 12)
 
 
 def obstacles_from_config(items: Sequence[dict]) -> list[costs.Obstacle]:
@@ -148,6 +155,30 @@ class UadObjective(MincoObjective):
             raise ValueError(f"x has shape {x.shape}, expected ({4 * self.M - 3},)")
         J, g = kernels.uad_eval(np.ascontiguousarray(x, dtype=float), *self._args)
         return float(J), g
+
+    def minimize(self, x0: np.ndarray, params: LbfgsParams,
+                 memory: LbfgsMemory | None = None) -> LbfgsResult:
+        """:func:`~dodgelab.planning.lbfgs.minimize` of this objective as one compiled call
+        (:func:`dodgelab.planning.kernels.uad_lbfgs`): the same iterates, evaluations,
+        status and memory (the tests compare the two); the evaluations count in
+        ``n_evals``."""
+        x = np.array(x0, dtype=float)
+        n = x.shape[0]
+        if x.shape != (4 * self.M - 3,):
+            raise ValueError(f"x has shape {x.shape}, expected ({4 * self.M - 3},)")
+        m = max(1, params.mem_size)
+        rows = [] if memory is None else [
+            (si, yi) for si, yi in zip(memory.S[-m:], memory.Y[-m:], strict=True)
+            if si.shape == x.shape]
+        mS = np.array([np.asarray(si, float) for si, _ in rows]).reshape(len(rows), n)
+        mY = np.array([np.asarray(yi, float) for _, yi in rows]).reshape(len(rows), n)
+        lp = np.array([float(getattr(params, k)) for k in kernels.LBFGS_PARAMS])
+        xo, f, g, it, ev, st, S, Y, k = kernels.uad_lbfgs(x, *self._args,
+                                                           mS, mY, m, lp)
+        self.n_evals += int(ev)
+        mem = None if k < 0 else LbfgsMemory([S[i].copy() for i in range(k)],
+                                             [Y[i].copy() for i in range(k)])
+        return LbfgsResult(xo, float(f), g, int(it), int(ev), kernels.LBFGS_STATUS[st], mem)
 
     def reference(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """The same cost and gradient by the numpy code of :class:`MincoObjective`."""
@@ -315,11 +346,11 @@ class UadPlanner(CountingPlanner):
                              max_iterations=max_iterations if max_iterations is not None
                              else c.lbfgs_warm_max_iterations if is_warm
                              else c.lbfgs_max_iterations, interpolate=c.lbfgs_interpolate)
-        res = minimize(obj, best_x, params, memory)
+        res = obj.minimize(best_x, params, memory)
         if np.isfinite(res.f) and c.lbfgs_extra_iterations > 0 and self._at_risk(
                 obj, res.x, threats):
             # the capped solve still fails the risk test: keep iterating
-            more = minimize(obj, res.x, dataclasses.replace(
+            more = obj.minimize(res.x, dataclasses.replace(
                 params, max_iterations=c.lbfgs_extra_iterations), res.memory)
             if more.f <= res.f:
                 more.n_iter += res.n_iter
@@ -391,33 +422,13 @@ class UadPlanner(CountingPlanner):
             Tu = max(norm3(goal - p0) / (0.5 * c.v_max), M * _T_MIN, 0.5)
             s = np.arange(1, M) / M
             return [(p0 + s[:, None] * (goal - p0), np.full(M, Tu / M))]
-        n = 24
-        theta = np.linspace(0.0, 1.0, n)[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
+        theta = _ESC_S[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
         pp, vp = ts.state(theta)  # (3, n, L)
         rad = ts.radius(theta) + ts.R_s
-        d = p0[:, None, None] - pp
-        margin = np.sqrt(np.einsum("knl,knl->nl", d, d)) - rad
-        i, l = np.unravel_index(int(np.argmin(margin)), margin.shape)
-        t_arr = float(theta[i, l] - ts.dt[l])
-        vhat = vp[:, i, l] / max(norm3(vp[:, i, l]), 1e-9)
-        side = np.array([-vhat[1], vhat[0], 0.0])  # e_z × v̂
-        if norm3(side) < 1e-6:
-            side = np.array([1.0, 0.0, 0.0])
-        side /= norm3(side)
-        up = np.array([vhat[1] * side[2] - vhat[2] * side[1],  # v̂ × side
-                       vhat[2] * side[0] - vhat[0] * side[2],
-                       vhat[0] * side[1] - vhat[1] * side[0]])
-        ang = np.arange(8) * (np.pi / 4)
-        dirs = np.cos(ang)[:, None] * side + np.sin(ang)[:, None] * up  # (8, 3)
-        D = np.linspace(0.25, 3.0, 12)
-        pts = p0 + dirs[:, None, :] * D[None, :, None]  # (8, 12, 3)
-        marg = kernels.escape_margins(np.ascontiguousarray(p0, dtype=float),
-                                      np.ascontiguousarray(dirs), D,
-                                      np.ascontiguousarray(pp), np.ascontiguousarray(rad))
-        marg[pts[..., 2] < c.min_height_m] = -np.inf  # do not dodge into the floor
-        clear = marg >= c.escape_margin
-        first = np.where(clear.any(1), clear.argmax(1), len(D) - 1)
-        order = np.lexsort((-marg[np.arange(8), first], np.where(clear.any(1), first, 99)))
+        order, first, pts, t_arr = kernels.escape_choice(
+            np.ascontiguousarray(p0, dtype=float), pp, vp, np.ascontiguousarray(rad),
+            theta, np.ascontiguousarray(ts.dt, dtype=float), _ESC_COS, _ESC_SIN, _ESC_D,
+            float(c.min_height_m), float(c.escape_margin))
         out = []
         Tu = max(T_max, T_cover)
         for k in order[:2]:
