@@ -316,3 +316,16 @@ def test_escape_choice_equals_the_numpy_reference(seed: int) -> None:
     assert got[1].tolist() == want[1].tolist()
     assert got[2].tobytes() == want[2].tobytes()
     assert got[3] == want[3]
+
+
+def test_escape_direction_table_is_cos_sin_of_its_angles() -> None:
+    """The escape directions are written out (no CPU-dispatched np.cos/np.sin on the
+    replay path); they must be the correctly rounded cos/sin of the grid's float angles."""
+    import math
+
+    from dodgelab.planning import uad
+
+    assert len(uad._ESC_ANG) == len(uad._ESC_COS) == len(uad._ESC_SIN) == 8
+    for a, c, s in zip(uad._ESC_ANG, uad._ESC_COS, uad._ESC_SIN, strict=True):
+        assert float(c) == math.cos(float(a))
+        assert float(s) == math.sin(float(a))

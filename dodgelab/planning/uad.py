@@ -55,8 +55,16 @@ _T_MIN = 0.02  # s: shortest piece of an initial guess
 # across the most dangerous one's path, twelve distances (as numpy computes them)
 _ESC_S = np.linspace(0.0, 1.0, 24)
 _ESC_ANG = np.arange(8) * (np.pi / 4)
-_ESC_COS = np.cos(_ESC_ANG)
-_ESC_SIN = np.sin(_ESC_ANG)
+# cos/sin of those angles written out (numpy's cos/sin dispatch on the CPU's SIMD level;
+# these are the values at the float angles, checked against math.cos/sin in the tests)
+_ESC_COS = np.array([float.fromhex(h) for h in (
+    "0x1.0000000000000p+0", "0x1.6a09e667f3bcdp-1", "0x1.1a62633145c07p-54",
+    "-0x1.6a09e667f3bccp-1", "-0x1.0000000000000p+0", "-0x1.6a09e667f3bcep-1",
+    "-0x1.a79394c9e8a0ap-53", "0x1.6a09e667f3bcbp-1")])
+_ESC_SIN = np.array([float.fromhex(h) for h in (
+    "0x0.0p+0", "0x1.6a09e667f3bccp-1", "0x1.0000000000000p+0", "0x1.6a09e667f3bcdp-1",
+    "0x1.1a62633145c07p-53", "-0x1.6a09e667f3bccp-1", "-0x1.0000000000000p+0",
+    "-0x1.6a09e667f3bcep-1")])
 _ESC_D = np.linspace(0.25, 3.0, 12)
 
 
