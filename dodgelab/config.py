@@ -137,7 +137,9 @@ class PerceptionConfig:
         0.05, ASSUMED, "expected 3D keypoint noise used to scale the smoothing factor: set on "
         "the tracking tuning seed 11 (0.03 gave 0.58 m/s velocity RMSE at N = 8, 0.05 0.50)")
     theta_a: float = param(
-        30.0, ASSUMED, "release acceleration threshold (m/s^2); wind-up/throw arm accelerates >3 g")
+        30.0, ASSUMED, "release acceleration threshold (m/s^2); wind-up/throw arm "
+        "accelerates >3 g. Checked on tuning seeds (beta 2): 20/30/45 dodged 111/112/94 of "
+        "138 throws")
     candidate_grid_ms: float = param(
         5.0, ASSUMED, "fine grid for t_L inside the spline window (not only frame stamps)",
         minimum=0)
@@ -160,9 +162,9 @@ class ThreatConfig:
     alpha: float = param(0.5, ASSUMED, "R(t) quadratic term (aerodynamics); not published")
     beta: float = param(
         2.0, ASSUMED, "R(t) linear term, m/s (not published). Calibrated on tuning seeds "
-        "only, criterion the most uad dodges on ablation30 seed 2 with no idle trial "
-        "(robustness seed 2) put at risk: beta 1/2/3 dodged 14/19/24 of 30 with 0/0/1 of 4 "
-        "idle trials at risk -> 2.0")
+        "only, criterion the most uad dodges with no idle trial put at risk: on the "
+        "calibrated world, beta 1/2/3 (theta_a 30) dodged 98/112/119 of 138 throws "
+        "(ablation30 + robustness3 seed 2) with 0/0/2 of 15 idle trials at risk -> 2.0")
     gamma: float = param(0.1, ASSUMED, "R(t) constant term (initial position error); not published")
     safety_radius_m: float = param(
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
