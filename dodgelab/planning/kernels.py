@@ -24,6 +24,9 @@ import math
 import numpy as np
 from numba import njit
 
+# the compiled inner product and two-loop recursion of the reference L-BFGS
+from dodgelab.planning.lbfgs import _dot, _two_loop
+
 KL = 6  # lower bandwidth of A(T)
 KU = 6  # upper bandwidth of A(T)
 
@@ -720,38 +723,6 @@ LBFGS_STATUS = ("converged", "gradient", "max_iterations", "linesearch_failed", 
 
 
 @_jit
-def _vdot(a: np.ndarray, b: np.ndarray) -> float:  # pragma: no cover - compiled
-    # lbfgs._dot: Σ a_i b_i in index order
-    s = 0.0
-    for i in range(a.shape[0]):
-        s += a[i] * b[i]
-    return s
-
-
-@_jit
-def _lbfgs_direction(g: np.ndarray, S: np.ndarray, Y: np.ndarray, RHO: np.ndarray,
-                     k: int, d: np.ndarray, alphas: np.ndarray) -> None:
-    # pragma: no cover - compiled
-    # −H g by the two-loop recursion over the k oldest-first pairs (lbfgs._two_loop)
-    n = g.shape[0]
-    for t in range(n):
-        d[t] = -g[t]
-    for i in range(k - 1, -1, -1):
-        a = RHO[i] * _vdot(S[i], d)
-        alphas[i] = a
-        for t in range(n):
-            d[t] = d[t] - a * Y[i, t]
-    if k:
-        h0 = _vdot(S[k - 1], Y[k - 1]) / _vdot(Y[k - 1], Y[k - 1])
-        for t in range(n):
-            d[t] = d[t] * h0
-    for i in range(k):
-        b = RHO[i] * _vdot(Y[i], d)
-        for t in range(n):
-            d[t] = d[t] + (alphas[i] - b) * S[i, t]
-
-
-@_jit
 def _lbfgs_push(S: np.ndarray, Y: np.ndarray, RHO: np.ndarray, k: int, s: np.ndarray,
                 y: np.ndarray, rho: float) -> int:  # pragma: no cover - compiled
     # lbfgs._Pairs.push: drop the oldest pair when full, append (s, y, ρ); returns k
@@ -808,29 +779,27 @@ def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.n
     if not finite:
         return x, f, g, 0, n_evals, 4, S, Y, -1
     for r in range(mem_S.shape[0]):
-        sy = _vdot(mem_S[r], mem_Y[r])
+        sy = _dot(mem_S[r], mem_Y[r])
         if sy > 0.0:
             k = _lbfgs_push(S, Y, RHO, k, mem_S[r], mem_Y[r], 1.0 / sy)
     nh = past + 1 if past > 0 else 1
     hist = np.empty(nh)  # the newest ≤ past + 1 costs, a ring
     hist[0] = f
     n_hist = 1
-    if math.sqrt(_vdot(g, g)) == 0.0:
+    if math.sqrt(_dot(g, g)) == 0.0:
         return x, f, g, 0, n_evals, 1, S, Y, k
-    d = np.empty(n)
-    alphas = np.empty(m)
     xt = np.empty(n)
-    _lbfgs_direction(g, S, Y, RHO, k, d, alphas)
-    if _vdot(d, g) >= 0.0:
+    d = _two_loop(g, S[:k], Y[:k], RHO[:k])  # −H g (lbfgs._Pairs.direction)
+    if _dot(d, g) >= 0.0:
         k = 0
         for t in range(n):
             d[t] = -g[t]
-    step = 1.0 if k else 1.0 / math.sqrt(_vdot(d, d))
+    step = 1.0 if k else 1.0 / math.sqrt(_dot(d, d))
     it = 0
     status = 2
     while True:
         # --- the Lewis–Overton weak-Wolfe line search (lbfgs._line_search) ----------
-        dg0 = _vdot(g, d)
+        dg0 = _dot(g, d)
         lo = 0.0
         hi = np.inf
         f_lo = f
@@ -852,7 +821,7 @@ def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.n
                 hi = step
                 f_hi = ft
             else:
-                dgt = _vdot(gt, d)
+                dgt = _dot(gt, d)
                 if dgt < c2 * dg0:
                     lo = step
                     f_lo = ft
@@ -898,8 +867,8 @@ def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.n
         hist[n_hist % nh] = f
         n_hist += 1
         if g_eps > 0:
-            gx = math.sqrt(_vdot(x, x))
-            if math.sqrt(_vdot(g, g)) / (gx if gx > 1.0 else 1.0) < g_eps:
+            gx = math.sqrt(_dot(x, x))
+            if math.sqrt(_dot(g, g)) / (gx if gx > 1.0 else 1.0) < g_eps:
                 status = 1
                 break
         if past > 0 and n_hist > past:
@@ -912,15 +881,15 @@ def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.n
             status = 2
             break
         # cautious update (Li–Fukushima): keep the pair only with enough curvature
-        sy = _vdot(s_new, y_new)
-        if sy > cautious * _vdot(s_new, s_new) * math.sqrt(_vdot(gprev, gprev)):
+        sy = _dot(s_new, y_new)
+        if sy > cautious * _dot(s_new, s_new) * math.sqrt(_dot(gprev, gprev)):
             k = _lbfgs_push(S, Y, RHO, k, s_new, y_new, 1.0 / sy)
-        _lbfgs_direction(g, S, Y, RHO, k, d, alphas)
-        if _vdot(d, g) >= 0.0:  # not a descent direction: restart from steepest descent
+        d = _two_loop(g, S[:k], Y[:k], RHO[:k])
+        if _dot(d, g) >= 0.0:  # not a descent direction: restart from steepest descent
             k = 0
             for t in range(n):
                 d[t] = -g[t]
-            nd = math.sqrt(_vdot(d, d))
+            nd = math.sqrt(_dot(d, d))
             step = 1.0 / (1e-300 if nd < 1e-300 else nd)  # Python's max(nd, 1e-300)
         else:
             step = 1.0
