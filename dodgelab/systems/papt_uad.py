@@ -14,7 +14,7 @@ from dodgelab.perception.keypoints.registry import get_keypoint_source
 from dodgelab.perception.papt import Papt
 from dodgelab.sim.trace import PerceptionRecord
 from dodgelab.systems.base import PathFn, camera_position
-from dodgelab.threat.ivory import assess_risk, is_finite_candidate
+from dodgelab.threat.ivory import assess_risk, is_finite_candidate, surviving
 from dodgelab.types import ReleaseCandidate, RgbdFrame
 
 
@@ -105,16 +105,12 @@ class PaptUadSystem:
     def surviving(self, t: float) -> int:
         """Candidates the planner believes in that are still possible at ``t`` (eq. 7)."""
         fin = self._finite
-        n = 0
-        for c in self._selected():  # eq. 7's window, then finiteness (as ivory.surviving)
-            try:
-                if not c.t_release_s < t < c.t_release_s + c.survival_s:
-                    continue
-            except (TypeError, ValueError):  # malformed times: never surviving
-                continue
+
+        def finite(c: ReleaseCandidate) -> bool:  # each held candidate was tested once
             ok = fin.get(id(c))
-            n += bool(is_finite_candidate(c) if ok is None else ok)
-        return n
+            return is_finite_candidate(c) if ok is None else ok
+
+        return len(surviving(self._selected(), t, finite))
 
     def at_risk(self, t: float, position: np.ndarray, ahead: PathFn) -> bool:
         """§III-B-1: the position and the path ahead against every surviving envelope

@@ -91,9 +91,12 @@ def _in_window(candidates: Sequence[ReleaseCandidate], t_p: float) -> list[Relea
     return out
 
 
-def surviving(candidates: Sequence[ReleaseCandidate], t_p: float) -> list[ReleaseCandidate]:
-    """Candidates with t_l < t_p < t_l + T_s (eq. 7); non-finite ones are dropped."""
-    return [c for c in _in_window(candidates, t_p) if is_finite_candidate(c)]
+def surviving(candidates: Sequence[ReleaseCandidate], t_p: float,
+              finite: Callable[[ReleaseCandidate], bool] = is_finite_candidate
+              ) -> list[ReleaseCandidate]:
+    """Candidates with t_l < t_p < t_l + T_s (eq. 7); non-finite ones are dropped
+    (``finite``: :func:`is_finite_candidate`, or a caller's cache of it)."""
+    return [c for c in _in_window(candidates, t_p) if finite(c)]
 
 
 @dataclass(frozen=True)
