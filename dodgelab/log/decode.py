@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from dodgelab.errors import EncodingError
+from dodgelab.log.png import PNG_SIGNATURE
 from dodgelab.types import CameraModel, Keypoints2D, Person2D
 
 #: encoding -> (numpy dtype char, channels)
@@ -118,7 +119,7 @@ def encoded_color(msg: Any) -> tuple[str, bytes] | None:
     head = bytes(data[:8])
     if head[:3] == b"\xff\xd8\xff":
         return "image/jpeg", bytes(data)
-    if head == b"\x89PNG\r\n\x1a\n":
+    if head == PNG_SIGNATURE:
         return "image/png", bytes(data)
     return None
 

@@ -13,13 +13,19 @@ import struct
 import numpy as np
 from isal import isal_zlib
 
-_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: IHDR fields: width, height, bit depth, colour type, compression, filter, interlace
+IHDR = struct.Struct(">IIBBBBB")
 _UP = 2  # PNG filter type "Up"
 
 
+def chunk_crc(kind: bytes, data: bytes) -> int:
+    """A PNG chunk's CRC-32 over its type and data (PNG spec §5.3)."""
+    return isal_zlib.crc32(data, isal_zlib.crc32(kind)) & 0xFFFFFFFF
+
+
 def _chunk(kind: bytes, data: bytes) -> bytes:
-    crc = isal_zlib.crc32(data, isal_zlib.crc32(kind)) & 0xFFFFFFFF
-    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", chunk_crc(kind, data))
 
 
 def encode_png16(img: np.ndarray, level: int = 1) -> bytes:
@@ -33,6 +39,6 @@ def encode_png16(img: np.ndarray, level: int = 1) -> bytes:
     rows[:, 0] = _UP
     rows[0, 1:] = be[0]  # the row above the first is zeros
     np.subtract(be[1:], be[:-1], out=rows[1:, 1:])  # uint8 wraps modulo 256, as PNG's
-    ihdr = struct.pack(">IIBBBBB", W, H, 16, 0, 0, 0, 0)  # 16-bit grey, no interlace
+    ihdr = IHDR.pack(W, H, 16, 0, 0, 0, 0)  # 16-bit grey, no interlace
     idat = isal_zlib.compress(rows, int(np.clip(level, 0, 3)))
-    return _SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", idat) + _chunk(b"IEND", b"")
+    return PNG_SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", idat) + _chunk(b"IEND", b"")

@@ -17,8 +17,7 @@ import numpy as np
 from isal import isal_zlib
 from numba import njit
 
-_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_IHDR = struct.Struct(">IIBBBBB")
+from dodgelab.log.png import IHDR, PNG_SIGNATURE, chunk_crc
 
 
 @njit(cache=True, nogil=True)
@@ -88,7 +87,7 @@ def decode_png16(data: bytes | memoryview | np.ndarray) -> np.ndarray | None:
     """(H, W) uint16 pixels of a 16-bit grey, non-interlaced PNG; ``None`` for anything
     else or anything inconsistent (the caller then falls back to libpng)."""
     b = data.tobytes() if isinstance(data, np.ndarray) else bytes(data)
-    if b[:8] != _SIGNATURE:
+    if b[:8] != PNG_SIGNATURE:
         return None
     off, n = 8, len(b)
     ihdr = None
@@ -100,13 +99,12 @@ def decode_png16(data: bytes | memoryview | np.ndarray) -> np.ndarray | None:
             return None
         body = b[off + 8:off + 8 + length]
         critical = not (kind[0] & 0x20)
-        if critical and (isal_zlib.crc32(body, isal_zlib.crc32(kind)) & 0xFFFFFFFF
-                         != struct.unpack_from(">I", b, end - 4)[0]):
+        if critical and chunk_crc(kind, body) != struct.unpack_from(">I", b, end - 4)[0]:
             return None
         if kind == b"IHDR":
             if length != 13:
                 return None
-            ihdr = _IHDR.unpack(body)
+            ihdr = IHDR.unpack(body)
         elif kind == b"IDAT":
             idat.append(body)
         elif kind == b"IEND":
