@@ -143,12 +143,12 @@ def test_plan_reference_in_bulk_equals_one_call_per_step() -> None:
 
     from dodgelab.config import SimConfig
     from dodgelab.planning.trajectory import Trajectory
-    from dodgelab.sim.replay import _plan_reference
+    from dodgelab.sim.replay import _PlanReference
     from dodgelab.sim.uav import UavModel
 
     rng = np.random.default_rng(5)
     traj = Trajectory(t0=0.3, T=np.array([0.2, 0.35, 0.1]), coeffs=rng.normal(size=(3, 6, 3)))
-    ref = _plan_reference(traj)
+    ref = _PlanReference(traj)
     ts = np.concatenate([np.linspace(0.3, traj.t_end, 40), [traj.t_end + 0.01, 2.0]])
     P, V, A = ref.batch(ts)
     for i, t in enumerate(ts.tolist()):

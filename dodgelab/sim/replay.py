@@ -129,10 +129,6 @@ class _PlanReference:
         return P, V, A
 
 
-def _plan_reference(traj: Any) -> Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    return _PlanReference(traj)
-
-
 @dataclass
 class Perceived:
     """One open-loop perception pass over a recording (step 1 of the module docstring):
@@ -359,7 +355,7 @@ def run_replay(log: str | Path, planner: str | None = None, keypoints: str = "re
         while True:
             while pending and pending[0][0] <= t_sim + 1e-12:
                 following[0] = pending.pop(0)[1]
-                reference = _plan_reference(following[0])
+                reference = _PlanReference(following[0])
                 if events["plan_start"] is None:
                     events["plan_start"] = t_sim
             if t_sim >= t_to - 1e-12:
