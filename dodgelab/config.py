@@ -338,7 +338,15 @@ class SynthConfig:
     depth_disparity_steps: int = param(
         32, ASSUMED, "D4xx disparity output resolution 1/32 px: gives the far-range terracing")
     depth_noise_cell_px: int = param(
-        16, ASSUMED, "stereo noise is correlated over the matching window + spatial filter")
+        24, ASSUMED, "stereo noise is correlated over the matching window + spatial filter; "
+        "set on the tracking tuning seed 11 with depth_noise_static_frac (README: 16 px gave "
+        "0.38 m/s newest-instant velocity RMSE, 32 px a position RMSE of 0.046 m)")
+    depth_noise_static_frac: float = param(
+        0.9, ASSUMED, "share of the stereo noise variance frozen in image coordinates for a "
+        "recording (the projector's dots are rigid with the imagers, so a surface at the same "
+        "pixel and depth repeats its matching error; Intel reports spatial and temporal noise "
+        "apart); in [0, 1]. Set on the tracking tuning seed 11 towards the paper's 0.154 m/s "
+        "wrist velocity RMSE (README: 0 gave 0.74 m/s)")
     depth_min_m: float = param(0.52, ASSUMED, "D455 min-Z (~0.52 m, datasheet)")
     depth_max_m: float = param(10.0, ASSUMED, "beyond ~10 m the D455 returns no depth")
     camera_transport_ms: float = param(
@@ -359,6 +367,11 @@ class SynthConfig:
         "scale, COCO OKS sigmas): 0.1 = mean OKS 0.998 of a visible joint. Set on the tracking "
         "tuning seed 11 towards the paper's position RMSE (README: 0.25 gives 0.049 m)",
         minimum=0)
+    keypoint_error_corr_s: float = param(
+        0.3, ASSUMED, "correlation time of the detector's localisation error (AR(1) per "
+        "joint, with the place along the blur smear): a per-frame network sees nearly the "
+        "same crop in consecutive frames and repeats much of its error; 0 = fresh each frame. "
+        "Set on the tracking tuning seed 11 (README: 0.1 s left 0.15 m/s per image axis)")
     keypoint_blur_score_px: float = param(
         12.0, ASSUMED, "score halves when a joint smears over 12 px in one exposure (a blurred "
         "wrist is a low-confidence heatmap peak)", minimum=0)

@@ -189,3 +189,65 @@ def test_a_wrist_hidden_by_its_hand_scores_below_the_keypoint_cut() -> None:
     assert hidden.mean() == pytest.approx((lo + hi) / 2, abs=0.01)
     assert hidden.std() == pytest.approx((hi - lo) / np.sqrt(12), rel=0.06)
     assert shown.min() > cfg.perception.keypoint_min_score
+
+
+def test_stereo_noise_static_share_is_the_frame_to_frame_correlation() -> None:
+    """Two frames' noise fields share the frozen grid: per cell, their correlation is the
+    static share f and each field keeps unit variance (scaled by 3/2 before the bilinear
+    upsampling, so the coarse values are 1.5 * N(0, 1))."""
+    rng = np.random.default_rng(3)
+    h, w, cell = 480, 640, 16
+    static = S.static_grid(np.random.default_rng(4), h, w, cell)
+    assert static.shape == (h // cell, w // cell)
+    for f in (0.0, 0.5, 0.9):
+        a = S.correlated_field(rng, h, w, cell, 1.0, static, f)
+        b = S.correlated_field(rng, h, w, cell, 1.0, static, f)
+        # the coarse values sit at the cell centres of the upsampled field (INTER_LINEAR
+        # maps output pixel centre (x + 0.5) / cell - 0.5 to the coarse grid)
+        ca = a[cell // 2::cell, cell // 2::cell] / 1.5
+        cb = b[cell // 2::cell, cell // 2::cell] / 1.5
+        n = ca.size  # 1200 cells: the SE of a correlation is ~ (1 - r^2) / sqrt(n)
+        assert np.corrcoef(ca.ravel(), cb.ravel())[0, 1] == pytest.approx(f, abs=4 / np.sqrt(n))
+        assert ca.std() == pytest.approx(1.0, rel=0.08)
+
+
+def test_correlated_detector_error_is_ar1_with_the_same_marginals() -> None:
+    """With ``error_corr_s = tau`` the per-joint error is AR(1): lag-1 correlation
+    exp(-dt / tau), lag-k exp(-k dt / tau), the same per-axis SD as the fresh model; the
+    place along the blur smear keeps its uniform marginal (SD L / sqrt(12)) and is
+    correlated from frame to frame. Without a state the draw is the fresh model's."""
+    tau, dt = 0.3, 1 / 30
+    m = S.DetectorModel(oks_scale=1.0, miss_rate=0.0, swap_rate=0.0, error_corr_s=tau,
+                        frame_dt_s=dt)
+    assert m.rho() == pytest.approx(np.exp(-dt / tau))
+    Pc = np.column_stack([np.linspace(-0.3, 0.3, 17), np.linspace(-0.8, 0.8, 17), np.full(17, 4.0)])
+    uv = np.column_stack([FX * Pc[:, 0] / 4 + CX, FY * Pc[:, 1] / 4 + CY])
+    zbuf = np.full((480, 640), np.inf, np.float32)
+    s_ref = S.object_scale(uv)
+    rng, state = np.random.default_rng(8), {}
+    r = np.array([S.detect(Pc, uv, zbuf, m, rng, state=state)[0] - uv for _ in range(6000)])
+    e = r / (S.COCO_SIGMAS * s_ref)[None, :, None]  # standardised, (T, 17, 2)
+    x = e.reshape(len(e), -1)
+    x = x - x.mean(0)
+    for k in (1, 5):
+        rk = (x[k:] * x[:-k]).mean() / (x * x).mean()
+        assert rk == pytest.approx(np.exp(-k * dt / tau), abs=0.03)
+    assert np.sqrt((x * x).mean()) == pytest.approx(1.0, rel=0.08)  # AR(1) SE is larger
+    # blur: 600 px/s over 20 ms = a 12 px smear, uniform marginal, correlated in time
+    m0 = S.DetectorModel(oks_scale=1e-6, miss_rate=0.0, swap_rate=0.0, error_corr_s=tau,
+                         frame_dt_s=dt)
+    vel = np.tile([600.0, 0.0], (17, 1))
+    st: dict = {}
+    a = np.array([S.detect(Pc, uv, zbuf, m0, rng, uv_vel=vel, exposure_s=0.02, state=st)[0][:, 0]
+                  - uv[:, 0] for _ in range(6000)])
+    assert a.min() >= -6.0 - 1e-6 and a.max() <= 6.0 + 1e-6
+    assert a.std() == pytest.approx(12.0 / np.sqrt(12), rel=0.08)
+    hist = np.histogram(a.ravel(), bins=6, range=(-6, 6))[0] / a.size
+    np.testing.assert_allclose(hist, 1 / 6, atol=0.03)
+    ac = a - a.mean(0)
+    assert (ac[1:] * ac[:-1]).mean() / (ac * ac).mean() > 0.8
+    # no state: the fresh model, draw for draw
+    m_fresh = S.DetectorModel(oks_scale=1.0, miss_rate=0.0, swap_rate=0.0)
+    out1 = S.detect(Pc, uv, zbuf, m, np.random.default_rng(2))[0]
+    out2 = S.detect(Pc, uv, zbuf, m_fresh, np.random.default_rng(2))[0]
+    np.testing.assert_array_equal(out1, out2)

@@ -26,6 +26,7 @@ from dodgelab.synth.world import (
     miss_distance,
     plan_trial,
     planner_map,
+    trial_seed,
     wrist_marker,
     wrist_peak_time,
 )
@@ -162,6 +163,12 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
     cfg = cfg or SynthConfig()
     if cfg.png_deflate not in ("isal", "zlib"):
         raise ConfigError(f"synth.png_deflate = {cfg.png_deflate!r}; use 'isal' or 'zlib'")
+    if not 0.0 <= cfg.depth_noise_static_frac <= 1.0:
+        raise ConfigError(f"synth.depth_noise_static_frac = {cfg.depth_noise_static_frac!r}; "
+                          "use a share of the variance in [0, 1]")
+    if not cfg.keypoint_error_corr_s >= 0.0:
+        raise ConfigError(f"synth.keypoint_error_corr_s = {cfg.keypoint_error_corr_s!r}; "
+                          "use a correlation time >= 0 s (0 = a fresh error every frame)")
     plan = plan_trial(scn, cfg)
     transport = transport or scn.transport
     seeds = plan.seeds
@@ -183,11 +190,17 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
     renderer = SceneRenderer(plan)
     dm = S.DepthModel(f=cfg.fx, baseline=cfg.depth_baseline_m, subpixel=cfg.depth_subpixel,
                       steps=cfg.depth_disparity_steps, cell=cfg.depth_noise_cell_px,
-                      z_min=cfg.depth_min_m, z_max=cfg.depth_max_m)
+                      z_min=cfg.depth_min_m, z_max=cfg.depth_max_m,
+                      static_frac=cfg.depth_noise_static_frac)
+    # the frozen share of the stereo noise, from its own stream (the 8th child of the
+    # trial's seed: the first seven, and so every other draw, are unchanged by it)
+    static = S.static_grid(np.random.default_rng(trial_seed(scn.seed, scn.index).spawn(8)[7]),
+                           cfg.height, cfg.width, cfg.depth_noise_cell_px)
     det = S.DetectorModel(cfg.keypoint_oks_scale, cfg.keypoint_miss_rate,
                           cfg.keypoint_swap_rate, cfg.keypoint_latency_ms,
                           cfg.keypoint_latency_sd_ms, cfg.keypoint_blur_score_px,
-                          tuple(cfg.keypoint_occluded_score))
+                          tuple(cfg.keypoint_occluded_score), cfg.keypoint_error_corr_s,
+                          1.0 / cfg.camera_rate_hz)
     exposure_s = exposure_time(plan, cfg, np.random.default_rng(seeds[6]))
     rec["exposure_ms"] = exposure_s * 1e3
     uv_vel = _image_velocities(plan, t_cam, cfg)
@@ -248,13 +261,14 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
                 q.push(st, topic, M.POSE_STAMPED, f.pose_stamped(st, "world", P[j] + noise_p[j], Q[j]))  # noqa: E501
         # camera frames (poses and skeletons for all frames in one vectorised batch)
         renderer.precompute(t_cam)
+        det_state: list[dict] = [{} for _ in plan.actors]  # AR(1) detector error per person
         for fi, t in enumerate(t_cam):
             st = ns(t)
             g = renderer.geometry(float(t))
             dn = renderer.colour(g)
             rgb = S.colour_sensor(dn, bank, noise)
             dark = renderer.dark_mask(g)
-            depth = S.depth_sensor(g.z, g.ids, dark, dm, rng_img, noise)
+            depth = S.depth_sensor(g.z, g.ids, dark, dm, rng_img, noise, static)
             # detector on every person
             Rwc, o = g.T_world_cam[:3, :3], g.T_world_cam[:3, 3]
             persons = []
@@ -264,7 +278,7 @@ def synth_trial(scn: Scenario, path: str | Path, cfg: SynthConfig | None = None,
                 clipped = _clipped_fraction(rgb, uv) if plan.lighting.name == "overexposed" else 0.0
                 kuv, score, found, _ = S.detect(Pc, uv, g.z, det, rng_det, quality, clipped,
                                                 (cfg.width, cfg.height), uv_vel[ai][fi],
-                                                exposure_s)
+                                                exposure_s, det_state[ai])
                 if noise is False:
                     kuv, score, found = uv.astype(np.float32), np.ones(17, np.float32), True
                 if found:

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.special import ndtr
 
 from dodgelab.types import COCO17
 
@@ -24,6 +25,7 @@ class DepthModel:
     cell: int = 16
     z_min: float = 0.52
     z_max: float = 10.0
+    static_frac: float = 0.0
 
     def sigma_z(self, z: np.ndarray) -> np.ndarray:
         """Standard deviation of depth (m) at depth ``z`` (m), before quantisation."""
@@ -31,7 +33,8 @@ class DepthModel:
 
 
 def correlated_field(rng: np.random.Generator, h: int, w: int, cell: int,
-                     scale: float = 1.0) -> np.ndarray:
+                     scale: float = 1.0, static: np.ndarray | None = None,
+                     static_frac: float = 0.0) -> np.ndarray:
     """Unit-variance (on average) Gaussian field correlated over ``cell`` pixels, times ``scale``.
 
     A coarse grid of iid normals (one per ``cell`` x ``cell`` block), bilinearly
@@ -39,11 +42,31 @@ def correlated_field(rng: np.random.Generator, h: int, w: int, cell: int,
     so the field is scaled by 3/2. The field is smooth anyway, so it is drawn at the
     coarse resolution and only upsampled (one cv2 pass); ``scale`` is applied on the
     coarse grid (bilinear interpolation is linear, so this is the same field).
+
+    ``static`` (a coarse grid of iid normals of the same shape, drawn once per trial)
+    takes the share ``static_frac`` of the variance: the coarse grid is
+    ``sqrt(1 - f) fresh + sqrt(f) static``, still unit variance per cell.
     """
     gh, gw = max(h // cell, 1), max(w // cell, 1)
     g = rng.standard_normal((gh, gw)).astype(np.float32)
+    if static is not None and static_frac > 0.0:
+        g = (np.float32(np.sqrt(1.0 - static_frac)) * g
+             + np.float32(np.sqrt(static_frac)) * static.astype(np.float32))
     g *= np.float32(1.5 * scale)
     return cv2.resize(g, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def static_grid(rng: np.random.Generator, h: int, w: int, cell: int) -> np.ndarray:
+    """The per-trial frozen share of the stereo noise: a coarse grid of iid normals
+    (``h // cell`` x ``w // cell``), fixed in image coordinates for a whole recording.
+
+    The D4xx's projector is rigid with its imagers, so a surface at a given place in the
+    image and depth carries the same dots from frame to frame and its matching error
+    repeats: Intel's test methodology reports the spatial RMS error (one frame, plane
+    fit) and the per-pixel temporal noise (across frames) as separate figures.
+    """
+    gh, gw = max(h // cell, 1), max(w // cell, 1)
+    return rng.standard_normal((gh, gw)).astype(np.float32)
 
 
 #: Horizontal kernels for the occlusion-shadow test: min over the K pixels to the right.
@@ -62,12 +85,15 @@ def _right_min(x: np.ndarray, k: int) -> np.ndarray:
 
 
 def depth_sensor(z: np.ndarray, ids: np.ndarray, dark: np.ndarray, m: DepthModel,
-                 rng: np.random.Generator, noise: bool = True) -> np.ndarray:
+                 rng: np.random.Generator, noise: bool = True,
+                 static: np.ndarray | None = None) -> np.ndarray:
     """True depth ``z`` (H,W, m, inf = nothing) -> recorded 16UC1 depth in mm (0 = invalid).
 
     Noise is added in disparity ``d = f B / Z``: stereo matching noise is correlated over
     the matching window (and the ASIC's spatial filter), so it is a smooth field of
-    std ``s`` px correlated over ``m.cell`` px, not white per pixel; then disparity is
+    std ``s`` px correlated over ``m.cell`` px, not white per pixel, of which the share
+    ``m.static_frac`` of the variance is the trial's frozen ``static`` grid (see
+    :func:`static_grid`) and the rest is drawn afresh each frame; then disparity is
     quantised to 1/``m.steps`` px and depth to 1 mm. Holes: beyond range and below
     min-Z, the left invalid band (``u < f B / Z``), occlusion shadows (points the right
     imager cannot see), speckle at depth edges, dropouts on dark surfaces.
@@ -92,7 +118,8 @@ def depth_sensor(z: np.ndarray, ids: np.ndarray, dark: np.ndarray, m: DepthModel
     d = cv2.divide(float(fB), z)  # true disparity (px); fB / inf = 0
     # noisy disparity in 1/steps px, quantised: q = round(steps (d + s n)), n ~ field
     q = cv2.scaleAdd(d, float(m.steps), correlated_field(rng, H, W, m.cell,
-                                                         m.subpixel * m.steps))
+                                                         m.subpixel * m.steps, static,
+                                                         m.static_frac))
     np.rint(q, out=q)
     q = cv2.max(q, float(m.steps) * 1e-3)
     zmm = cv2.divide(float(fB) * m.steps * 1000.0, q)  # noisy depth, mm (float)
@@ -192,6 +219,13 @@ class DetectorModel:
     latency_sd_ms: float = 3.0
     blur_score_px: float = 12.0
     occluded_score: tuple[float, float] = (0.05, 0.3)
+    error_corr_s: float = 0.0
+    frame_dt_s: float = 1.0 / 30.0
+
+    def rho(self) -> float:
+        """Frame-to-frame correlation of the localisation error, ``exp(-dt / tau)``
+        (0 = a fresh error every frame)."""
+        return float(np.exp(-self.frame_dt_s / self.error_corr_s)) if self.error_corr_s > 0 else 0.0
 
     def mean_oks(self) -> float:
         """Expected OKS of a visible keypoint: ``1 / (1 + oks_scale^2 / 4)``.
@@ -235,7 +269,8 @@ def object_scale(uv: np.ndarray) -> float:
 def detect(Pc: np.ndarray, uv: np.ndarray, zbuf: np.ndarray, m: DetectorModel,
            rng: np.random.Generator, quality: float = 1.0, clipped: float = 0.0,
            size: tuple[int, int] = (640, 480), uv_vel: np.ndarray | None = None,
-           exposure_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+           exposure_s: float = 0.0, state: dict | None = None
+           ) -> tuple[np.ndarray, np.ndarray, bool, bool]:
     """Detector output for one person: (uv (17,2), score (17,), detected, swapped).
 
     Error per axis ``oks_scale * COCO_SIGMAS * s / quality`` px for visible joints, three
@@ -246,18 +281,40 @@ def detect(Pc: np.ndarray, uv: np.ndarray, zbuf: np.ndarray, m: DetectorModel,
     ``occluded_score`` (below the usual 0.3 cut). Border joints are clamped with low score.
     The person is missed with ``miss_rate`` (more when the image is clipped by overexposure)
     or when fewer than 4 joints are visible.
+
+    With ``m.error_corr_s > 0`` and a per-person ``state`` dict kept across frames, the
+    standardised error and the place along the smear are AR(1) in time with correlation
+    ``m.rho()`` per frame and the same marginals (the place along the smear through the
+    normal CDF of an AR(1) latent): a per-frame network sees nearly the same crop in
+    consecutive frames and repeats much of its error.
     """
     inside, vis = visibility(Pc, uv, zbuf)
     z = np.maximum(Pc[:, 2], 0.1)
     s = object_scale(uv)
     sig = m.oks_scale * COCO_SIGMAS * s / quality * (1.0 + 2.0 * clipped)
     sig = np.where(vis, sig, 3.0 * sig)
-    e = rng.standard_normal((17, 2)) * sig[:, None]
+    rho = m.rho() if state is not None else 0.0
+    xi = rng.standard_normal((17, 2))
+    if rho > 0.0:
+        prev = state.get("xi")  # type: ignore[union-attr]
+        if prev is not None:
+            xi = rho * prev + np.sqrt(1.0 - rho * rho) * xi
+        state["xi"] = xi  # type: ignore[index]
+    e = xi * sig[:, None]
     smear = np.zeros(17)
     if uv_vel is not None and exposure_s > 0:
         d = np.asarray(uv_vel, float) * exposure_s
         smear = np.linalg.norm(d, axis=1)
-        e += d * rng.uniform(-0.5, 0.5, 17)[:, None]
+        if rho > 0.0:
+            w = rng.standard_normal(17)
+            prev = state.get("w")  # type: ignore[union-attr]
+            if prev is not None:
+                w = rho * prev + np.sqrt(1.0 - rho * rho) * w
+            state["w"] = w  # type: ignore[index]
+            along = ndtr(w) - 0.5  # uniform in (-0.5, 0.5), as the fresh draw
+        else:
+            along = rng.uniform(-0.5, 0.5, 17)
+        e += d * along[:, None]
     out = uv + e
     W, H = size
     out[:, 0] = np.clip(out[:, 0], 0, W - 1)
