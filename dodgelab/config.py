@@ -161,10 +161,11 @@ class ThreatConfig:
 
     alpha: float = param(0.5, ASSUMED, "R(t) quadratic term (aerodynamics); not published")
     beta: float = param(
-        2.0, ASSUMED, "R(t) linear term, m/s (not published). Calibrated on tuning seeds "
+        1.0, ASSUMED, "R(t) linear term, m/s (not published). Calibrated on tuning seeds "
         "only, criterion the most uad dodges with no idle trial put at risk: on the "
-        "calibrated world, beta 1/2/3 (theta_a 30) dodged 98/112/119 of 138 throws "
-        "(ablation30 + robustness3 seed 2) with 0/0/2 of 15 idle trials at risk -> 2.0")
+        "calibrated world with correlated sensor errors, beta 1/1.5/2/3 (theta_a 30) put "
+        "0/1/1/1 of 15 idle trials at risk, beta 1/2/3 dodged 93/106/113 of 138 throws "
+        "(ablation30 + robustness3 seed 2) -> 1.0")
     gamma: float = param(0.1, ASSUMED, "R(t) constant term (initial position error); not published")
     safety_radius_m: float = param(
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
