@@ -73,9 +73,10 @@ def test_projectile_lost_soon_after_release_is_unscored(results):
 def test_no_throw_log_is_unscored_and_its_triggers_are_false_alarms(tmp_path):
     """Every trigger on a log without a throw is a false alarm. With the default R_s the
     calibrated tracking log raises none; a trigger-happy setting (release acceleration
-    threshold theta_a = 3 m/s^2, safety radius 1.5 m) makes the risk test fire on the free
-    wrist motion, and replay prints it."""
-    happy = ["--set", "perception.theta_a=3", "--set", "threat.safety_radius_m=1.5"]
+    threshold theta_a = 3 m/s^2, safety radius 1.5 m, tube growth beta = 2 m/s) makes the
+    risk test fire on the free wrist motion, and replay prints it."""
+    happy = ["--set", "perception.theta_a=3", "--set", "threat.safety_radius_m=1.5",
+             "--set", "threat.beta=2"]
     for sets, expect in (([], None), (happy, True)):
         out = tmp_path / f"trk{len(sets)}"
         r = subprocess.run(DL + ["replay", str(TRACKING), "--planner", "uad", "--no-rerun",
