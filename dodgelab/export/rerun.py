@@ -38,12 +38,15 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
   track), at every perception output's ``t_visible_s`` (empty rows clear them).
 
 Sensor-derived data is logged at its stamp; decisions at the time they took effect.
-Bulk series go through ``send_columns``. The recording is named ``trial / system /
-planner`` (:func:`recording_name`), its start time is the trial's t0 and the default
-timeline is ``trial_time``. With a ``recording_id`` the file is reproducible byte for
-byte: every message of the stream is (:func:`write_rrd`), and the footer, which the SDK
-lays out in hash-map order, is rewritten in a canonical order (:func:`canonical_footer`).
-The recording is written under a ``.part`` name and renamed once flushed.
+Bulk series go through ``send_columns``. The chunks are built directly from those
+columns by a :class:`ChunkLog` (no scratch recording; the SDK's own logging path,
+:func:`raw_chunks`, stays as the tests' reference) and written by one
+:class:`rerun.RecordingStream`. The recording is named ``trial / system / planner``
+(:func:`recording_name`), its start time is the trial's t0 and the default timeline is
+``trial_time``. With a ``recording_id`` the file is reproducible byte for byte: every
+message of the stream is (:func:`write_rrd`), and the footer, which the SDK lays out in
+hash-map order, is rewritten in a canonical order (:func:`canonical_footer`). The
+recording is written under a ``.part`` name and renamed once flushed.
 """
 
 from __future__ import annotations
@@ -231,6 +234,129 @@ class _Clock:
         rel = np.round(np.asarray(t_s, float) * 1e9).astype(np.int64)
         return [rr.TimeColumn("ros_time", timestamp=(rel + self.t0).astype("datetime64[ns]")),
                 rr.TimeColumn("trial_time", duration=rel.astype("timedelta64[ns]"))]
+
+
+class _Column:
+    """A ready list-array column (what ``send_columns`` reads off a ComponentColumn)."""
+
+    def __init__(self, descriptor: Any, array: pa.Array) -> None:
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self) -> Any:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class _Index:
+    """A ready time column (what ``send_columns`` reads off a TimeColumn)."""
+
+    def __init__(self, name: str, array: pa.Array) -> None:
+        self.name, self.array = name, array
+
+    def timeline_name(self) -> str:
+        return self.name
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
+    """The 16-byte TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers``, as one Arrow array."""
+    words = np.empty((len(numbers), 2), ">u8")
+    words[:, 0] = int(base) & (2**64 - 1)
+    words[:, 1] = np.asarray(numbers, np.uint64)
+    return pa.FixedSizeBinaryArray.from_buffers(pa.binary(16), len(numbers),
+                                                [None, pa.py_buffer(words.tobytes())])
+
+
+class ChunkLog:
+    """The chunks of a recording, built directly from the logged columns.
+
+    A stand-in for :class:`rerun.RecordingStream` with the three calls the loggers here
+    (and a blueprint's ``_log_to_stream``) use: ``set_time``, ``log`` and
+    ``send_columns``, without the SDK's batcher, scratch file or wall clock. Ids are
+    deterministic: the n-th row logged gets the TUID ``(base, 2**40 + n)``, and the chunks,
+    numbered by their first row, ``(base, k)`` — the numbering the renumbered SDK stream
+    had. Every ``send_columns`` call is one chunk; ``log`` rows of one entity with the same
+    components and timelines share one (as the batcher cut them). ``prefix`` goes before
+    every entity path (arms side by side).
+    """
+
+    def __init__(self, base: int, prefix: str = "") -> None:
+        self.base, self.prefix = int(base), prefix
+        self._rows = 0
+        self._time: dict[str, tuple[pa.DataType, int]] = {}
+        self._groups: dict[tuple, list] = {}
+        self._chunks: list[tuple[int, Any, np.ndarray]] = []
+
+    def set_time(self, timeline: str, *, sequence: int | None = None,
+                 duration: np.timedelta64 | None = None,
+                 timestamp: np.datetime64 | None = None) -> None:
+        """The time of the following ``log`` rows on ``timeline`` (ns, or a sequence)."""
+        if sequence is not None:
+            self._time[timeline] = (pa.int64(), int(sequence))
+        elif duration is not None:
+            self._time[timeline] = (pa.duration("ns"),
+                                    int(np.timedelta64(duration, "ns").astype(np.int64)))
+        elif timestamp is not None:
+            self._time[timeline] = (pa.timestamp("ns"),
+                                    int(np.datetime64(timestamp, "ns").astype(np.int64)))
+        else:
+            raise TypeError("set_time needs a sequence, duration or timestamp")
+
+    def log(self, path: str, entity: Any, static: bool = False) -> None:
+        """One row of ``entity``'s components (an archetype or component batches)."""
+        batches = (entity.as_component_batches() if hasattr(entity, "as_component_batches")
+                   else entity)
+        cols: dict[Any, pa.Array] = {}
+        for b in batches:
+            arr = b.as_arrow_array()
+            if arr is not None:
+                cols.setdefault(b.component_descriptor(), arr)  # the first wins, as in rr.log
+        times = () if static else tuple(sorted(self._time.items()))
+        key = (self.prefix + path, tuple(cols), tuple((n, t) for n, (t, _) in times))
+        self._groups.setdefault(key, []).append(
+            (self._rows, [v for _, (_, v) in times], list(cols.values())))
+        self._rows += 1
+
+    def send_columns(self, path: str, indexes: Iterable[Any], columns: Iterable[Any]) -> None:
+        """One chunk of the columns, rows in order (:func:`rerun.send_columns`)."""
+        from rerun.chunk import Chunk
+
+        chunk = Chunk.from_columns(self.prefix + path, indexes, columns)
+        if chunk.num_rows:
+            self._chunks.append((self._rows, chunk, self._rows + np.arange(chunk.num_rows,
+                                                                           dtype=np.uint64)))
+            self._rows += chunk.num_rows
+
+    def chunks(self) -> list[Any]:
+        """Every chunk, identified and in the order of its first row."""
+        from rerun.chunk import Chunk
+
+        built = list(self._chunks)
+        for (path, descs, tl), rows in self._groups.items():
+            idx = [_Index(n, pa.array([r[1][k] for r in rows], t)) for k, (n, t) in enumerate(tl)]
+            cols = []
+            for k, d in enumerate(descs):
+                parts = [r[2][k] for r in rows]
+                off = np.concatenate([[0], np.cumsum([len(p) for p in parts])]).astype(np.int32)
+                cols.append(_Column(d, pa.ListArray.from_arrays(
+                    pa.array(off, pa.int32()), pa.concat_arrays(parts))))
+            # rows of a group are numbered in logging order, but not consecutively
+            c = Chunk.from_columns(path, idx, cols)
+            built.append((rows[0][0], c, np.array([r[0] for r in rows], np.uint64)))
+        out = []
+        for k, (_, chunk, numbers) in enumerate(sorted(built, key=lambda x: x[0])):
+            rb = chunk.to_record_batch()
+            ids = _tuids(self.base, (1 << 40) + numbers)
+            md = dict(rb.schema.metadata)
+            md[b"rerun:id"] = b"chunk_" + _tuid(self.base, k).hex().upper().encode()
+            rb = pa.RecordBatch.from_arrays([ids, *rb.columns[1:]],
+                                            schema=pa.schema(list(rb.schema), metadata=md))
+            out += Chunk.from_record_batch(rb)
+        return out
 
 
 def _series(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, y: np.ndarray,
@@ -679,11 +805,6 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
 _BATCHER = dict(flush_tick=1e9, flush_num_bytes=1 << 40, flush_num_rows=1 << 40)
 
 
-_BATCHER_ENV = {"RERUN_FLUSH_TICK_SECS": _BATCHER["flush_tick"],
-                "RERUN_FLUSH_NUM_BYTES": _BATCHER["flush_num_bytes"],
-                "RERUN_FLUSH_NUM_ROWS": _BATCHER["flush_num_rows"]}
-
-
 def _batcher() -> rr.ChunkBatcherConfig:
     return rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=_BATCHER["flush_tick"]),
                                  flush_num_bytes=_BATCHER["flush_num_bytes"],
@@ -733,40 +854,19 @@ def _renumbered(chunks: Sequence[Any], base: int) -> list[Any]:
     return sorted(out, key=lambda c: c.id)  # the SDK writes chunks in no fixed order
 
 
-def _blueprint_storage(bp: rrb.Blueprint, tmp: Path, base: int) -> Any:
-    """The blueprint as an in-memory blueprint store with deterministic ids."""
-    from rerun.chunk import RrdReader
-
-    # a blueprint stream takes its batcher from the environment: no timer, so the
-    # chunks are cut the same way every time
-    saved = {k: os.environ.get(k) for k in _BATCHER_ENV}
-    os.environ.update({k: str(v) for k, v in _BATCHER_ENV.items()})
-    try:
-        raw = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
-            application_id=APPLICATION_ID, make_default=False, make_thread_default=False,
-            default_enabled=True))
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    raw.set_log_time_enabled(False)
-    raw.save(tmp)
-    raw.set_time("blueprint", sequence=0)
-    bp._log_to_stream(raw)
-    raw.flush()
-    raw.disconnect()
-    reader = RrdReader(tmp)
-    chunks = _renumbered(list(reader.stream(store=reader.blueprints()[0])), base)
-    tmp.unlink()
-    clean = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
+def _blueprint_storage(bp: rrb.Blueprint, base: int) -> Any:
+    """The blueprint as an in-memory blueprint store with deterministic ids: its rows are
+    built by a :class:`ChunkLog` (at ``blueprint`` = 0) and sent one chunk at a time."""
+    log = ChunkLog(base)
+    log.set_time("blueprint", sequence=0)
+    bp._log_to_stream(log)  # type: ignore[arg-type]
+    stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
         application_id=APPLICATION_ID, make_default=False, make_thread_default=False,
         default_enabled=True))
-    for c in chunks:  # one at a time: a list is sent in no fixed order
-        clean.send_chunks(c)
-        clean.flush()
-    return clean.memory_recording().storage
+    for c in log.chunks():  # one at a time: the batcher forwards single chunks in order
+        stream.send_chunks(c)
+    stream.flush()
+    return stream.memory_recording().storage
 
 
 #: Seed of the xxHash32 checksum of the RRD footer (the RRD stream format's constant).
@@ -827,32 +927,52 @@ def xxh32_fast(data: bytes, seed: int) -> int:
     return int(_xxh32_kernel(np.frombuffer(data, np.uint8), int(seed)))
 
 
-def _scrub_headers(path: Path, blueprint_id: str) -> None:
-    """Make the last wall-clock and hash-order bytes of an RRD file deterministic.
+def _scrub_file(path: Path, blueprint_id: str) -> None:
+    """Make the last wall-clock and hash-order bytes of an RRD file deterministic, in place.
 
     Zeroes the TUIDs of the store-info messages, gives the blueprint store (whose id the
     SDK draws at random) the fixed id ``rec_<blueprint_id>`` (same length) wherever it
     occurs outside the compressed payloads, and puts the footer in canonical order
-    (:func:`canonical_footer`, which recomputes its checksum).
+    (:func:`canonical_footer`, which recomputes its checksum). Only the message headers,
+    the store's small messages and the footer are read: the chunks stay where the SDK
+    wrote them.
     """
-    b = bytearray(path.read_bytes())
-    off = 12  # RRD stream header: FourCC, version, options
-    ids: set[bytes] = set()
-    while off + 16 <= len(b):
-        kind, length = struct.unpack_from("<QQ", b, off)
-        p = off + 16
-        if kind == 0:  # end of stream; its payload is the footer
-            break
-        if kind == 1 and b[p:p + 3] == b"\x0a\x12\x09" and b[p + 11] == 0x11:
-            b[p + 3:p + 11] = bytes(8)
-            b[p + 12:p + 20] = bytes(8)
-            ids.update(re.findall(rb"rec_[0-9a-f]{32}", bytes(b[p:p + length])))
-        off = p + length
     fixed = ("rec_" + blueprint_id[:32]).encode()
-    data = bytes(b)
-    for rid in ids:
-        data = data.replace(rid, fixed)
-    path.write_bytes(canonical_footer(data))
+    with open(path, "r+b") as f:
+        size = f.seek(0, os.SEEK_END)
+        off, ids, patches = 12, set(), []  # RRD stream header: FourCC, version, options
+        while off + 16 <= size:
+            f.seek(off)
+            kind, length = struct.unpack("<QQ", f.read(16))
+            p = off + 16
+            if kind == 0:  # end of stream; its payload is the footer
+                break
+            head = f.read(min(length, 96))
+            if kind == 1 and head[:3] == b"\x0a\x12\x09" and head[11] == 0x11:
+                body = bytearray(head + f.read(length - len(head)))
+                body[3:11] = bytes(8)
+                body[12:20] = bytes(8)
+                ids.update(re.findall(rb"rec_[0-9a-f]{32}", bytes(body)))
+                patches.append((p, body))
+            elif any(rid in head for rid in ids) or kind == 3:
+                patches.append((p, bytearray(head + f.read(length - len(head)))))
+            off = p + length
+        for p, body in patches:
+            data = bytes(body)
+            for rid in ids:
+                data = data.replace(rid, fixed)
+            f.seek(p)
+            f.write(data)
+        if off + 16 > size or kind != 0:
+            return
+        f.seek(off)
+        tail = f.read()
+        for rid in ids:
+            tail = tail.replace(rid, fixed)
+        new = _canonical_tail(tail, off)
+        f.seek(off)
+        f.write(new)
+        f.truncate()
 
 
 def _pb_fields(buf: bytes) -> list[tuple[int, int, bytes]]:
@@ -931,12 +1051,24 @@ def canonical_footer(data: bytes) -> bytes:
     tail = len(data) - 32
     if tail < 12 or data[tail + 20:tail + 28] != b"RRF2FOOT":
         return data
-    foff, flen = struct.unpack_from("<QQ", data, tail)
-    kind, n = struct.unpack_from("<QQ", data, foff - 16)
-    if kind != 0 or n != flen or foff + flen != tail:
+    foff = struct.unpack_from("<Q", data, tail)[0]
+    if foff < 28:
         return data
+    return data[:foff - 16] + _canonical_tail(data[foff - 16:], foff - 16)
+
+
+def _canonical_tail(tail: bytes, at: int) -> bytes:
+    """The End message (at byte ``at`` of the file), footer and stream footer ``tail`` of
+    an RRD file, the footer in canonical order (:func:`canonical_footer`); unchanged when
+    it is not such a tail."""
+    if len(tail) < 48 or tail[-12:-4] != b"RRF2FOOT":
+        return tail
+    foff, flen = struct.unpack_from("<QQ", tail, len(tail) - 32)
+    kind, n = struct.unpack_from("<QQ", tail, 0)
+    if kind != 0 or n != flen or foff != at + 16 or 16 + flen + 32 != len(tail):
+        return tail
     manifests = []
-    for num, wt, raw in _pb_fields(data[foff:foff + flen]):
+    for num, wt, raw in _pb_fields(tail[16:16 + flen]):
         fields = _pb_fields(raw) if (num, wt) == (1, 2) else []
         for k, (fnum, fwt, fraw) in enumerate(fields):
             if (fnum, fwt) == (2, 2):  # sorbet_schema: Schema { bytes arrow_schema = 1 }
@@ -946,19 +1078,40 @@ def canonical_footer(data: bytes) -> bytes:
         store = next((v for m, w, v in fields if (m, w) == (1, 2)), b"")
         manifests.append((store, num, wt, _pb_encode(fields) if fields else raw))
     footer = _pb_encode([(num, wt, raw) for _, num, wt, raw in sorted(manifests)])
-    head = data[:foff - 16] + struct.pack("<QQ", 0, len(footer))
-    stream_footer = (struct.pack("<QQI", foff, len(footer), xxh32_fast(footer, RRD_FOOTER_SEED))
-                     + data[tail + 20:])
-    return head + footer + stream_footer
+    return (struct.pack("<QQ", 0, len(footer)) + footer
+            + struct.pack("<QQI", foff, len(footer), xxh32_fast(footer, RRD_FOOTER_SEED))
+            + tail[-12:])
+
+
+def _log_properties(rec: Any, name: str, t0_ns: int) -> None:
+    """The recording's name and start time (what ``send_recording_name`` and
+    ``send_recording_start_time_nanos`` send), as static rows of ``/__properties``."""
+    rec.log("/__properties", rr.archetypes.RecordingInfo.from_fields(name=name), static=True)
+    rec.log("/__properties", rr.archetypes.RecordingInfo.from_fields(start_time=int(t0_ns)),
+            static=True)
+
+
+def log_trace(log: ChunkLog, trace: ReplayTrace, frames: Iterable[RgbdFrame] | None,
+              sim_color: Sequence[int] | None = None, arm: str | None = None,
+              properties: bool = True) -> None:
+    """Log ``trace`` (and the camera ``frames``, consumed once) into ``log``.
+
+    ``sim_color`` recolours the flown UAV and, with ``arm``, the time series, named
+    ``arm: …`` (arms side by side); ``properties`` adds the recording's name and start
+    time first (a single recording)."""
+    if properties:
+        _log_properties(log, recording_name(trace), int(trace.t0_ns))
+    _log_trace(log, trace, frames, sim_color=sim_color, arm=arm)  # type: ignore[arg-type]
 
 
 def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path,
                sim_color: Sequence[int] | None = None, arm: str | None = None) -> list[Any]:
-    """Log ``trace`` into a scratch file ``tmp`` and return its chunks (file removed).
+    """The reference path: ``trace`` logged through the SDK's own
+    :class:`rerun.RecordingStream` into a scratch file ``tmp``, its chunks read back (file
+    removed) and renumbered from the trial's t0 (:func:`_renumbered`).
 
-    ``sim_color`` recolours the flown UAV and, with ``arm``, the time series, named
-    ``arm: …`` (arms side by side); the recording's properties (name, start time) are
-    among the chunks.
+    :func:`log_trace` builds the same chunks directly (the tests compare the two); this
+    one stays as the check that the direct chunks are what the SDK would log.
     """
     from rerun.chunk import RrdReader
 
@@ -977,40 +1130,40 @@ def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path
         raise
     rec.disconnect()
     try:
-        return list(RrdReader(tmp).stream())
+        return _renumbered(list(RrdReader(tmp).stream()), int(trace.t0_ns))
     finally:
         tmp.unlink(missing_ok=True)
 
 
 def write_chunks(chunks: Sequence[Any], path: Path, blueprint: rrb.Blueprint, base_ns: int,
                  recording_id: str | None = None) -> Path:
-    """Write ``chunks`` as one recording with ``blueprint`` to ``path`` (via ``.part``).
+    """Write ``chunks`` (in order, ids as given) as one recording with ``blueprint`` to
+    ``path`` (via ``.part``).
 
-    With a ``recording_id`` the stream is reproducible (module doc): ids renumbered from
-    ``base_ns``, blueprint ids fixed, store-info stamps zeroed.
+    With a ``recording_id`` the stream is reproducible (module doc): the chunks come with
+    deterministic ids (a :class:`ChunkLog` from ``base_ns``), the blueprint's are built
+    from ``base_ns``, and the store-info stamps, the blueprint's store id and the
+    footer's order are fixed in place.
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
-    scratch = path.with_name(path.name + ".bp.part")
     deterministic = recording_id is not None
     rid = recording_id if deterministic else str(uuid.uuid4())
     base = int(base_ns) if deterministic else time.time_ns()
     try:
-        chunks = _renumbered(chunks, base)
-        storage = _blueprint_storage(blueprint, scratch, base)
+        storage = _blueprint_storage(blueprint, base)
         out = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False,
                                  batcher_config=_batcher())
         rr.bindings.save(path=str(tmp), default_blueprint=storage,  # type: ignore[attr-defined]
                          recording=out.to_native(), write_footer=True)
-        for c in chunks:  # one at a time, flushed: a list is sent in no fixed order
+        for c in chunks:  # one at a time: the batcher forwards single chunks in order
             out.send_chunks(c)
-            out.flush()
+        out.flush()
         out.disconnect()
         if deterministic:
-            _scrub_headers(tmp, hashlib.sha256(rid.encode()).hexdigest())
+            _scrub_file(tmp, hashlib.sha256(rid.encode()).hexdigest())
     except BaseException:
         tmp.unlink(missing_ok=True)
-        scratch.unlink(missing_ok=True)
         raise
     os.replace(tmp, path)
     return path
@@ -1020,15 +1173,17 @@ def write_rrd(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, path: Path
               recording_id: str | None = None) -> Path:
     """Write ``trace`` (and the camera ``frames``, consumed once, if given) to ``path``.
 
-    Uses its own :class:`rerun.RecordingStream` (no global state, no viewer) saved with
-    :func:`default_blueprint`; ``recording_id`` makes the id deterministic (else random),
-    and with it the stream: the SDK's wall-clock ids are renumbered (see
-    :func:`_renumbered`), chunks are cut without the batcher's timer, and no wall-clock
-    timestamp is logged. The file is written as ``path + '.part'``, flushed and
-    disconnected (footer written) and then renamed. Returns ``path``.
+    The chunks are built directly (:func:`log_trace` into a :class:`ChunkLog`, no scratch
+    file, no viewer, no global state) and written by a :class:`rerun.RecordingStream`
+    saved with :func:`default_blueprint`; ``recording_id`` makes the id deterministic
+    (else random), and with it every byte: row and chunk ids count from the trial's t0,
+    no wall-clock timestamp is logged, and the footer is put in canonical order. The file
+    is written as ``path + '.part'``, flushed and disconnected (footer written) and then
+    renamed. Returns ``path``.
     """
     path = Path(path)
-    raw = path.with_name(path.name + ".raw.part")
-    chunks = raw_chunks(trace, frames, raw)
-    return write_chunks(chunks, path, default_blueprint(eye=side_eye(trace)),
-                        int(trace.t0_ns), recording_id)
+    base = int(trace.t0_ns) if recording_id is not None else time.time_ns()
+    log = ChunkLog(base)
+    log_trace(log, trace, frames)
+    return write_chunks(log.chunks(), path, default_blueprint(eye=side_eye(trace)), base,
+                        recording_id)

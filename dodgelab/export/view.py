@@ -21,7 +21,6 @@ import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -232,43 +231,22 @@ def write_side_by_side(arms: Sequence[Arm], out: Path) -> Path:
     if not arms:
         raise UsageError("no arm to show")
     traces = [read_trace_npz(a.folder / TRACE_FILE) for a in arms]
-    chunks: list[Any] = []
-    for i, (arm, tr) in enumerate(zip(arms, traces, strict=True)):
-        raw = er.raw_chunks(tr, None, out.with_name(f"{out.name}.{i}.part"),
-                            sim_color=ARM_COLORS[i % len(ARM_COLORS)], arm=arm.label)
-        for c in raw:
-            if c.entity_path == "/__properties":
-                continue
-            chunks.append(c.with_entity_path(f"/{arm.label}{c.entity_path}"))
     name = f"{traces[0].trial} / " + " vs ".join(a.label for a in arms)
-    chunks += _root_chunks(name, int(traces[0].t0_ns), out)
+    import rerun as rr
+
+    log = er.ChunkLog(int(traces[0].t0_ns))
+    er._log_properties(log, name, int(traces[0].t0_ns))
+    for i, (arm, tr) in enumerate(zip(arms, traces, strict=True)):
+        log.prefix = f"/{arm.label}"
+        er.log_trace(log, tr, None, sim_color=ARM_COLORS[i % len(ARM_COLORS)], arm=arm.label,
+                     properties=False)
+    log.prefix = ""
+    log.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # the root: Z up
     h = hashlib.sha256(name.encode())
     for a in arms:
         h.update((a.folder / TRACE_FILE).read_bytes())
     d = h.hexdigest()
     rid = f"{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}"
     bp = er.default_blueprint(roots=[f"/{a.label}" for a in arms], eye=er.side_eye(traces[0]))
-    return er.write_chunks(chunks, out, bp, int(traces[0].t0_ns), rid)
+    return er.write_chunks(log.chunks(), out, bp, int(traces[0].t0_ns), rid)
 
-
-def _root_chunks(name: str, t0_ns: int, out: Path) -> list[Any]:
-    """The recording's name and start time and the root's Z-up coordinates."""
-    import rerun as rr
-    from rerun.chunk import RrdReader
-
-    from dodgelab.export import rerun as er
-
-    tmp = out.with_name(out.name + ".root.part")
-    rec = rr.RecordingStream(er.APPLICATION_ID, recording_id="scratch", send_properties=False,
-                             batcher_config=er._batcher())
-    rec.set_log_time_enabled(False)
-    rec.save(tmp)
-    rec.send_recording_name(name)
-    rec.send_recording_start_time_nanos(t0_ns)
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    rec.flush()
-    rec.disconnect()
-    try:
-        return list(RrdReader(tmp).stream())
-    finally:
-        tmp.unlink(missing_ok=True)

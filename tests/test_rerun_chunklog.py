@@ -1,0 +1,115 @@
+"""replay.rrd's chunks are built directly (ChunkLog); the SDK's own logging path
+(RecordingStream → scratch file → chunks read back → renumbered) is the reference."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+from test_export_outputs import make_frames, make_trace
+
+from dodgelab.export import rerun as er
+from dodgelab.sim.replay import run_replay
+
+SMOKE = Path(__file__).resolve().parents[1] / "sample_logs" / "smoke" / "smoke-0000.mcap"
+
+
+@pytest.fixture(scope="module")
+def smoke_trace():  # type: ignore[no-untyped-def]
+    tr = run_replay(SMOKE, planner="uad", keypoints="recorded", keep_frames=True)
+    tr.frames = list(tr.frames)
+    return tr
+
+
+def _table(chunks: list) -> list[tuple[str, str, pa.RecordBatch]]:
+    return [(c.id, c.entity_path, c.to_record_batch()) for c in chunks]
+
+
+def _assert_same_chunks(direct: list, reference: list) -> None:
+    a, b = _table(direct), _table(reference)
+    assert [(i, p) for i, p, _ in a] == [(i, p) for i, p, _ in b]
+    for (_, p, ra), (_, _, rb) in zip(a, b, strict=True):
+        assert ra.schema.names == rb.schema.names, p
+        assert ra.schema.metadata == rb.schema.metadata, p
+        for name in ra.schema.names:  # row ids, timelines and every component, row by row
+            assert ra.column(name).equals(rb.column(name)), (p, name)
+
+
+def test_direct_chunks_are_the_sdk_logged_ones_on_a_smoke_trial(smoke_trace, tmp_path: Path
+                                                                ) -> None:  # type: ignore[no-untyped-def]
+    log = er.ChunkLog(int(smoke_trace.t0_ns))
+    er.log_trace(log, smoke_trace, iter(smoke_trace.frames))
+    direct = log.chunks()
+    reference = er.raw_chunks(smoke_trace, iter(smoke_trace.frames), tmp_path / "scratch.part")
+    assert len(direct) > 40 and not list(tmp_path.iterdir())
+    _assert_same_chunks(direct, reference)
+    # and the written files: byte for byte, whichever path built the chunks
+    bp = er.default_blueprint(eye=er.side_eye(smoke_trace))
+    t0 = int(smoke_trace.t0_ns)
+    a = er.write_chunks(direct, tmp_path / "direct.rrd", bp, t0, "smoke-0000-uad")
+    b = er.write_chunks(reference, tmp_path / "ref.rrd", bp, t0, "smoke-0000-uad")
+    c = er.write_rrd(smoke_trace, iter(smoke_trace.frames), tmp_path / "replay.rrd",
+                     recording_id="smoke-0000-uad")
+    assert a.read_bytes() == b.read_bytes() == c.read_bytes()
+
+
+def test_direct_chunks_of_a_hand_built_trace_and_arms(tmp_path: Path) -> None:
+    """Camera frames, clears and events (rows logged one by one), and an arm's entity
+    prefix and colours, as the SDK logs them."""
+    tr = make_trace(8)
+    frames = make_frames(8)
+    log = er.ChunkLog(int(tr.t0_ns))
+    er.log_trace(log, tr, iter(frames))
+    _assert_same_chunks(log.chunks(), er.raw_chunks(tr, iter(frames), tmp_path / "s.part"))
+    arm = er.ChunkLog(int(tr.t0_ns), prefix="/hover")
+    er.log_trace(arm, tr, None, sim_color=(1, 2, 3), arm="hover", properties=False)
+    ref = [c for c in er.raw_chunks(tr, None, tmp_path / "s.part", sim_color=(1, 2, 3),
+                                    arm="hover") if c.entity_path != "/__properties"]
+    got = arm.chunks()
+    assert {c.entity_path for c in got} == {"/hover" + c.entity_path for c in ref}
+    for g, r in zip(got, ref, strict=True):
+        assert g.entity_path == "/hover" + r.entity_path
+        gb, rb = g.to_record_batch(), r.to_record_batch()
+        for name in rb.schema.names[1:]:
+            assert gb.column(name).equals(rb.column(name)), (r.entity_path, name)
+
+
+def test_row_and_chunk_ids_count_in_logging_order() -> None:
+    """Row n gets the TUID (base, 2^40 + n); chunks are numbered by their first row; log
+    rows of one entity share a chunk even when other rows come between them."""
+    base = 1_700_000_000_123_456_789
+    log = er.ChunkLog(base)
+    log.set_time("t", sequence=5)
+    log.log("/a", rr.TextLog("one"))                                   # row 0
+    log.send_columns("/b", indexes=[rr.TimeColumn("t", sequence=[1, 2, 3])],
+                     columns=rr.Scalars.columns(scalars=[1.0, 2.0, 3.0]))  # rows 1-3
+    log.set_time("t", sequence=7)
+    log.log("/a", rr.TextLog("two"))                                   # row 4
+    log.log("/a", rr.Points3D([[0.0, 0.0, 0.0]]), static=True)         # row 5
+    chunks = log.chunks()
+    assert [c.entity_path for c in chunks] == ["/a", "/b", "/a"]
+    assert [c.is_static for c in chunks] == [False, False, True]
+
+    def tuid(n: int) -> bytes:
+        return (base << 64 | n).to_bytes(16, "big")
+
+    rows = [c.to_record_batch().column(0).cast(pa.binary()).to_pylist() for c in chunks]
+    assert rows == [[tuid(2**40), tuid(2**40 + 4)],
+                    [tuid(2**40 + k) for k in (1, 2, 3)], [tuid(2**40 + 5)]]
+    assert [c.id for c in chunks] == ["chunk_" + tuid(k).hex().upper() for k in range(3)]
+    a = chunks[0].to_record_batch()
+    assert a.column("t").to_pylist() == [5, 7]
+    assert a.column("TextLog:text").to_pylist() == [["one"], ["two"]]
+    assert np.allclose(chunks[1].to_record_batch().column("Scalars:scalars").to_pylist(),
+                       [[1.0], [2.0], [3.0]])
+
+
+def test_rrd_file_reads_back_with_deterministic_ids(tmp_path: Path) -> None:
+    tr = make_trace(5)
+    p = er.write_rrd(tr, iter(make_frames(5)), tmp_path / "r.rrd", recording_id="rid")
+    ids = [c.id for c in RrdReader(p).stream()]
+    assert ids == sorted(ids) and ids[0] == "chunk_" + er._tuid(int(tr.t0_ns), 0).hex().upper()
