@@ -113,3 +113,33 @@ def test_rrd_file_reads_back_with_deterministic_ids(tmp_path: Path) -> None:
     p = er.write_rrd(tr, iter(make_frames(5)), tmp_path / "r.rrd", recording_id="rid")
     ids = [c.id for c in RrdReader(p).stream()]
     assert ids == sorted(ids) and ids[0] == "chunk_" + er._tuid(int(tr.t0_ns), 0).hex().upper()
+
+
+def test_batched_samples_and_margins_equal_the_per_candidate_ones(smoke_trace) -> None:  # type: ignore[no-untyped-def]
+    """The candidates' samples and margins computed all at once are, bit for bit, those
+    of sample_candidate and of the per-time margins (which the hand-ballistics tests
+    check)."""
+    from dodgelab.export.outputs_mcap import SPHERE_STEP_S, sample_candidate
+
+    tab = er._Candidates(smoke_trace)
+    n = len(tab.t_l)
+    assert n > 20
+    cands = [c for p in smoke_trace.perception for c in p.new_candidates
+             if er.is_finite_candidate(c)]
+    for step in (SPHERE_STEP_S, er.RRD_TRAJ_STEP_S):
+        pos, off, rad = tab.samples(step)
+        for i, c in enumerate(cands):
+            ref = sample_candidate(smoke_trace, c, step)
+            assert np.array_equal(pos[off[i]:off[i + 1]], ref.positions)
+            assert np.array_equal(rad[off[i]:off[i + 1]], ref.radii)
+    times = np.array([p.t_visible_s for p in smoke_trace.perception])
+    rng = np.random.default_rng(0)
+    mask = rng.random((len(times), n)) < 0.5
+    table = tab.margin_table(times, mask)
+    for r, t in enumerate(times):
+        idx = np.flatnonzero(mask[r])
+        assert np.array_equal(table[r, idx], tab.margins(idx, float(t)), equal_nan=True)
+        assert np.isnan(table[r, ~mask[r]]).all()
+    risk = tab.risk_margins(times)
+    ref = np.array([tab.risk_margin(float(t)) for t in times])
+    assert np.array_equal(risk, ref, equal_nan=True) and np.isfinite(risk).sum() > 10

@@ -69,9 +69,10 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numba import njit
 
-from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of, sample_candidate
+from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of
 from dodgelab.sim.trace import ReplayTrace
-from dodgelab.threat.ivory import ThreatSet, is_finite_candidate
+from dodgelab.threat.ballistic import predict
+from dodgelab.threat.ivory import ThreatSet, is_finite_candidate, radius
 from dodgelab.types import COCO17, COCO17_EDGES, RgbdFrame
 
 APPLICATION_ID = "dodgelab"
@@ -399,6 +400,17 @@ def _strips_arrow(strips: Sequence[np.ndarray]) -> pa.Array:
     return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dt)
 
 
+def _strips_flat(points: np.ndarray, lengths: np.ndarray) -> pa.Array:
+    """Line strips given as their points concatenated (n, 3) and their lengths, as one
+    Arrow LineStrip3D array (:func:`_strips_arrow` without the list)."""
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+    dt = rr.components.LineStrip3DBatch._ARROW_DATATYPE
+    inner = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.asarray(points, np.float32).reshape(-1), pa.float32()),
+        type=dt.value_type)
+    return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dt)
+
+
 def _points_columns(rec: rr.RecordingStream, clock: _Clock, path: str, kind: Any,
                     rows: Sequence[tuple[float, np.ndarray, np.ndarray]], dim: int) -> None:
     """Rows (t, positions (n, dim), keypoint ids (n,)) of one entity in one send_columns
@@ -470,50 +482,38 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     (t ≤ t_l) or expired less than :data:`FADE_S` ago. Rows are at the perception
     outputs' ``t_visible_s`` and at the releases and expiries rounded up to a
     :data:`CANDIDATE_DT_S` grid, so the row count stays near the frame count however many
-    candidates there are (each row holds every shown candidate).
+    candidates there are (each row holds every shown candidate). Rows × candidates are
+    one boolean table, and the strips and spheres of each row are gathered from every
+    candidate's samples, sampled once.
     """
-    start, rel, end, lines, centers, radii, cands = [], [], [], [], [], [], []
+    start, cands = [], []
     for prec in trace.perception:
         for c in prec.new_candidates:
             until = float(c.t_release_s) + float(c.survival_s)
             if not is_finite_candidate(c) or until + FADE_S <= prec.t_visible_s:
                 continue
-            sph = sample_candidate(trace, c, SPHERE_STEP_S)
             start.append(float(prec.t_visible_s))
-            rel.append(float(c.t_release_s))
-            end.append(until)
-            lines.append(sample_candidate(trace, c, RRD_TRAJ_STEP_S).positions)
-            centers.append(sph.positions)
-            radii.append(sph.radii)
             cands.append(c)
     if not start:
         return
     tab = _Candidates(trace, cands, start)
-    t_on, t_l, t_off = np.asarray(start), np.asarray(rel), np.asarray(end)
+    lines, line_off, _ = tab.samples(RRD_TRAJ_STEP_S)
+    centers, sph_off, radii = tab.samples(SPHERE_STEP_S)
+    t_on, t_l, t_off = tab.t_vis, tab.t_l, tab.t_l + tab.Ts
     grid = np.concatenate([t_l, t_off, t_off + FADE_S])
     grid = np.ceil(grid / CANDIDATE_DT_S - 1e-9) * CANDIDATE_DT_S
     rows = np.unique(np.concatenate([t_on, grid[grid > t_on.min()]]))
-    strong, n_strong, faint, n_faint, cen, rad, n_env = [], [], [], [], [], [], []
-    near_t, near_line, near_cen, near_rad = [], [], [], []
-    for t in rows:
-        shown = (t_on <= t) & (t < t_off + FADE_S)
-        live = shown & (t_l < t) & (t < t_off)
-        alive = np.flatnonzero(live).tolist()
-        faded = np.flatnonzero(shown & ~live).tolist()
-        strong += [lines[i] for i in alive]
-        faint += [lines[i] for i in faded]
-        cen += [centers[i] for i in alive]
-        rad += [radii[i] for i in alive]
-        n_strong.append(len(alive))
-        n_faint.append(len(faded))
-        n_env.append(sum(len(radii[i]) for i in alive))
-        m = tab.margins(np.asarray(alive, np.int64), float(t))
-        if alive and np.isfinite(m).any():
-            k = alive[int(np.nanargmin(m))]
-            near_t.append(float(t))
-            near_line.append(lines[k])
-            near_cen.append(centers[k])
-            near_rad.append(radii[k])
+    T = rows[:, None]
+    shown = (t_on <= T) & (t_off + FADE_S > T)
+    live = shown & (t_l < T) & (t_off > T)
+    pending = shown & ~live
+    r_alive, alive = np.nonzero(live)  # row by row, candidates in index order
+    faded = np.nonzero(pending)[1]
+    n_env = np.bincount(r_alive, weights=np.diff(sph_off)[alive],
+                        minlength=len(rows)).astype(np.int64)
+    m = tab.margin_table(rows, live)
+    near = np.flatnonzero(np.isfinite(m).any(axis=1))
+    k = np.array([int(np.nanargmin(m[r])) for r in near], np.int64)
     tc = clock.columns(rows)
     rec.log(CAND + "/surviving",
             rr.LineStrips3D.from_fields(colors=[_C_CAND], radii=[0.006]), static=True)
@@ -521,28 +521,42 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
             rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.0025]), static=True)
     rec.log(CAND + "/envelopes",
             rr.Ellipsoids3D.from_fields(colors=[_C_ENV], line_radii=[0.003]), static=True)
-    for leaf, strips, n in (("surviving", strong, n_strong), ("pruned", faint, n_faint)):
+    for leaf, sel in (("surviving", alive), ("pruned", faded)):
         rec.send_columns(f"{CAND}/{leaf}", indexes=tc,
-                         columns=rr.LineStrips3D.columns(strips=_strips_arrow(strips))
-                         .partition(n))
-    c = np.concatenate(cen) if cen else np.zeros((0, 3))
-    r = np.concatenate(rad) if rad else np.zeros(0)
+                         columns=rr.LineStrips3D.columns(strips=_strips_flat(
+                             *_gather(lines, line_off, sel))).partition(
+                             (live if leaf == "surviving" else pending).sum(axis=1)))
+    c, _ = _gather(centers, sph_off, alive)
+    r, _ = _gather(radii, sph_off, alive)
     rec.send_columns(CAND + "/envelopes", indexes=tc,
                      columns=rr.Ellipsoids3D.columns(centers=c, half_sizes=np.repeat(
                          r[:, None], 3, axis=1)).partition(n_env))
-    if near_t:  # the tube that sets the risk margin: the one the planner must dodge
-        nc = clock.columns(np.array(near_t))
+    if len(near):  # the tube that sets the risk margin: the one the planner must dodge
+        nc = clock.columns(rows[near])
         rec.log(NEAREST + "/tube", rr.Ellipsoids3D.from_fields(
             colors=[_C_NEAR], line_radii=[0.004],
             fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
+        nr, n_near = _gather(radii, sph_off, k)
         rec.send_columns(NEAREST + "/tube", indexes=nc, columns=rr.Ellipsoids3D.columns(
-            centers=np.concatenate(near_cen), half_sizes=np.repeat(
-                np.concatenate(near_rad)[:, None], 3, axis=1)).partition(
-            [len(x) for x in near_rad]))
+            centers=_gather(centers, sph_off, k)[0], half_sizes=np.repeat(
+                nr[:, None], 3, axis=1)).partition(n_near))
         rec.log(NEAREST + "/trajectory",
                 rr.LineStrips3D.from_fields(colors=[_C_NEAR], radii=[0.02]), static=True)
         rec.send_columns(NEAREST + "/trajectory", indexes=nc,
-                         columns=rr.LineStrips3D.columns(strips=_strips_arrow(near_line)))
+                         columns=rr.LineStrips3D.columns(
+                             strips=_strips_flat(*_gather(lines, line_off, k))))
+
+
+def _gather(flat: np.ndarray, offsets: np.ndarray, sel: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The segments ``sel`` (in that order) of ``flat``, cut at ``offsets``: their rows
+    concatenated and their lengths."""
+    sel = np.asarray(sel, np.int64)
+    lens = (offsets[1:] - offsets[:-1])[sel]
+    if not len(sel):
+        return flat[:0], lens
+    starts = np.repeat(offsets[:-1][sel] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
+    return flat[np.arange(int(lens.sum())) + starts], lens
 
 
 def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
@@ -572,6 +586,39 @@ class _Candidates:
         self.v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in cands],
                            float).reshape(n, 3)
 
+    def samples(self, step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every candidate's flight sampled as :func:`sample_candidate` does (θ ∈ [0, T_s]
+        every ``step_s``, end point included; eq. 2 and eq. 3 + R_s), all at once:
+        (positions (n, 3) concatenated, offsets (N + 1,), radii (n,))."""
+        Ts = np.maximum(self.Ts, 0.0)
+        n = np.maximum(2, np.ceil(Ts / step_s - 1e-9).astype(np.int64) + 1)
+        off = np.concatenate([[0], np.cumsum(n)])
+        which = np.repeat(np.arange(len(n)), n)
+        theta = np.minimum((np.arange(int(off[-1])) - off[:-1][which]) * step_s, Ts[which])
+        a, b, g = self.trace.ivory
+        p = predict(self.p0[which], self.v0[which], theta, gravity_of(self.trace))
+        return p, off, radius(theta, float(a), float(b), float(g)) + float(
+            self.trace.safety_radius_m)
+
+    def margin_table(self, times: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """(len(times), N): :meth:`margins` of every candidate where ``mask`` holds (NaN
+        elsewhere and where the simulated UAV has no sample), all at once."""
+        trace, times = self.trace, np.asarray(times, float)
+        out = np.full(mask.shape, np.nan)
+        if not len(trace.sim_t):
+            return out
+        mask = mask & ((trace.sim_t[0] <= times) & (times <= trace.sim_t[-1]))[:, None]
+        r, i = np.nonzero(mask)
+        if not len(r):
+            return out
+        uav = np.array([np.interp(times[r], trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
+        a, b, g = trace.ivory
+        dt = times[r] - self.t_l[i]  # θ = t − t_l (eqs. 2–4)
+        pos = np.ascontiguousarray(predict(self.p0[i], self.v0[i], dt, gravity_of(trace)).T)
+        out[r, i] = np.linalg.norm(uav - pos, axis=0) - (
+            radius(dt, float(a), float(b), float(g)) + float(trace.safety_radius_m))
+        return out
+
     def margins(self, idx: np.ndarray, t: float) -> np.ndarray:
         """:func:`candidate_margins` of the candidates ``idx`` at ``t``."""
         trace = self.trace
@@ -585,6 +632,22 @@ class _Candidates:
                        gravity=gravity_of(trace))
         pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
         return np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
+
+    def risk_margins(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`risk_margin` at each of ``times``, all at once."""
+        times = np.asarray(times, float)
+        T = times[:, None]
+        live = (self.t_vis <= T) & (self.t_l < T) & (self.t_l + self.Ts > T)
+        m = self.margin_table(times, live)
+        ok = live.any(axis=1)
+        if len(self.trace.sim_t):
+            ok &= (self.trace.sim_t[0] <= times) & (times <= self.trace.sim_t[-1])
+        else:
+            ok[:] = False
+        out = np.full(len(times), np.nan)
+        if ok.any():
+            out[ok] = np.where(live[ok], m[ok], np.inf).min(axis=1)
+        return out
 
     def risk_margin(self, t: float) -> float:
         """:func:`risk_margin` at ``t``."""
@@ -779,8 +842,7 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     tv = np.array([p.t_visible_s for p in pr], float)
     _series(rec, clock, "/metrics/surviving", tv,
             np.array([p.surviving for p in pr], float), *style("surviving candidates", _C_CAND))
-    tab = _Candidates(trace)
-    margin = np.array([tab.risk_margin(t) for t in tv], float)
+    margin = _Candidates(trace).risk_margins(tv)
     ok = np.isfinite(margin)
     _series(rec, clock, "/metrics/risk_margin", tv[ok], margin[ok],
             *style("risk margin (m)", _C_CLOSEST))
