@@ -143,3 +143,20 @@ def test_batched_samples_and_margins_equal_the_per_candidate_ones(smoke_trace) -
     risk = tab.risk_margins(times)
     ref = np.array([tab.risk_margin(float(t)) for t in times])
     assert np.array_equal(risk, ref, equal_nan=True) and np.isfinite(risk).sum() > 10
+
+
+def test_depth_mm_and_blobs_equal_the_per_frame_conversion() -> None:
+    """One float32 buffer for every depth image gives the per-frame formula's bytes
+    (×1000 + 0.5 in float32, non-finite → 0, clipped, truncated), NaN, ±inf, negative
+    and out-of-range depths included; byte strings become one Blob array."""
+    rng = np.random.default_rng(1)
+    frames = [rng.uniform(-1.0, 80.0, (48, 64)).astype(np.float32) for _ in range(3)]
+    frames[0][0, :4] = [np.nan, np.inf, -np.inf, 65.5349]
+    frames[2] = frames[2][:30, :50]  # images of different sizes
+    views = [f[::2, ::2] for f in frames]
+    got = er._depth_mm(views).to_pylist()
+    for v, g in zip(views, got, strict=True):
+        ref = np.clip(np.nan_to_num(v * 1000.0 + 0.5, nan=0.0, posinf=0.0), 0, 65535)
+        assert bytes(g) == ref.astype(np.uint16).tobytes()
+    parts = [b"", b"\xff\xd8abc", bytes(range(256))]
+    assert [bytes(b) for b in er._blobs(parts).to_pylist()] == parts

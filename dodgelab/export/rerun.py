@@ -754,10 +754,8 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
                 media.append("image/jpeg")
                 rgb.append(buf.tobytes())
         if fr.depth_m is not None and i % DEPTH_EVERY == 0:
-            d = np.asarray(fr.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE]
-            mm = np.clip(np.nan_to_num(d * 1000.0 + 0.5, nan=0.0, posinf=0.0), 0, 65535)
             depth_t.append(int(fr.stamp_ns))
-            depth.append(mm.astype(np.uint16))
+            depth.append(np.asarray(fr.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE])
     if pose_t:
         T = np.stack(pose_T)
         rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t),
@@ -768,17 +766,42 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
         if one:
             rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type=media[0]),
                     static=True)
+        blobs = _blobs(rgb)
         rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
-                         columns=rr.EncodedImage.columns(blob=rgb) if one else
-                         rr.EncodedImage.columns(blob=rgb, media_type=media))
+                         columns=rr.EncodedImage.columns(blob=blobs) if one else
+                         rr.EncodedImage.columns(blob=blobs, media_type=media))
     if depth_t:
         rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
                 static=True)
         fmt = [rr.components.ImageFormat(width=m.shape[1], height=m.shape[0],
                                          channel_datatype="U16") for m in depth]
         rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t),
-                         columns=rr.DepthImage.columns(buffer=[m.tobytes() for m in depth],
-                                                       format=fmt))
+                         columns=rr.DepthImage.columns(buffer=_depth_mm(depth), format=fmt))
+
+
+def _blobs(parts: Sequence[bytes]) -> pa.Array:
+    """Byte strings as one Arrow Blob array (the ``bytes`` list converted at once)."""
+    lens = np.fromiter((len(b) for b in parts), np.int64, len(parts))
+    off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+    flat = np.frombuffer(b"".join(parts), np.uint8)
+    return pa.ListArray.from_arrays(pa.array(off), pa.array(flat),
+                                    type=rr.components.BlobBatch._ARROW_DATATYPE)
+
+
+def _depth_mm(depth: Sequence[np.ndarray]) -> pa.Array:
+    """Depth images (m, float32) as uint16 mm images, one Blob each: round half up
+    (+ 0.5, truncated), NaN/±inf → 0, clipped to [0, 65535]; all in one float32 buffer."""
+    n = [m.size for m in depth]
+    off = np.concatenate([[0], np.cumsum(n)])
+    buf = np.empty(int(off[-1]), np.float32)
+    for k, m in enumerate(depth):
+        np.multiply(m, np.float32(1000.0), out=buf[off[k]:off[k + 1]].reshape(m.shape))
+    buf += np.float32(0.5)
+    buf[~np.isfinite(buf)] = 0.0
+    np.clip(buf, 0, 65535, out=buf)
+    mm = buf.astype(np.uint16).view(np.uint8)
+    return pa.ListArray.from_arrays(pa.array((2 * off).astype(np.int32)), pa.array(mm),
+                                    type=rr.components.ImageBufferBatch._ARROW_DATATYPE)
 
 
 def _skeleton_context() -> rr.AnnotationContext:
