@@ -69,10 +69,14 @@ def test_replay_keeps_the_logs_jpeg_and_does_not_decode_it() -> None:
                 bytes(m.msg.data)
     trace = run_replay(SMOKE, planner="hover", keep_frames=True)
     assert len(trace.frames) == len(logged) > 0
-    for f in trace.frames:
-        assert f.rgb is None  # recorded keypoints: nobody needs the pixels
+    for i, f in enumerate(trace.frames):
+        # kept as what the view shows: no pixels (recorded keypoints: nobody needs them),
+        # the log's bytes, the subsampled depth of every DEPTH_EVERY-th frame only
+        assert not hasattr(f, "rgb") and not hasattr(f, "depth_m")
         assert f.rgb_encoded == ("image/jpeg", logged[f.stamp_ns])
-        assert f.depth_m is not None
+        assert (f.depth_sub is not None) == (i % er.DEPTH_EVERY == 0)
+        if f.depth_sub is not None:
+            assert f.depth_sub.shape == (240, 320) and f.depth_sub.dtype == np.float32
     img = cv2.imdecode(np.frombuffer(trace.frames[0].rgb_encoded[1], np.uint8),
                        cv2.IMREAD_COLOR)
     assert img.shape == (480, 640, 3)

@@ -160,3 +160,19 @@ def test_depth_mm_and_blobs_equal_the_per_frame_conversion() -> None:
         assert bytes(g) == ref.astype(np.uint16).tobytes()
     parts = [b"", b"\xff\xd8abc", bytes(range(256))]
     assert [bytes(b) for b in er._blobs(parts).to_pylist()] == parts
+
+
+def test_kept_view_frames_write_the_file_the_decoded_frames_write(smoke_trace, tmp_path: Path
+                                                                  ) -> None:  # type: ignore[no-untyped-def]
+    """A replay keeps ViewFrames (colour bytes, 1/12 of the depth); the recording written
+    from them is the one written from the log's fully decoded frames, byte for byte."""
+    from dodgelab.export.view import ViewFrame
+    from dodgelab.log import open_recording
+
+    assert all(isinstance(f, ViewFrame) for f in smoke_trace.frames)
+    full = list(open_recording(SMOKE).iter_frames(decode_rgb="raw"))
+    assert len(full) == len(smoke_trace.frames) and full[0].depth_m.shape == (480, 640)
+    a = er.write_rrd(smoke_trace, iter(full), tmp_path / "full.rrd", recording_id="r")
+    b = er.write_rrd(smoke_trace, iter(smoke_trace.frames), tmp_path / "kept.rrd",
+                     recording_id="r")
+    assert a.read_bytes() == b.read_bytes()

@@ -62,7 +62,6 @@ from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pyarrow as pa
 import rerun as rr
@@ -70,19 +69,19 @@ import rerun.blueprint as rrb
 from numba import njit
 
 from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of
+from dodgelab.export.view import (  # noqa: F401 - DEPTH_* are this module's too
+    DEPTH_EVERY,
+    DEPTH_STRIDE,
+    JPEG_QUALITY,
+    ViewFrame,
+    view_frame,
+)
 from dodgelab.sim.trace import ReplayTrace
 from dodgelab.threat.ballistic import predict
 from dodgelab.threat.ivory import ThreatSet, is_finite_candidate, radius
 from dodgelab.types import COCO17, COCO17_EDGES, RgbdFrame
 
 APPLICATION_ID = "dodgelab"
-#: Depth is logged for every N-th frame (10 Hz at 30 fps), subsampled by
-#: :data:`DEPTH_STRIDE` in both axes (nearest: no mixing across edges) under its own
-#: pinhole: raw uint16 depth is the bulk of the file (614 KB a 640x480 frame, and
-#: sensor noise defeats LZ4), and the views only need it as context.
-DEPTH_EVERY = 3
-DEPTH_STRIDE = 2
-JPEG_QUALITY = 85
 #: Candidate trajectories are drawn with a point every 50 ms (a parabola needs few), and
 #: their expiries are shown on a 1/30 s grid.
 RRD_TRAJ_STEP_S = 0.05
@@ -731,31 +730,26 @@ def _log_pinholes(rec: rr.RecordingStream, K: np.ndarray, width: int, height: in
 
 
 def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
-                frames: Iterable[RgbdFrame], pinhole_done: bool) -> None:
+                frames: Iterable[RgbdFrame | ViewFrame], pinhole_done: bool) -> None:
     """Camera poses, JPEG colour images and subsampled depth at the frames' stamps,
-    gathered while the frames stream by and sent as one column each."""
-    params = [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY]
+    gathered while the frames stream by (each as its :func:`view_frame`, unless it is
+    one already) and sent as one column each."""
     pose_t, pose_T, rgb_t, rgb, media, depth_t, depth = [], [], [], [], [], [], []
     for i, fr in enumerate(frames):
-        if not pinhole_done and fr.camera is not None:
-            _log_pinholes(rec, fr.camera.K, fr.camera.width, fr.camera.height)
+        vf = fr if isinstance(fr, ViewFrame) else view_frame(fr, i)
+        if not pinhole_done and vf.camera is not None:
+            _log_pinholes(rec, vf.camera.K, vf.camera.width, vf.camera.height)
             pinhole_done = True
-        if fr.T_world_cam is not None:
-            pose_t.append(int(fr.stamp_ns))
-            pose_T.append(np.asarray(fr.T_world_cam, float))
-        if fr.rgb_encoded is not None:  # the log's own JPEG/PNG bytes, passed through
-            rgb_t.append(int(fr.stamp_ns))
-            media.append(fr.rgb_encoded[0])
-            rgb.append(fr.rgb_encoded[1])
-        elif fr.rgb is not None:
-            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR), params)
-            if ok:
-                rgb_t.append(int(fr.stamp_ns))
-                media.append("image/jpeg")
-                rgb.append(buf.tobytes())
-        if fr.depth_m is not None and i % DEPTH_EVERY == 0:
-            depth_t.append(int(fr.stamp_ns))
-            depth.append(np.asarray(fr.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE])
+        if vf.T_world_cam is not None:
+            pose_t.append(vf.stamp_ns)
+            pose_T.append(np.asarray(vf.T_world_cam, float))
+        if vf.rgb_encoded is not None:  # the log's own JPEG/PNG bytes, passed through
+            rgb_t.append(vf.stamp_ns)
+            media.append(vf.rgb_encoded[0])
+            rgb.append(vf.rgb_encoded[1])
+        if vf.depth_sub is not None:
+            depth_t.append(vf.stamp_ns)
+            depth.append(vf.depth_sub)
     if pose_t:
         T = np.stack(pose_T)
         rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t),

@@ -21,6 +21,7 @@ import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,11 +29,50 @@ from dodgelab.errors import InputNotFoundError, UsageError
 from dodgelab.sim.trace import PerceptionRecord, PlanRecord, ReplayTrace
 from dodgelab.types import ReleaseCandidate
 
+#: Depth is logged for every N-th frame (10 Hz at 30 fps), subsampled by
+#: :data:`DEPTH_STRIDE` in both axes (nearest: no mixing across edges) under its own
+#: pinhole: raw uint16 depth is the bulk of the file (614 KB a 640x480 frame, and
+#: sensor noise defeats LZ4), and the views only need it as context.
+DEPTH_EVERY = 3
+DEPTH_STRIDE = 2
+JPEG_QUALITY = 85
 TRACE_FILE = "trace.npz"
 TRACE_SCHEMA = "dodgelab.trace/1"
 #: One colour per arm for the flown UAV (first arm keeps the single-run colour).
 ARM_COLORS = ((0, 170, 255), (255, 120, 200), (120, 230, 120), (250, 200, 60),
               (180, 140, 255), (255, 255, 255))
+
+
+@dataclass
+class ViewFrame:
+    """What ``replay.rrd`` shows of a camera frame (:func:`view_frame`): its stamp,
+    camera, pose, colour as JPEG/PNG bytes and, on every :data:`DEPTH_EVERY`-th frame,
+    the depth subsampled by :data:`DEPTH_STRIDE` (float32 m, a copy)."""
+
+    stamp_ns: int
+    camera: Any
+    T_world_cam: np.ndarray | None
+    rgb_encoded: tuple[str, bytes] | None
+    depth_sub: np.ndarray | None
+
+
+def view_frame(frame: Any, index: int) -> ViewFrame:
+    """The :class:`ViewFrame` of ``frame``, the ``index``-th of its replay: the log's own
+    JPEG/PNG bytes as they are (raw colour encoded as JPEG at :data:`JPEG_QUALITY`), the
+    subsampled depth on the :data:`DEPTH_EVERY` grid. A replay that writes ``replay.rrd``
+    keeps these instead of the decoded frames (a 640x480 float depth is 1.2 MB; the view
+    keeps 1/12 of them)."""
+    enc = frame.rgb_encoded
+    if enc is None and frame.rgb is not None:
+        import cv2
+
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR),
+                               [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY])
+        enc = ("image/jpeg", buf.tobytes()) if ok else None
+    depth = None
+    if frame.depth_m is not None and index % DEPTH_EVERY == 0:
+        depth = np.asarray(frame.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE].copy()
+    return ViewFrame(int(frame.stamp_ns), frame.camera, frame.T_world_cam, enc, depth)
 
 
 def _arrays(trace: ReplayTrace) -> dict[str, np.ndarray]:

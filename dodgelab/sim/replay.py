@@ -207,7 +207,7 @@ def perceive(rec: Any, sysm: Any, latency: LatencyModel, keep_frames: bool,
     after the latency model's perception latency."""
     data = empty_data()
     records: list[PerceptionRecord] = []
-    frames_kept: list[RgbdFrame] = []
+    frames_kept: list[Any] = []  # ViewFrame
     stages = sysm.stage_latency_ms()
     wall_perc: list[float] = []
     t0: int | None = None
@@ -219,9 +219,11 @@ def perceive(rec: Any, sysm: Any, latency: LatencyModel, keep_frames: bool,
         wall_perc.append((time.perf_counter() - k0) * 1e3)
         r.t_visible_s = r.t_s + latency.perception_ms(stages, wall_perc[-1]) * 1e-3
         records.append(r)
-        if keep_frames:
-            frames_kept.append(frame)
-        elif frame.rgb is not None or frame.depth_m is not None:
+        if keep_frames:  # only what replay.rrd shows: 1/12 of the depth, the colour bytes
+            from dodgelab.export.view import view_frame
+
+            frames_kept.append(view_frame(frame, len(frames_kept)))
+        if frame.rgb is not None or frame.depth_m is not None:
             frame.rgb = None
             frame.depth_m = None
             frame.rgb_encoded = None
