@@ -5,6 +5,8 @@ from __future__ import annotations
 import shutil
 from typing import Any
 
+import numpy as np
+
 from dodgelab.bench import BenchContext, benchmark, time_calls
 from dodgelab.bench.read import sample_trial
 
@@ -35,10 +37,40 @@ def bench_replay_trial(ctx: BenchContext) -> dict[str, Any]:
     return _bench(ctx, rerun=False)
 
 
+def _rrd_write(ctx: BenchContext) -> dict[str, float]:
+    """CPU of the process (the SDK's encoder threads included) and wall time of writing
+    replay.rrd alone from a replayed trace, median and minimum over the repeats."""
+    import time
+
+    from dodgelab.export.rerun import write_rrd
+    from dodgelab.sim.replay import run_replay
+
+    trace = run_replay(sample_trial(ctx), planner="uad", keypoints="recorded",
+                       keep_frames=True)
+    frames = list(trace.frames)
+    out = ctx.scratch / "rrd_only.rrd"
+    write_rrd(trace, iter(frames), out, recording_id="bench")  # warm-up
+    cpu, wall = [], []
+    for _ in range(3 if ctx.quick else 7):
+        c0, t0 = time.process_time(), time.perf_counter()
+        write_rrd(trace, iter(frames), out, recording_id="bench")
+        cpu.append((time.process_time() - c0) * 1e3)
+        wall.append((time.perf_counter() - t0) * 1e3)
+    return {"rrd_cpu_p50_ms": round(float(np.median(cpu)), 1),
+            "rrd_cpu_min_ms": round(min(cpu), 1),
+            "rrd_wall_p50_ms": round(float(np.median(wall)), 1)}
+
+
 @benchmark("replay_trial_rerun")
 def bench_replay_trial_rerun(ctx: BenchContext) -> dict[str, Any]:
-    """The same replay writing replay.rrd too; ``ratio_vs_no_rerun`` is the cost of the .rrd."""
+    """The same replay writing replay.rrd too; ``ratio_vs_no_rerun`` is the cost of the .rrd
+    (wall p50s), ``cpu_ratio_vs_no_rerun`` the same in CPU of the calling thread, and
+    ``rrd_share`` the process CPU of writing the .rrd alone over the plain replay's CPU
+    (the issue's target: ≤ 0.10)."""
     res = _bench(ctx, rerun=True)
     base = _bench(ctx, rerun=False)
     res["ratio_vs_no_rerun"] = round(res["p50_ms"] / base["p50_ms"], 3)
+    res["cpu_ratio_vs_no_rerun"] = round(res["cpu_p50_ms"] / base["cpu_p50_ms"], 3)
+    res.update(_rrd_write(ctx))
+    res["rrd_share"] = round(res["rrd_cpu_p50_ms"] / base["cpu_p50_ms"], 3)
     return res
