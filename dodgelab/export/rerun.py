@@ -334,27 +334,32 @@ class ChunkLog:
     def chunks(self) -> list[Any]:
         """Every chunk, identified and in the order of its first row."""
         from rerun.chunk import Chunk
+        from rerun_bindings import ChunkInternal
 
         built = list(self._chunks)
         for (path, descs, tl), rows in self._groups.items():
-            idx = [_Index(n, pa.array([r[1][k] for r in rows], t)) for k, (n, t) in enumerate(tl)]
-            cols = []
+            times = {n: pa.array([r[1][k] for r in rows], t) for k, (n, t) in enumerate(tl)}
+            cols = {}
             for k, d in enumerate(descs):
                 parts = [r[2][k] for r in rows]
-                off = np.concatenate([[0], np.cumsum([len(p) for p in parts])]).astype(np.int32)
-                cols.append(_Column(d, pa.ListArray.from_arrays(
-                    pa.array(off, pa.int32()), pa.concat_arrays(parts))))
-            # rows of a group are numbered in logging order, but not consecutively
-            c = Chunk.from_columns(path, idx, cols)
+                if len(parts) == 1:
+                    off = pa.array([0, len(parts[0])], pa.int32())
+                else:
+                    off = pa.array(np.concatenate([[0], np.cumsum([len(p) for p in parts])]),
+                                   pa.int32())
+                cols[d] = pa.ListArray.from_arrays(
+                    off, parts[0] if len(parts) == 1 else pa.concat_arrays(parts))
+            # what Chunk.from_columns does once its columns are checked; rows of a group are
+            # numbered in logging order, but not consecutively
+            c = Chunk(ChunkInternal.from_columns(path, times, cols))
             built.append((rows[0][0], c, np.array([r[0] for r in rows], np.uint64)))
         out = []
         for k, (_, chunk, numbers) in enumerate(sorted(built, key=lambda x: x[0])):
             rb = chunk.to_record_batch()
-            ids = _tuids(self.base, (1 << 40) + numbers)
             md = dict(rb.schema.metadata)
             md[b"rerun:id"] = b"chunk_" + _tuid(self.base, k).hex().upper().encode()
-            rb = pa.RecordBatch.from_arrays([ids, *rb.columns[1:]],
-                                            schema=pa.schema(list(rb.schema), metadata=md))
+            rb = rb.set_column(0, rb.schema.field(0), _tuids(self.base, (1 << 40) + numbers)
+                               ).replace_schema_metadata(md)
             out += Chunk.from_record_batch(rb)
         return out
 
