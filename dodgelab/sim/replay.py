@@ -137,7 +137,7 @@ class Perceived:
     rec: Any
     data: RecordingData
     records: list[PerceptionRecord]
-    frames: list[RgbdFrame]
+    frames: list[Any]  # ViewFrame (export/view.py), kept for replay.rrd
     stages: dict[str, float]
     wall_perc: list[float]
     kp_ms: list[float]
