@@ -530,20 +530,19 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
                          columns=rr.LineStrips3D.columns(strips=_strips_flat(
                              *_gather(lines, line_off, sel))).partition(
                              (live if leaf == "surviving" else pending).sum(axis=1)))
-    c, _ = _gather(centers, sph_off, alive)
-    r, _ = _gather(radii, sph_off, alive)
+    sph, _ = _segments(sph_off, alive)
     rec.send_columns(CAND + "/envelopes", indexes=tc,
-                     columns=rr.Ellipsoids3D.columns(centers=c, half_sizes=np.repeat(
-                         r[:, None], 3, axis=1)).partition(n_env))
+                     columns=rr.Ellipsoids3D.columns(centers=centers[sph], half_sizes=np.repeat(
+                         radii[sph][:, None], 3, axis=1)).partition(n_env))
     if len(near):  # the tube that sets the risk margin: the one the planner must dodge
         nc = clock.columns(rows[near])
         rec.log(NEAREST + "/tube", rr.Ellipsoids3D.from_fields(
             colors=[_C_NEAR], line_radii=[0.004],
             fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
-        nr, n_near = _gather(radii, sph_off, k)
+        sph, n_near = _segments(sph_off, k)
         rec.send_columns(NEAREST + "/tube", indexes=nc, columns=rr.Ellipsoids3D.columns(
-            centers=_gather(centers, sph_off, k)[0], half_sizes=np.repeat(
-                nr[:, None], 3, axis=1)).partition(n_near))
+            centers=centers[sph], half_sizes=np.repeat(
+                radii[sph][:, None], 3, axis=1)).partition(n_near))
         rec.log(NEAREST + "/trajectory",
                 rr.LineStrips3D.from_fields(colors=[_C_NEAR], radii=[0.02]), static=True)
         rec.send_columns(NEAREST + "/trajectory", indexes=nc,
@@ -551,16 +550,23 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
                              strips=_strips_flat(*_gather(lines, line_off, k))))
 
 
+def _segments(offsets: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The row indices of the segments ``sel`` (in that order) of an array cut at
+    ``offsets``, and their lengths."""
+    sel = np.asarray(sel, np.int64)
+    lens = (offsets[1:] - offsets[:-1])[sel]
+    if not len(sel):
+        return np.zeros(0, np.int64), lens
+    starts = np.repeat(offsets[:-1][sel] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
+    return np.arange(int(lens.sum())) + starts, lens
+
+
 def _gather(flat: np.ndarray, offsets: np.ndarray, sel: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]:
     """The segments ``sel`` (in that order) of ``flat``, cut at ``offsets``: their rows
     concatenated and their lengths."""
-    sel = np.asarray(sel, np.int64)
-    lens = (offsets[1:] - offsets[:-1])[sel]
-    if not len(sel):
-        return flat[:0], lens
-    starts = np.repeat(offsets[:-1][sel] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
-    return flat[np.arange(int(lens.sum())) + starts], lens
+    idx, lens = _segments(offsets, sel)
+    return flat[idx], lens
 
 
 def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
