@@ -176,3 +176,35 @@ def test_kept_view_frames_write_the_file_the_decoded_frames_write(smoke_trace, t
     b = er.write_rrd(smoke_trace, iter(smoke_trace.frames), tmp_path / "kept.rrd",
                      recording_id="r")
     assert a.read_bytes() == b.read_bytes()
+
+
+def test_rows_logged_out_of_time_order_keep_their_ids_as_the_sdk_logs_them(tmp_path: Path
+                                                                          ) -> None:
+    """Rows logged one by one out of time order (with ties) stay in logging order with
+    their own ids, and columns sent unsorted are sorted by time, as the SDK does both."""
+    from rerun.chunk import RrdReader
+
+    def log_all(rec) -> None:  # type: ignore[no-untyped-def]
+        for t, text in ((3, "c"), (1, "a"), (1, "a2"), (2, "b")):
+            rec.set_time("t", sequence=t)
+            rec.log("/ev", rr.TextLog(text))
+        rec.send_columns("/s", indexes=[rr.TimeColumn("t", sequence=[5, 2, 2, 9])],
+                         columns=rr.Scalars.columns(scalars=[1.0, 2.0, 3.0, 4.0]))
+
+    log = er.ChunkLog(7)
+    log_all(log)
+    scratch = tmp_path / "s.part"
+    # its own recording id: the SDK keeps the time set per thread and recording id
+    rec = rr.RecordingStream("dodgelab", recording_id="scratch-unsorted",
+                             send_properties=False, batcher_config=er._batcher())
+    rec.set_log_time_enabled(False)
+    rec.save(scratch)
+    log_all(rec)
+    rec.flush()
+    rec.disconnect()
+    ref = er._renumbered(list(RrdReader(scratch).stream()), 7)
+    got = log.chunks()
+    _assert_same_chunks(got, ref)
+    ev = got[0].to_record_batch()
+    assert ev.column("t").to_pylist() == [3, 1, 1, 2]
+    assert ev.column("TextLog:text").to_pylist() == [["c"], ["a"], ["a2"], ["b"]]

@@ -237,32 +237,6 @@ class _Clock:
                 rr.TimeColumn("trial_time", duration=rel.astype("timedelta64[ns]"))]
 
 
-class _Column:
-    """A ready list-array column (what ``send_columns`` reads off a ComponentColumn)."""
-
-    def __init__(self, descriptor: Any, array: pa.Array) -> None:
-        self.descriptor, self.array = descriptor, array
-
-    def component_descriptor(self) -> Any:
-        return self.descriptor
-
-    def as_arrow_array(self) -> pa.Array:
-        return self.array
-
-
-class _Index:
-    """A ready time column (what ``send_columns`` reads off a TimeColumn)."""
-
-    def __init__(self, name: str, array: pa.Array) -> None:
-        self.name, self.array = name, array
-
-    def timeline_name(self) -> str:
-        return self.name
-
-    def as_arrow_array(self) -> pa.Array:
-        return self.array
-
-
 def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
     """The 16-byte TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers``, as one Arrow array."""
     words = np.empty((len(numbers), 2), ">u8")
@@ -290,7 +264,7 @@ class ChunkLog:
         self._rows = 0
         self._time: dict[str, tuple[pa.DataType, int]] = {}
         self._groups: dict[tuple, list] = {}
-        self._chunks: list[tuple[int, Any, np.ndarray]] = []
+        self._chunks: list[tuple[int, Any, np.ndarray, np.ndarray | None]] = []
 
     def set_time(self, timeline: str, *, sequence: int | None = None,
                  duration: np.timedelta64 | None = None,
@@ -328,8 +302,8 @@ class ChunkLog:
 
         chunk = Chunk.from_columns(self.prefix + path, indexes, columns)
         if chunk.num_rows:
-            self._chunks.append((self._rows, chunk, self._rows + np.arange(chunk.num_rows,
-                                                                           dtype=np.uint64)))
+            self._chunks.append((self._rows, chunk, self._rows + np.arange(
+                chunk.num_rows, dtype=np.uint64), None))
             self._rows += chunk.num_rows
 
     def chunks(self) -> list[Any]:
@@ -351,12 +325,21 @@ class ChunkLog:
                 cols[d] = pa.ListArray.from_arrays(
                     off, parts[0] if len(parts) == 1 else pa.concat_arrays(parts))
             # what Chunk.from_columns does once its columns are checked; rows of a group are
-            # numbered in logging order, but not consecutively
+            # numbered in logging order, but not consecutively. from_columns sorts the rows
+            # by the (alphabetically) first timeline, stably; the SDK's batcher keeps the
+            # logging order: ``back`` restores it
             c = Chunk(ChunkInternal.from_columns(path, times, cols))
-            built.append((rows[0][0], c, np.array([r[0] for r in rows], np.uint64)))
+            back = None
+            if tl and len(rows) > 1:
+                perm = np.argsort(np.array([r[1][0] for r in rows], np.int64), kind="stable")
+                if np.any(perm != np.arange(len(rows))):
+                    back = np.argsort(perm)
+            built.append((rows[0][0], c, np.array([r[0] for r in rows], np.uint64), back))
         out = []
-        for k, (_, chunk, numbers) in enumerate(sorted(built, key=lambda x: x[0])):
+        for k, (_, chunk, numbers, back) in enumerate(sorted(built, key=lambda x: x[0])):
             rb = chunk.to_record_batch()
+            if back is not None:
+                rb = rb.take(pa.array(back))
             md = dict(rb.schema.metadata)
             md[b"rerun:id"] = b"chunk_" + _tuid(self.base, k).hex().upper().encode()
             rb = rb.set_column(0, rb.schema.field(0), _tuids(self.base, (1 << 40) + numbers)
