@@ -30,6 +30,8 @@ would mean "forever"). The file is byte-identical for the same trace.
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,6 +81,11 @@ MAX_POSE_HZ = 200.0
 TRAJ_STEP_S = 0.02
 SPHERE_STEP_S = 0.1
 DEFAULT_GRAVITY = 9.81
+
+#: The ``ros2msg`` schema texts of every type above, precomputed (rosbags' stock Humble
+#: store + dodgelab_msgs, as :func:`render_msgdefs` makes them; a test keeps them equal), so
+#: writing ``outputs.mcap`` builds no type store.
+MSGDEFS_FILE = Path(__file__).resolve().parents[1] / "schemas" / "outputs_msgdefs.json"
 
 _Q_ID = np.array([0.0, 0.0, 0.0, 1.0])
 _TRAJ_RGBA = (1.0, 0.45, 0.0, 0.9)
@@ -232,6 +239,22 @@ def _messages(trace: ReplayTrace) -> list[tuple[int, int, int, str, bytes]]:
     return out
 
 
+def render_msgdefs() -> str:
+    """The text of :data:`MSGDEFS_FILE`: ``{msgtype: ros2msg schema}`` for every output
+    type, from rosbags' stock store with dodgelab_msgs registered."""
+    from dodgelab.log.typestore import base_typestore, msgdef
+
+    ts = base_typestore()
+    defs = {t: msgdef(ts, t) for t in sorted({t for _, t in TOPICS + BALL_TOPICS})}
+    return json.dumps(defs, indent=1, sort_keys=True) + "\n"
+
+
+@functools.cache
+def output_msgdefs() -> dict[str, str]:
+    """The committed schema texts of the output types (:data:`MSGDEFS_FILE`)."""
+    return dict(json.loads(MSGDEFS_FILE.read_text(encoding="utf-8")))
+
+
 def write_outputs_mcap(trace: ReplayTrace, path: Path) -> Path:
     """Write ``trace``'s outputs to ``path`` (ROS 2 MCAP, zstd) and return ``path``.
 
@@ -242,7 +265,7 @@ def write_outputs_mcap(trace: ReplayTrace, path: Path) -> Path:
     """
     path = Path(path)
     msgs = _messages(trace)
-    with McapBagWriter(path) as w:
+    with McapBagWriter(path, msgdefs=output_msgdefs()) as w:
         ball = any(m[3] in dict(BALL_TOPICS) for m in msgs)
         for topic, msgtype in TOPICS + (BALL_TOPICS if ball else ()):
             w.channel(topic, msgtype)

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
-
-from rosbags.typesys.store import Typestore
+from typing import TYPE_CHECKING, Any
 
 from dodgelab.log.mcapwrite import McapChunkWriter
 from dodgelab.log.typestore import base_typestore, msgdef
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 LIBRARY = "dodgelab"
 
@@ -22,7 +24,9 @@ class McapBagWriter:
     The file is written to ``path + '.part'`` and renamed on :meth:`close`, so a crash
     never leaves a half-written bag under the final name. Output is deterministic:
     the same calls give the same bytes. ``compression`` is ``zstd`` (at ``zstd_level``;
-    3 is what ``mcap``'s own writer uses) or ``none``.
+    3 is what ``mcap``'s own writer uses) or ``none``. ``msgdefs`` (msgtype -> its
+    ``ros2msg`` schema text) gives schemas known in advance: a writer that registers only
+    those and writes only raw CDR (:meth:`write_raw`) never builds a type store.
 
     Example::
 
@@ -32,11 +36,12 @@ class McapBagWriter:
 
     def __init__(self, path: str | Path, ts: Typestore | None = None,
                  chunk_size: int = 1 << 20, compression: str = "zstd",
-                 zstd_level: int = 3) -> None:
+                 zstd_level: int = 3, msgdefs: Mapping[str, str] | None = None) -> None:
         if compression not in ("zstd", "none"):
             raise ValueError(f"compression {compression!r}: use 'zstd' or 'none'")
         self.path = Path(path)
-        self.ts = ts or base_typestore()
+        self._ts = ts
+        self._msgdefs = dict(msgdefs or {})
         self._tmp = self.path.with_name(self.path.name + ".part")
         self._f = open(self._tmp, "wb")  # noqa: SIM115 - closed in close()
         self._w = McapChunkWriter(self._f, chunk_size=chunk_size,
@@ -47,6 +52,14 @@ class McapBagWriter:
         self._types: dict[str, str] = {}
         self._closed = False
 
+    @property
+    def ts(self) -> Typestore:
+        """The type store messages are serialised with (the stock one unless given;
+        built at first use)."""
+        if self._ts is None:
+            self._ts = base_typestore()
+        return self._ts
+
     def channel(self, topic: str, msgtype: str) -> int:
         """Register (once) and return the channel id of ``topic`` carrying ``msgtype``."""
         cid = self._channels.get(topic)
@@ -56,8 +69,10 @@ class McapBagWriter:
             return cid
         sid = self._schemas.get(msgtype)
         if sid is None:
-            sid = self._w.register_schema(msgtype, "ros2msg",
-                                          msgdef(self.ts, msgtype).encode())
+            text = self._msgdefs.get(msgtype)
+            if text is None:
+                text = msgdef(self.ts, msgtype)
+            sid = self._w.register_schema(msgtype, "ros2msg", text.encode())
             self._schemas[msgtype] = sid
         cid = self._w.register_channel(topic, "cdr", sid, metadata={})
         self._channels[topic] = cid
