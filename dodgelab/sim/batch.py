@@ -42,9 +42,25 @@ def _result_validator() -> Any:
     return cls(schema)
 
 
+@functools.cache
+def _result_check() -> Callable[[Any], bool] | None:
+    """The result schema as a yes/no check (:mod:`dodgelab.metrics.jsoncheck`), or None
+    when the schema uses a keyword that check does not implement."""
+    from dodgelab.metrics.jsoncheck import UnsupportedSchemaError, compile_check
+
+    try:
+        return compile_check(json.loads(RESULT_SCHEMA.read_text(encoding="utf-8")))
+    except UnsupportedSchemaError:
+        return None
+
+
 def validate_result(result: dict[str, Any]) -> None:
     """Validate against ``dodgelab/schemas/result.schema.json`` (raises ValueError with the
-    most relevant error, as ``jsonschema.validate`` picks it)."""
+    most relevant error, as ``jsonschema.validate`` picks it). A valid result is
+    recognised without importing jsonschema; an invalid one gets jsonschema's message."""
+    check = _result_check()
+    if check is not None and check(result):
+        return
     from jsonschema.exceptions import best_match
 
     err = best_match(_result_validator().iter_errors(result))
