@@ -54,3 +54,69 @@ def skip_numba_blas_probe() -> None:
             return spec
 
     sys.meta_path.insert(0, _NoProbe())
+
+
+def defer_numba_registries() -> None:
+    """Let numba load cached kernels without first loading its compiler's registries (the
+    ``dodgelab`` command calls this; importing dodgelab as a library does not).
+
+    Before every cache load numba refreshes its target context: the first refresh in a
+    process imports ~70 modules of implementations (``numba.np.arraymath``, ``linalg``,
+    ``random``, ``typed``, ``unicode``, ...) and installs ~2,000 typing and lowering
+    registrations, ~0.12 CPU-s, that only *compiling* needs. A cached kernel is machine
+    code already: loading it needs the NRT runtime's symbols (``rtsys.initialize``) and
+    the hash-secret symbols ``numba.cpython.hashing`` registers at import, nothing else.
+    So a cache load here initialises those two and skips the refresh; a real compile (a
+    cache miss) still refreshes both contexts itself, first thing (``CompilerBase``), so
+    it sees every registration as before. The loaded code is the same object code either
+    way. Does nothing if numba's ``Cache`` does not have the expected shape.
+    """
+    import sys
+
+    def patch(caching) -> None:  # type: ignore[no-untyped-def]
+        cache = getattr(caching, "Cache", None)
+        if cache is None or getattr(cache.load_overload, "_dodgelab_deferred", False) or not all(
+                hasattr(cache, a) for a in ("_load_overload", "_guard_against_spurious_io_errors")):
+            return
+
+        def load_overload(self, sig, target_context):  # type: ignore[no-untyped-def]
+            import numba.cpython.hashing  # noqa: F401 - registers its LLVM symbols at import
+            from numba.core.runtime import rtsys
+
+            rtsys.initialize(target_context)
+            with self._guard_against_spurious_io_errors():
+                return self._load_overload(sig, target_context)
+
+        load_overload._dodgelab_deferred = True  # type: ignore[attr-defined]
+        cache.load_overload = load_overload
+
+    if "numba.core.caching" in sys.modules:
+        patch(sys.modules["numba.core.caching"])
+    else:
+        _after_import("numba.core.caching", patch)
+
+
+def _after_import(name: str, then) -> None:  # type: ignore[no-untyped-def]
+    """Call ``then(module)`` right after module ``name`` is first imported."""
+    import importlib.abc
+    import importlib.util
+    import sys
+
+    class _AfterImport(importlib.abc.MetaPathFinder):
+        def find_spec(self, fullname, path, target=None):  # type: ignore[no-untyped-def]
+            if fullname != name:
+                return None
+            sys.meta_path.remove(self)
+            spec = importlib.util.find_spec(name)
+            if spec is None or spec.loader is None:
+                return spec
+            load = spec.loader.exec_module
+
+            def exec_module(module):  # type: ignore[no-untyped-def]
+                load(module)
+                then(module)
+
+            spec.loader.exec_module = exec_module  # type: ignore[method-assign]
+            return spec
+
+    sys.meta_path.insert(0, _AfterImport())

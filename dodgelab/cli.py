@@ -987,9 +987,10 @@ ONE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 def main() -> None:
     """Console-script entry point: run the app, turning user errors into one line."""
-    from dodgelab import skip_numba_blas_probe
+    from dodgelab import defer_numba_registries, skip_numba_blas_probe
 
     skip_numba_blas_probe()
+    defer_numba_registries()
     if len(sys.argv) > 1 and sys.argv[1] in ONE_THREAD_COMMANDS and "numpy" not in sys.modules:
         for k in ONE_THREAD_ENV:
             os.environ.setdefault(k, "1")

@@ -79,3 +79,46 @@ def test_numba_first_call_skips_the_blas_and_cffi_probes() -> None:
     got = _first_call("from dodgelab import skip_numba_blas_probe; skip_numba_blas_probe()")
     assert got == "[]", got
     assert "scipy.linalg" in _first_call("")
+
+
+_DEFERRED_REPLAY = """
+import sys
+from dodgelab.cli import main
+sys.argv = ['dodgelab', 'replay', {log!r}, '--no-rerun', '--out', {out!r}]
+try:
+    main()
+except SystemExit as e:
+    assert e.code in (0, None), e.code
+print('arraymath' if 'numba.np.arraymath' in sys.modules else 'deferred')
+# a real compile after the deferred cache loads sees every registration
+import numba
+import numpy as np
+
+@numba.njit(cache=False)
+def f(a):
+    d = {{}}
+    d[3] = np.sqrt(a.sum())
+    return d[3] + np.mean(a) + len(str(7))
+
+assert f(np.arange(4.0)) == np.sqrt(6.0) + 1.5 + 1
+print('compiled')
+"""
+
+
+def test_cached_kernels_load_without_numba_registries(tmp_path: Path) -> None:
+    """The command loads its cached kernels without numba's registries (none of its
+    ~70 implementation modules, e.g. numba.np.arraymath, is imported), writes the same
+    bytes as a replay in this process (registries loaded), and compiling afterwards still
+    works. The first run fills the kernel cache should this checkout have none yet."""
+    from dodgelab.sim.batch import replay_to_dir
+
+    log = str(ROOT / "sample_logs" / "smoke" / "smoke-0000.mcap")
+    for i in range(2):
+        r = subprocess.run([sys.executable, "-c", _DEFERRED_REPLAY.format(
+            log=log, out=str(tmp_path / f"cli{i}"))], cwd=ROOT, capture_output=True,
+            text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-2:] == ["deferred", "compiled"], r.stdout
+    replay_to_dir(Path(log), tmp_path / "ref", rerun=False)
+    for name in ("result.json", "outputs.mcap", "trace.npz"):
+        assert (tmp_path / "cli1" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes()

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from importlib.metadata import entry_points
 from typing import Any
 
 import numpy as np
@@ -79,6 +78,8 @@ def import_object(path: str, what: str, error: type[UsageError] = UsageError) ->
 
 def _entry_points() -> dict[str, Callable[[], Any]]:
     """name -> loader of the installed ``dodgelab.planners`` entry points."""
+    from importlib.metadata import entry_points
+
     return {ep.name: ep.load for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 

@@ -11,7 +11,6 @@ class) plus an entry point in its package's ``pyproject.toml``::
 from __future__ import annotations
 
 from collections.abc import Callable
-from importlib.metadata import entry_points
 from typing import Any
 
 from dodgelab.config import Config
@@ -27,6 +26,8 @@ BUILTIN: dict[str, str] = {
 
 def _entry_points() -> dict[str, Callable[[], Any]]:
     """name -> loader of the installed ``dodgelab.systems`` entry points."""
+    from importlib.metadata import entry_points
+
     return {ep.name: ep.load for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 

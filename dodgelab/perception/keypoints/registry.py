@@ -12,12 +12,14 @@ and ``get_keypoint_source("mypose", **options)`` then builds ``MyPoseSource(**op
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import inspect
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dodgelab.errors import UsageError
 from dodgelab.perception.keypoints.base import KeypointSource, is_keypoint_source
+
+if TYPE_CHECKING:
+    import importlib.metadata
 
 ENTRY_POINT_GROUP = "dodgelab.keypoint_sources"
 
@@ -29,6 +31,8 @@ BUILTINS: dict[str, str] = {
 
 
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    import importlib.metadata
+
     return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
 
