@@ -485,7 +485,6 @@ def replay(
     Writes DIR/result.json, DIR/outputs.mcap and DIR/replay.rrd for one log; for several
     logs, a folder or a suite, one folder per trial plus DIR/results.jsonl.
     """
-    from dodgelab.runner import replay_batch
     from dodgelab.sim.batch import collect_trials, replay_to_dir
     from dodgelab.systems import check_planner
 
@@ -526,6 +525,8 @@ def replay(
 
             raise TrialsFailedError(f"{specs[0].trial}: {res['error']}")
         return
+    from dodgelab.runner import replay_batch  # the pool is for several trials only
+
     with Progress(f"replay {planner}" if planner else "replay", len(specs)) as prog:
         path = replay_batch(specs, out_dir, planner=planner, keypoints=keypoints, config=cfg,
                             topics=_topics(topic), seed=seed, rerun=rerun, jobs=jobs,
