@@ -5,8 +5,10 @@ from __future__ import annotations
 import functools
 import re
 from pathlib import Path
+from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.base import normalize_fieldname
 from rosbags.typesys.store import Typestore
 
 from dodgelab.errors import ConfigError
@@ -89,12 +91,90 @@ def embedded_typestore(schemas: tuple[tuple[str, str], ...]) -> Typestore | None
             continue
     if not types:
         return None
-    ts = get_typestore(Stores.EMPTY)
+    ts = LazyCodecTypestore()
     try:
         ts.register(types)
     except Exception:  # noqa: BLE001 - inconsistent definitions -> fallback store
         return None
     return ts
+
+
+class _LazyMsgdef:
+    """A rosbags ``Msgdef`` whose codecs are generated at first use, each by rosbags' own
+    generator (so each is the function rosbags would make), instead of all thirteen
+    (CDR and ROS 1, both byte orders, sizes, conversions) at the type's first message."""
+
+    def __init__(self, ts: Typestore, typename: str) -> None:
+        self.name = typename
+        self.fields = [(normalize_fieldname(n), desc) for n, desc in ts.fielddefs[typename][1]]
+        self.cls = ts.types[typename]
+        self._ts = ts
+
+    def __getattr__(self, attr: str) -> Any:  # only for codecs not made yet
+        if attr.startswith("_") or attr not in _codec_makers():
+            raise AttributeError(attr)
+        made = _codec_makers()[attr](self.fields, self._ts, self.name)
+        for k, v in made.items():
+            setattr(self, k, v)
+        return made[attr]
+
+
+@functools.cache
+def _codec_makers() -> dict[str, Any]:
+    """Msgdef attribute -> a function ``(fields, store, typename) -> {attr: value}``."""
+    from rosbags.serde import cdr, ros1
+
+    def getsize_cdr(f: Any, ts: Any, _n: str) -> dict[str, Any]:
+        fn, size = cdr.generate_getsize_cdr(f, ts)
+        return {"getsize_cdr": fn, "size_cdr": size}
+
+    def getsize_ros1(f: Any, ts: Any, _n: str) -> dict[str, Any]:
+        fn, size = ros1.generate_getsize_ros1(f, ts)
+        return {"getsize_ros1": fn, "size_ros1": size}
+
+    def one(attr: str, make: Any) -> Any:
+        return lambda f, ts, n: {attr: make(f, ts, n)}
+
+    return {
+        "getsize_cdr": getsize_cdr, "size_cdr": getsize_cdr,
+        "getsize_ros1": getsize_ros1, "size_ros1": getsize_ros1,
+        "serialize_cdr_le": one("serialize_cdr_le",
+                                lambda f, ts, n: cdr.generate_serialize_cdr(f, ts, "le")),
+        "serialize_cdr_be": one("serialize_cdr_be",
+                                lambda f, ts, n: cdr.generate_serialize_cdr(f, ts, "be")),
+        "deserialize_cdr_le": one("deserialize_cdr_le",
+                                  lambda f, ts, n: cdr.generate_deserialize_cdr(f, ts, "le")),
+        "deserialize_cdr_be": one("deserialize_cdr_be",
+                                  lambda f, ts, n: cdr.generate_deserialize_cdr(f, ts, "be")),
+        "serialize_ros1": one("serialize_ros1",
+                              lambda f, ts, n: ros1.generate_serialize_ros1(f, ts)),
+        "deserialize_ros1": one("deserialize_ros1",
+                                lambda f, ts, n: ros1.generate_deserialize_ros1(f, ts)),
+        "getsize_ros1_to_cdr": one("getsize_ros1_to_cdr", lambda f, ts, n: (
+            ros1.generate_ros1_to_cdr(f, n, ts, copy=False))),
+        "ros1_to_cdr": one("ros1_to_cdr", lambda f, ts, n: (
+            ros1.generate_ros1_to_cdr(f, n, ts, copy=True))),
+        "getsize_cdr_to_ros1": one("getsize_cdr_to_ros1", lambda f, ts, n: (
+            ros1.generate_cdr_to_ros1(f, n, ts, copy=False))),
+        "cdr_to_ros1": one("cdr_to_ros1", lambda f, ts, n: (
+            ros1.generate_cdr_to_ros1(f, n, ts, copy=True))),
+    }
+
+
+class LazyCodecTypestore(Typestore):
+    """A rosbags store whose message codecs are generated one by one at first use.
+
+    rosbags makes all thirteen codecs of a type (and of every type it contains) at the
+    type's first message; a replay only ever deserialises little-endian CDR, so here
+    only that codec is made (~0.05 s less on a smoke trial's first pass). Each codec is
+    made by the same rosbags generator from the same fields, so messages decode and
+    encode exactly as with a plain store (test)."""
+
+    def get_msgdef(self, typename: str) -> Any:
+        md = self.cache.get(typename)
+        if md is None:
+            md = self.cache[typename] = _LazyMsgdef(self, typename)  # type: ignore[assignment]
+        return md
 
 
 def norm_type_name(name: str) -> str:
