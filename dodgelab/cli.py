@@ -485,7 +485,6 @@ def replay(
     Writes DIR/result.json, DIR/outputs.mcap and DIR/replay.rrd for one log; for several
     logs, a folder or a suite, one folder per trial plus DIR/results.jsonl.
     """
-    from dodgelab.runner import replay_batch
     from dodgelab.sim.batch import collect_trials, replay_to_dir
     from dodgelab.systems import check_planner
 
@@ -526,6 +525,8 @@ def replay(
 
             raise TrialsFailedError(f"{specs[0].trial}: {res['error']}")
         return
+    from dodgelab.runner import replay_batch  # the pool is for several trials only
+
     with Progress(f"replay {planner}" if planner else "replay", len(specs)) as prog:
         path = replay_batch(specs, out_dir, planner=planner, keypoints=keypoints, config=cfg,
                             topics=_topics(topic), seed=seed, rerun=rerun, jobs=jobs,
@@ -987,9 +988,10 @@ ONE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 def main() -> None:
     """Console-script entry point: run the app, turning user errors into one line."""
-    from dodgelab import skip_numba_blas_probe
+    from dodgelab import defer_numba_registries, skip_numba_blas_probe
 
     skip_numba_blas_probe()
+    defer_numba_registries()
     if len(sys.argv) > 1 and sys.argv[1] in ONE_THREAD_COMMANDS and "numpy" not in sys.modules:
         for k in ONE_THREAD_ENV:
             os.environ.setdefault(k, "1")
