@@ -15,15 +15,33 @@
   ``report ablation`` keeps results in memory and hands them to
   :func:`dodgelab.report.ablation.build_report`, which only turns results into documents.
 
-**Warm workers.** A local pool of ``jobs`` is this process plus ``jobs - 1`` spawned
-processes, started once; each imports the replay stack once (its initializer) and then
-takes group after group, while this process replays groups itself, so the workers'
-start-up overlaps useful work. BLAS, OpenMP and
-numba are held to one thread per worker through the environment the workers are
-spawned with (set before anything is imported there), so two workers on two cores do
-not fight over threads. Dask workers get the same environment (a ``LocalCluster``
-started here) and the same warm-up (``client.run``); the workers of an external
-scheduler are warmed but keep the environment they were started with.
+**Warm workers.** A local pool of ``jobs`` is this process plus ``jobs - 1`` worker
+processes, started once, that take group after group while this process replays groups
+itself. How the workers start depends on the platform:
+
+* Linux: this process replays the first group itself (so it has imported the replay
+  stack, loaded the compiled kernels and perceived that trial) and then *forks* the
+  workers, which inherit all of it and start working at once. The fork happens at a
+  controlled moment: between two groups, on this process's only thread. A caller with
+  background threads (the CLI's progress display) passes ``pause``, a context manager
+  that stops them for the fork; if any other thread is still alive then (Python or
+  native, counted in ``/proc/self/task``; an OpenBLAS pool is allowed, it stops itself
+  at fork), the workers are spawned instead. The group's other tasks with the same
+  recording go to the middle of the queue, where this process (taking from the front)
+  and the workers (from the back) meet, so the trial whose perception both hold is the
+  one they share.
+* elsewhere (macOS, Windows: fork is unsafe or absent), and on Linux when forking is not
+  safe: the workers are *spawned* right away, each imports the stack once (its
+  initializer) while this process works, so their start-up overlaps useful work.
+
+BLAS, OpenMP and numba are held to one thread per worker (spawned workers get
+``WORKER_ENV`` before anything is imported there; forked ones inherit this process's
+pools and are limited with threadpoolctl), so two workers on two cores do not fight over
+threads. Dask workers get the same environment (a ``LocalCluster`` started here) and
+the same warm-up (``client.run``); the workers of an external scheduler are warmed but
+keep the environment they were started with. A worker that dies (killed, out of memory)
+ends the command with one line (:class:`~dodgelab.errors.DodgelabError`, exit code 1);
+a sweep resumes from its results file.
 """
 
 from __future__ import annotations
@@ -31,16 +49,21 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import sys
+import threading
+import time
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from dodgelab.config import Config, apply_overrides
-from dodgelab.errors import UsageError
+from dodgelab.errors import DodgelabError, UsageError
 from dodgelab.sim.batch import TrialSpec, atomic_write, guarded
 
 if TYPE_CHECKING:
@@ -54,6 +77,8 @@ WORKER_ENV: dict[str, str] = {k: "1" for k in (
     "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS")}
 
 Progress = Callable[[int, int], None]
+#: Stops the caller's background threads while the local pool forks its workers.
+Pause = Callable[[], AbstractContextManager[None]]
 
 
 @dataclass(frozen=True)
@@ -235,33 +260,130 @@ class _WorkerEnv:
                 os.environ[k] = v
 
 
-def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int
-               ) -> Iterator[tuple[int, Any]]:
+def fork_start() -> bool:
+    """Workers may be started by ``fork`` on this platform (Linux; not macOS, where
+    system frameworks are not fork-safe, nor Windows, which has no fork)."""
+    return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
+
+
+def _blas_pool_threads() -> int:
+    """Threads of the OpenBLAS pthreads pools loaded here (0 without threadpoolctl).
+    OpenBLAS stops its pool before a fork (a ``pthread_atfork`` handler) and the child
+    restarts it on demand, so these threads do not make a fork unsafe."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return 0
+    return sum(max(0, int(p.get("num_threads") or 1) - 1) for p in threadpool_info()
+               if p.get("internal_api") == "openblas" and p.get("threading_layer") == "pthreads")
+
+
+def single_threaded() -> bool:
+    """True when this process runs on its one thread only: no other Python thread and no
+    other OS thread (``/proc/self/task``) but an OpenBLAS pool's. Only then is a fork
+    safe: a thread that does not exist cannot hold a lock the child would wait on."""
+    if threading.active_count() != 1:
+        return False
+    allowed = None
+    for _ in range(100):  # a thread just joined is listed until its exit completes
+        try:
+            n = len(os.listdir("/proc/self/task"))
+        except OSError:
+            return False
+        if n == 1:
+            return True
+        if allowed is None:
+            allowed = 1 + _blas_pool_threads()
+        if n <= allowed:
+            return True
+        time.sleep(0.001)
+    return False
+
+
+def forked_worker() -> bool:
+    """A forked worker's start: it inherited this process's imports, compiled kernels and
+    perception cache; only the thread limits of :func:`warm_worker` are applied (and
+    ``WORKER_ENV`` for anything loaded later)."""
+    os.environ.update(WORKER_ENV)
+    return warm_worker()
+
+
+def _to_middle(todo: deque[int], affinity: Sequence[Hashable], key: Hashable) -> None:
+    """Move the items of ``todo`` whose affinity is ``key`` to the middle of the others
+    (both keep their order)."""
+    same = [i for i in todo if affinity[i] == key]
+    if not same:
+        return
+    rest = [i for i in todo if affinity[i] != key]
+    half = len(rest) // 2
+    todo.clear()
+    todo.extend([*rest[:half], *same, *rest[half:]])
+
+
+def _pool_died(exc: BaseException) -> DodgelabError:
+    return DodgelabError(f"a worker process died ({exc}); finished results are kept (a "
+                         "sweep resumes from its results file): rerun, or use --jobs 1")
+
+
+def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
+               pause: Pause | None = None, affinity: Sequence[Hashable] | None = None,
+               start: str | None = None) -> Iterator[tuple[int, Any]]:
     """``(index, fn(item))`` as they finish: in-process for ``jobs <= 1`` (or one item),
-    else on this process plus ``jobs - 1`` warm spawned workers (see the module
-    docstring). This process takes items itself while the workers start, so their
-    start-up overlaps useful work; each worker always has its next item queued."""
+    else on this process plus ``jobs - 1`` warm workers (see the module docstring).
+
+    ``pause``: stops the caller's background threads while the workers are forked.
+    ``affinity``: per item, what its cached state depends on (the recording): the first
+    item's followers go where the two sides meet. ``start``: ``"fork"`` or ``"spawn"``
+    (default: fork where :func:`fork_start` allows it and, without ``pause``, no other
+    thread runs). Each worker always has its next item queued."""
     if jobs <= 1 or len(items) <= 1:
         for i, it in enumerate(items):
             yield i, fn(it)
         return
+    if start is None:
+        start = "fork" if fork_start() and (pause is not None or single_threaded()) \
+            else "spawn"
+    if start not in ("fork", "spawn"):
+        raise ValueError(f"start={start!r}: use 'fork' or 'spawn'")
     workers = min(jobs, len(items)) - 1
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                             initializer=warm_worker)
     # this process takes items from the front, the workers from the back: callers order
     # items trial by trial, so each side keeps to its own trials and their cached
     # perception (only the trial where the two meet is perceived twice)
     todo = deque(range(len(items)))
     pending: dict[Any, int] = {}
+    ex: ProcessPoolExecutor | None = None
+
+    def fill() -> None:
+        # one running and one queued per worker; near the end one each, so the last
+        # items are not left queued behind a busy worker
+        depth = 2 * workers if len(todo) > 2 * workers else workers
+        while todo and len(pending) < depth:
+            i = todo.pop()
+            pending[ex.submit(fn, items[i])] = i  # type: ignore[union-attr]
+
     try:
-        while todo or pending:
+        if start == "fork":
+            first = todo.popleft()  # warms this process: imports, kernels, perception
+            yield first, fn(items[first])
+            if affinity is not None:
+                _to_middle(todo, affinity, affinity[first])
+            with pause() if pause is not None else nullcontext():
+                if todo and single_threaded():
+                    sys.stdout.flush()  # nothing buffered is written twice
+                    sys.stderr.flush()
+                    ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)),
+                                             mp_context=mp.get_context("fork"),
+                                             initializer=forked_worker)
+                    workers = min(workers, len(todo))
+                    fill()  # the pool forks all its workers at its first submit
+        if ex is None and todo:
             with _WorkerEnv():  # spawned workers start with one thread per pool
-                # one running and one queued per worker; near the end one each, so the
-                # last items are not left queued behind a busy worker
-                depth = 2 * workers if len(todo) > 2 * workers else workers
-                while todo and len(pending) < depth:
-                    i = todo.pop()
-                    pending[ex.submit(fn, items[i])] = i
+                ex = ProcessPoolExecutor(max_workers=workers,
+                                         mp_context=mp.get_context("spawn"),
+                                         initializer=warm_worker)
+                fill()
+        while todo or pending:
+            fill()
             for fut in sorted((f for f in pending if f.done()), key=pending.__getitem__):
                 yield pending.pop(fut), fut.result()
             if todo:  # this process's share
@@ -271,8 +393,11 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in sorted(done, key=pending.__getitem__):
                     yield pending.pop(fut), fut.result()
+    except BrokenProcessPool as exc:
+        raise _pool_died(exc) from None
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+        if ex is not None:
+            ex.shutdown(wait=True, cancel_futures=True)
 
 
 def dask_available() -> bool:
@@ -332,17 +457,20 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
 
 def iter_groups(groups: Sequence[Sequence[TrialTask]], executor: str = "local", jobs: int = 1,
                 scheduler: str | None = None,
-                runner: Callable[[TrialTask], dict[str, Any]] | None = None
+                runner: Callable[[TrialTask], dict[str, Any]] | None = None,
+                pause: Pause | None = None
                 ) -> Iterator[tuple[int, list[dict[str, Any]]]]:
     """``(group index, its results)`` as groups finish. ``runner`` replaces the replay of
-    one task (tests inject a cheap module-level function the workers can import)."""
+    one task (tests inject a cheap module-level function the workers can import);
+    ``pause`` stops the caller's background threads while local workers are forked
+    (:func:`iter_local`)."""
     if executor not in EXECUTORS:
         raise UsageError(f"--executor {executor!r}: use one of {', '.join(EXECUTORS)}")
     fn: Callable[[Any], list[dict[str, Any]]] = run_group if runner is None else \
         partial(_each, runner)
     items = [list(g) for g in groups]
-    if executor == "local":
-        return iter_local(fn, items, jobs)
+    if executor == "local":  # a group's cached perception depends on its recording
+        return iter_local(fn, items, jobs, pause=pause, affinity=[g[0].log for g in items])
     return iter_dask(fn, items, jobs, scheduler,
                      keys=[_group_key(g) for g in items])
 
@@ -363,12 +491,13 @@ def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str | None = N
                  keypoints: str = "recorded", config: Config | None = None,
                  topics: dict[str, str] | None = None, seed: int = 0, rerun: bool = False,
                  jobs: int = 1, strict: bool = False, keypoint_options: dict | None = None,
-                 progress: Progress | None = None, system: str = "papt-uad") -> Path:
+                 progress: Progress | None = None, system: str = "papt-uad",
+                 pause: Pause | None = None) -> Path:
     """Replay every trial into ``out_root/<trial>/`` and write ``out_root/results.jsonl``.
 
     Results are written in trial order whatever ``jobs`` is, so the file is identical
     for ``--jobs 1`` and ``--jobs 2``; ``progress(done, total)`` follows trial order too.
-    A trial that fails is recorded with its error.
+    A trial that fails is recorded with its error. ``pause``: see :func:`iter_local`.
     """
     cfg = config or Config()
     out_root.mkdir(parents=True, exist_ok=True)
@@ -378,7 +507,7 @@ def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str | None = N
                        str(out_root / s.trial), rerun) for s in specs]
     results: dict[int, dict[str, Any]] = {}
     shown = 0
-    for i, res in iter_groups([[t] for t in tasks], "local", jobs):
+    for i, res in iter_groups([[t] for t in tasks], "local", jobs, pause=pause):
         results[i] = res[0]
         while shown in results:  # in trial order, as the results file
             shown += 1
@@ -441,13 +570,13 @@ def run_ablation(inputs: Sequence[Path], planners: Sequence[str],
                  systems: Sequence[str] | None, out_dir: Path,
                  from_results: Sequence[Path] | None = None, jobs: int = 1,
                  config: Config | None = None, command: str = "",
-                 progress: Progress | None = None) -> Path:
+                 progress: Progress | None = None, pause: Pause | None = None) -> Path:
     """Replay every (trial, arm) not already in ``from_results`` or ``OUT/runs`` (into
     ``OUT/runs/<planner>/<trial>/``), then write the report from the results.
 
     ``inputs`` are recordings, folders or ``suite.json`` files (may be empty with
     ``from_results``). The arms of one trial under ``papt-uad`` are one task group (one
-    perception pass). Returns the path of ``report.md``.
+    perception pass). ``pause``: see :func:`iter_local`. Returns the path of ``report.md``.
     """
     from dodgelab.report.ablation import build_report, load_results
     from dodgelab.report.tables import Arm, arm_of
@@ -483,7 +612,7 @@ def run_ablation(inputs: Sequence[Path], planners: Sequence[str],
     if progress:
         progress(0, total)
     groups = group_tasks(todo)
-    for gi, res in iter_groups(groups, "local", jobs):
+    for gi, res in iter_groups(groups, "local", jobs, pause=pause):
         for t, r in zip(groups[gi], res, strict=True):
             new[t.key] = r
         done += len(res)

@@ -100,12 +100,13 @@ def test_local_workers_stay_warm_with_one_thread_each() -> None:
     got = dict(iter_local(worker_facts, list(range(8)), jobs=2))
     assert sorted(got) == list(range(8))
     pids = {g["pid"] for g in got.values()}
-    # two processes took all eight: this one (while the worker started) and one worker
-    assert len(pids) == 2 and os.getpid() in pids
-    spawned = [g for g in got.values() if g["pid"] != os.getpid()]
-    assert len({g["pid"] for g in spawned}) == 1
-    assert all(g["env"] == WORKER_ENV for g in spawned)
-    assert all(g["warm"] for g in spawned)  # the initializer imported the stack
+    # two processes took all eight: this one (the first item, and more while the worker
+    # started) and one worker (forked on Linux, spawned elsewhere)
+    assert len(pids) == 2 and os.getpid() in pids and got[0]["pid"] == os.getpid()
+    workers = [g for g in got.values() if g["pid"] != os.getpid()]
+    assert len({g["pid"] for g in workers}) == 1
+    assert all(g["env"] == WORKER_ENV for g in workers)
+    assert all(g["warm"] for g in workers)  # the stack is imported (initializer or fork)
     assert {k: os.environ.get(k) for k in WORKER_ENV} == before  # the parent is unchanged
 
 

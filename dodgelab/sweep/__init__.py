@@ -30,7 +30,7 @@ from typing import Any
 
 from dodgelab.config import Config, apply_overrides, check_values, parse_assignment
 from dodgelab.errors import ConfigError, UsageError
-from dodgelab.runner import EXECUTORS, TrialTask, group_tasks, iter_groups
+from dodgelab.runner import EXECUTORS, Pause, TrialTask, group_tasks, iter_groups
 from dodgelab.runner import nest as nest  # re-exported: the runner's, for sweep users
 from dodgelab.runner import run_task as run_task
 from dodgelab.sweep.jsonl import ResultLog
@@ -169,14 +169,17 @@ def build_tasks(specs: Sequence[Any], grid: dict[str, list[Any]], planners: Sequ
 def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[str],
               out_dir: Path, executor: str = "local", scheduler: str | None = None,
               jobs: int = 2, progress: Progress | None = None, config: Config | None = None,
-              seed: int = 0, command: str = "", runner: Runner | None = None) -> SweepOutcome:
+              seed: int = 0, command: str = "", runner: Runner | None = None,
+              pause: Pause | None = None) -> SweepOutcome:
     """Run (or resume) a sweep into ``out_dir``; see the module docstring.
 
     Tasks run through :mod:`dodgelab.runner` (warm local workers or Dask; the planners of
     one trial and grid point share one perception pass). ``runner`` replaces the replay
     of one task (tests inject a cheap, module-level function; it must be importable by
     the workers). ``progress(done, total)`` is called once at
-    the start (finished tasks count as done) and after every result.
+    the start (finished tasks count as done) and after every result. ``pause`` stops the
+    caller's background threads while local workers are forked
+    (:func:`dodgelab.runner.iter_local`).
     """
     from dodgelab.sim.batch import atomic_write, collect_trials
 
@@ -234,7 +237,7 @@ def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[
             groups = sorted(group_tasks(todo), key=lambda g: g[0].log)
         else:
             groups = [[t] for t in todo]
-        stream = iter_groups(groups, executor, jobs, scheduler, runner)
+        stream = iter_groups(groups, executor, jobs, scheduler, runner, pause)
         ran = failed = 0
         try:
             for _gi, results in stream:

@@ -1,0 +1,197 @@
+"""The local pool: how its workers start (fork from the warm process on Linux, spawn
+elsewhere or when a thread would make a fork unsafe), what they inherit, and how they
+end (a dead worker is one clear error; Ctrl-C leaves no process behind)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+import runnerfake
+from runnerfake import die_in_worker, keyed_facts, worker_facts
+
+from dodgelab.errors import DodgelabError
+from dodgelab.runner import WORKER_ENV, _to_middle, fork_start, iter_local, single_threaded
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "sample_logs" / "smoke"
+linux = pytest.mark.skipif(not fork_start(), reason="workers fork on Linux only")
+
+
+@pytest.fixture
+def marked(monkeypatch):
+    monkeypatch.setattr(runnerfake, "MARK", os.getpid())
+    monkeypatch.setattr(runnerfake, "SEEN", [])
+    return os.getpid()
+
+
+def _workers(got: dict) -> list[dict]:
+    return [g for g in got.values() if g["pid"] != os.getpid()]
+
+
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_both_starts_give_every_item_once_to_this_process_and_one_warm_worker(marked, start):
+    if start == "fork" and not fork_start():
+        pytest.skip("fork is Linux only")
+    got = dict(iter_local(worker_facts, list(range(8)), jobs=2, start=start))
+    assert sorted(got) == list(range(8)) and all(g["item"] == i for i, g in got.items())
+    assert got[0]["pid"] == os.getpid()  # this process always takes the first item
+    w = _workers(got)
+    assert w and len({g["pid"] for g in w}) == 1
+    assert all(g["env"] == WORKER_ENV and g["warm"] for g in w)
+    # a forked worker inherited this process's state, a spawned one started afresh
+    assert {g["mark"] for g in w} == ({marked} if start == "fork" else {None})
+
+
+@linux
+def test_default_start_forks_when_this_process_has_one_thread(marked):
+    assert single_threaded(), (threading.enumerate(), os.listdir("/proc/self/task"))
+    got = dict(iter_local(worker_facts, list(range(6)), jobs=2))
+    assert {g["mark"] for g in _workers(got)} == {marked}
+
+
+@linux
+def test_a_live_thread_means_spawn_unless_the_caller_pauses_it(marked):
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(0.01):
+            pass
+
+    box = {"thread": threading.Thread(target=beat, daemon=True)}
+    box["thread"].start()
+
+    @contextmanager
+    def pause():
+        stop.set()
+        box["thread"].join()
+        try:
+            yield
+        finally:
+            stop.clear()
+            box["thread"] = threading.Thread(target=beat, daemon=True)
+            box["thread"].start()
+
+    try:
+        assert not single_threaded()
+        got = dict(iter_local(worker_facts, list(range(6)), jobs=2))
+        assert {g["mark"] for g in _workers(got)} == {None}  # spawned
+        got = dict(iter_local(worker_facts, list(range(6)), jobs=2, pause=pause))
+        assert {g["mark"] for g in _workers(got)} == {marked}  # forked in the pause
+        assert box["thread"].is_alive()  # and the caller's thread runs again
+    finally:
+        stop.set()
+        box["thread"].join()
+
+
+def test_the_first_items_followers_go_to_the_middle():
+    aff = ["a", "a", "a", "b", "b", "c", "c", "c", "d"]
+    todo = deque(range(1, 9))  # item 0 ("a") ran
+    _to_middle(todo, aff, "a")
+    assert list(todo) == [3, 4, 5, 1, 2, 6, 7, 8]
+    todo = deque([3, 4, 5])
+    _to_middle(todo, aff, "a")  # nothing of "a" left: unchanged
+    assert list(todo) == [3, 4, 5]
+
+
+@linux
+def test_a_forked_worker_starts_with_what_the_first_item_left_in_this_process(marked):
+    items = [(k, n) for k in "abc" for n in range(4)]
+    got = dict(iter_local(keyed_facts, items, jobs=2, affinity=[k for k, _ in items]))
+    assert sorted(got) == list(range(len(items)))
+    w = sorted((i for i, g in got.items() if g["pid"] != os.getpid()))
+    assert w
+    # the worker's first item was the last one queued: it already "had" item 0's key
+    first = got[max(w)]
+    assert first["seen_before"] == ["a"]
+
+
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_a_worker_that_dies_is_one_clear_error(marked, start):
+    if start == "fork" and not fork_start():
+        pytest.skip("fork is Linux only")
+    with pytest.raises(DodgelabError, match="worker process died") as err:
+        list(iter_local(die_in_worker, list(range(6)), jobs=2, start=start))
+    assert type(err.value) is DodgelabError and err.value.exit_code == 1
+    assert "\n" not in str(err.value)
+
+
+def _group(pgid: int) -> list[int]:
+    pids = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(stat[2]) == pgid:
+                pids.append(int(d))
+    return pids
+
+
+@linux
+@pytest.mark.skipif(not (SMOKE / "smoke-0002.mcap").is_file(), reason="no smoke logs")
+def test_ctrl_c_on_a_sweep_leaves_no_process_behind(tmp_path):
+    logs = [str(SMOKE / f"smoke-000{i}.mcap") for i in range(3)]
+    cmd = [sys.executable, "-m", "dodgelab.cli", "sweep", *logs, "--param",
+           "threat.alpha=0.25,0.5,0.75,1,1.5,2,3,4", "--planners", "uad", "--out",
+           str(tmp_path / "sw"), "--jobs", "2"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
+    proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        t0 = time.monotonic()
+        while len(_group(proc.pid)) < 2 and time.monotonic() - t0 < 60:
+            time.sleep(0.02)  # until the worker is forked
+        assert len(_group(proc.pid)) >= 2, "no worker started"
+        time.sleep(0.3)
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    t0 = time.monotonic()
+    while _group(proc.pid) and time.monotonic() - t0 < 5:
+        time.sleep(0.05)
+    assert _group(proc.pid) == []  # no worker (or helper) outlives the command
+    assert "Traceback" not in proc.stderr.read().decode()
+
+
+@pytest.mark.parametrize("bar", [False, True])
+def test_the_cli_progress_is_paused_to_one_thread_and_resumes(monkeypatch, bar):
+    import dodgelab.cli as cli
+    from dodgelab.runner_cli import paused
+
+    monkeypatch.setattr(cli, "interactive", lambda: bar)  # rich bar, or plain heartbeat
+    with cli.Progress("test", 3) as prog:
+        assert threading.active_count() == 2 and not single_threaded()
+        with paused(prog):
+            assert threading.active_count() == 1 and single_threaded()
+        assert threading.active_count() == 2
+        prog.update(1, 3)
+    time.sleep(0.05)
+
+
+@linux
+@pytest.mark.skipif(not (SMOKE / "smoke-0001.mcap").is_file(), reason="no smoke logs")
+def test_a_sweep_on_forked_workers_gives_the_bytes_of_one_process(tmp_path):
+    from dodgelab.sweep import run_sweep
+
+    logs = [SMOKE / "smoke-0000.mcap", SMOKE / "smoke-0001.mcap"]
+    grid = ["threat.alpha=0.5,1,2"]
+    one = run_sweep(logs, grid, ["uad", "hover"], tmp_path / "one", jobs=1)
+    two = run_sweep(logs, grid, ["uad", "hover"], tmp_path / "two", jobs=2)
+    assert one.failed == two.failed == 0 and one.ran == two.ran == 12
+    a = sorted(one.path.read_bytes().splitlines())
+    b = sorted(two.path.read_bytes().splitlines())
+    assert a == b and len(set(a)) == 12
