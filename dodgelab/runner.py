@@ -49,6 +49,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import signal
 import sys
 import threading
 import time
@@ -56,7 +57,7 @@ from collections import deque
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager, nullcontext, suppress
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -303,8 +304,16 @@ def single_threaded() -> bool:
 def forked_worker() -> bool:
     """A forked worker's start: it inherited this process's imports, compiled kernels and
     perception cache; only the thread limits of :func:`warm_worker` are applied (and
-    ``WORKER_ENV`` for anything loaded later)."""
+    ``WORKER_ENV`` for anything loaded later). Ctrl-C is left to this process, which
+    stops its workers (no traceback from a worker)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update(WORKER_ENV)
+    return warm_worker()
+
+
+def spawned_worker() -> bool:
+    """A spawned worker's start: :func:`warm_worker`; Ctrl-C is left to this process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     return warm_worker()
 
 
@@ -335,7 +344,9 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
     ``affinity``: per item, what its cached state depends on (the recording): the first
     item's followers go where the two sides meet. ``start``: ``"fork"`` or ``"spawn"``
     (default: fork where :func:`fork_start` allows it and, without ``pause``, no other
-    thread runs). Each worker always has its next item queued."""
+    thread runs). A worker gets its next item the moment it finishes one (not when this
+    process is between two items of its own), and has one queued behind the one it runs,
+    so nothing waits long behind a busy worker at the end."""
     if jobs <= 1 or len(items) <= 1:
         for i, it in enumerate(items):
             yield i, fn(it)
@@ -351,15 +362,25 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
     # perception (only the trial where the two meet is perceived twice)
     todo = deque(range(len(items)))
     pending: dict[Any, int] = {}
+    # todo and pending: this thread and the pool's result thread (re-entrant: a future
+    # that is done before its callback is added runs the callback at once, here)
+    lock = threading.RLock()
+    state = {"stop": False}
     ex: ProcessPoolExecutor | None = None
 
-    def fill() -> None:
-        # one running and one queued per worker; near the end one each, so the last
-        # items are not left queued behind a busy worker
-        depth = 2 * workers if len(todo) > 2 * workers else workers
-        while todo and len(pending) < depth:
-            i = todo.pop()
-            pending[ex.submit(fn, items[i])] = i  # type: ignore[union-attr]
+    def submit() -> None:  # under lock
+        i = todo.pop()
+        fut = ex.submit(fn, items[i])  # type: ignore[union-attr]
+        pending[fut] = i
+        fut.add_done_callback(refill)
+
+    def refill(_done: Any) -> None:
+        # runs in the pool's result thread as a worker's item finishes: its next one
+        with lock:
+            if state["stop"] or not todo:
+                return
+            with suppress(BrokenProcessPool, RuntimeError):  # broken or shut down: seen
+                submit()  # by this thread in the item's future
 
     try:
         if start == "fork":
@@ -367,37 +388,52 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
             yield first, fn(items[first])
             if affinity is not None:
                 _to_middle(todo, affinity, affinity[first])
+            workers = min(workers, len(todo))
             with pause() if pause is not None else nullcontext():
                 if todo and single_threaded():
                     sys.stdout.flush()  # nothing buffered is written twice
                     sys.stderr.flush()
-                    ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)),
+                    ex = ProcessPoolExecutor(max_workers=workers,
                                              mp_context=mp.get_context("fork"),
                                              initializer=forked_worker)
-                    workers = min(workers, len(todo))
-                    fill()  # the pool forks all its workers at its first submit
+                    with lock:  # the pool forks all its workers at its first submit
+                        for _ in range(min(2 * workers, len(todo))):
+                            submit()
         if ex is None and todo:
             with _WorkerEnv():  # spawned workers start with one thread per pool
                 ex = ProcessPoolExecutor(max_workers=workers,
                                          mp_context=mp.get_context("spawn"),
-                                         initializer=warm_worker)
-                fill()
-        while todo or pending:
-            fill()
-            for fut in sorted((f for f in pending if f.done()), key=pending.__getitem__):
-                yield pending.pop(fut), fut.result()
-            if todo:  # this process's share
-                i = todo.popleft()
-                yield i, fn(items[i])
-            elif pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in sorted(done, key=pending.__getitem__):
-                    yield pending.pop(fut), fut.result()
+                                         initializer=spawned_worker)
+                with lock:
+                    for _ in range(min(2 * workers, len(todo))):
+                        submit()
+        while True:
+            with lock:
+                done = [(pending.pop(f), f) for f in
+                        sorted((f for f in pending if f.done()), key=pending.__getitem__)]
+                mine = todo.popleft() if todo else None
+                left = bool(pending)
+            for i, fut in done:
+                yield i, fut.result()
+            if mine is not None:  # this process's share
+                yield mine, fn(items[mine])
+            elif left:
+                with lock:
+                    waiting = list(pending)
+                wait(waiting, return_when=FIRST_COMPLETED)
+            elif not done:
+                break
     except BrokenProcessPool as exc:
         raise _pool_died(exc) from None
     finally:
+        with lock:
+            state["stop"] = True
         if ex is not None:
-            ex.shutdown(wait=True, cancel_futures=True)
+            if pending:  # interrupted or failed: what the workers run is not wanted
+                for proc in list((getattr(ex, "_processes", None) or {}).values()):
+                    proc.terminate()
+            # nothing is cancelled: a broken pool sets every pending future itself
+            ex.shutdown(wait=True)
 
 
 def dask_available() -> bool:

@@ -40,3 +40,17 @@ def die_in_worker(item: int) -> int:
         os._exit(3)
     time.sleep(0.05)
     return item
+
+
+def slow_in_worker(item: int) -> int:
+    """``item``'s pid, after 0.3 s in a worker and 0.01 s in the process whose pid is
+    :data:`MARK`."""
+    time.sleep(0.01 if os.getpid() == MARK else 0.3)
+    return os.getpid()
+
+
+def fast_in_worker(item: int) -> int:
+    """``item``'s pid, after 0.02 s in a worker and 0.5 s in the process whose pid is
+    :data:`MARK` (but 0.02 s for item 0, which warms it)."""
+    time.sleep(0.5 if os.getpid() == MARK and item else 0.02)
+    return os.getpid()

@@ -16,10 +16,23 @@ from pathlib import Path
 
 import pytest
 import runnerfake
-from runnerfake import die_in_worker, keyed_facts, worker_facts
+from runnerfake import (
+    die_in_worker,
+    fast_in_worker,
+    keyed_facts,
+    slow_in_worker,
+    worker_facts,
+)
 
 from dodgelab.errors import DodgelabError
-from dodgelab.runner import WORKER_ENV, _to_middle, fork_start, iter_local, single_threaded
+from dodgelab.runner import (
+    WORKER_ENV,
+    _to_middle,
+    fork_start,
+    iter_local,
+    single_threaded,
+    warm_worker,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "sample_logs" / "smoke"
@@ -112,6 +125,26 @@ def test_a_forked_worker_starts_with_what_the_first_item_left_in_this_process(ma
     # the worker's first item was the last one queued: it already "had" item 0's key
     first = got[max(w)]
     assert first["seen_before"] == ["a"]
+
+
+def test_a_slow_worker_has_at_most_one_item_queued_behind_it(marked):
+    got = dict(iter_local(slow_in_worker, list(range(8)), jobs=2))
+    assert sorted(got) == list(range(8))
+    by_worker = sorted(i for i, pid in got.items() if pid != marked)
+    # this process ran its own items quickly; the worker got the first two queued (one
+    # running, one waiting) and no more, since each item of its own goes out only as
+    # it finishes one
+    assert by_worker == [6, 7]
+
+
+def test_a_fast_worker_gets_its_next_item_while_this_process_is_busy(marked):
+    warm_worker()  # as the first item of a real replay would have: nothing left to import
+    got = dict(iter_local(fast_in_worker, list(range(8)), jobs=2))
+    assert sorted(got) == list(range(8))
+    by_worker = sorted(i for i, pid in got.items() if pid != marked)
+    # this process took item 0 and, while it was on its next (slow) item, the worker
+    # took one item after another
+    assert len(by_worker) >= 5
 
 
 @pytest.mark.parametrize("start", ["fork", "spawn"])
