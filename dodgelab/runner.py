@@ -478,8 +478,15 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
     try:
         if items:
             client.run(warm_worker)
-            futures = client.map(fn, list(items), key=list(keys) if keys else None,
-                                 pure=False)
+            names = list(keys) if keys else [None] * len(items)
+            home = _dask_homes(client, len(items))
+            # each worker prefers a contiguous block of the (trial-ordered) items, run in
+            # order, so it keeps to its own trials and their cached perception, as the
+            # local pool does; the scheduler may still move an item to an idle worker
+            futures = [client.submit(fn, it, key=k, pure=False, priority=-i,
+                                     **({} if w is None else
+                                        {"workers": [w], "allow_other_workers": True}))
+                       for i, (it, k, w) in enumerate(zip(items, names, home, strict=True))]
             index = {f.key: i for i, f in enumerate(futures)}
             for fut, res in as_completed(futures, with_results=True):
                 yield index[fut.key], res
@@ -489,6 +496,21 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _dask_homes(client: Any, n: int) -> list[str | None]:
+    """The preferred worker of each of ``n`` items: contiguous blocks, one per worker in
+    address order, sized by its threads (None for all with fewer than two workers)."""
+    workers = client.scheduler_info(n_workers=-1).get("workers", {})
+    addrs = sorted(workers)
+    if len(addrs) < 2:
+        return [None] * n
+    threads = [max(1, int(workers[a].get("nthreads") or 1)) for a in addrs]
+    total, out, acc = sum(threads), [], 0
+    for a, t in zip(addrs, threads, strict=True):
+        acc += t
+        out += [a] * (round(n * acc / total) - len(out))
+    return out
 
 
 def iter_groups(groups: Sequence[Sequence[TrialTask]], executor: str = "local", jobs: int = 1,

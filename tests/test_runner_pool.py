@@ -228,3 +228,22 @@ def test_a_sweep_on_forked_workers_gives_the_bytes_of_one_process(tmp_path):
     a = sorted(one.path.read_bytes().splitlines())
     b = sorted(two.path.read_bytes().splitlines())
     assert a == b and len(set(a)) == 12
+
+
+def test_dask_items_prefer_contiguous_blocks_one_per_worker():
+    from dodgelab.runner import _dask_homes
+
+    class FakeClient:
+        def __init__(self, workers):
+            self.workers = workers
+
+        def scheduler_info(self, n_workers=5):
+            assert n_workers == -1  # every worker, not the first few
+            return {"workers": self.workers}
+
+    two = FakeClient({"tcp://b:2": {"nthreads": 1}, "tcp://a:1": {"nthreads": 1}})
+    assert _dask_homes(two, 5) == ["tcp://a:1"] * 2 + ["tcp://b:2"] * 3
+    assert _dask_homes(two, 12) == ["tcp://a:1"] * 6 + ["tcp://b:2"] * 6
+    weighted = FakeClient({"tcp://a:1": {"nthreads": 3}, "tcp://b:2": {"nthreads": 1}})
+    assert _dask_homes(weighted, 8) == ["tcp://a:1"] * 6 + ["tcp://b:2"] * 2
+    assert _dask_homes(FakeClient({"tcp://a:1": {"nthreads": 2}}), 3) == [None] * 3
