@@ -2,16 +2,18 @@
 
 Dask: the smoke sample logs × a small ``threat.alpha`` grid run through :func:`run_sweep`
 on a ``LocalCluster`` of 1, then 2 worker processes (one thread each, the runner's
-worker environment). Cluster start-up and the first imports on every worker are
-excluded (the cluster is started and warmed first); the clock runs from submitting the
-grid to the last result on disk. Figures: ``trials_per_s_1w``, ``trials_per_s_2w`` and
-their ratio, plus p50/p95 of the per-task time with one worker (the gaps between
-completions).
+worker environment; with 2, each prefers its own contiguous block of the trial-ordered
+tasks, so the 3 trials are perceived 4 times, not 6). Cluster start-up and the first
+imports on every worker are excluded (the cluster is started and warmed first); the
+clock runs from submitting the grid to the last result on disk. Figures:
+``trials_per_s_1w``, ``trials_per_s_2w`` and their ratio, plus p50/p95 of the per-task
+time with one worker (the gaps between completions).
 
 Local: what a user waits for. The whole command ``dodgelab sweep LOGS --param
 threat.alpha=... --planners uad --jobs N`` runs as a fresh process, start-up, imports
 and writing included, with ``--jobs 1`` (everything in that one process: "one") and
-``--jobs 2`` (that process plus one spawned warm worker). ``local_tasks`` replays each
+``--jobs 2`` (that process plus one worker: forked from it after its first task on
+Linux, spawned elsewhere; see :mod:`dodgelab.runner`). ``local_tasks`` replays each
 (24; 6 with ``--quick``); figures ``local_wall_s_1w``/``_2w``, the CPU seconds of each
 command with its workers (``local_cpu_s_1w``/``_2w``) and ``local_ratio_2w_1w`` = wall
 of ``--jobs 1`` / wall of ``--jobs 2`` (target ≥ 1.8 on 2 cores; other load on the
