@@ -247,3 +247,12 @@ def test_dask_items_prefer_contiguous_blocks_one_per_worker():
     weighted = FakeClient({"tcp://a:1": {"nthreads": 3}, "tcp://b:2": {"nthreads": 1}})
     assert _dask_homes(weighted, 8) == ["tcp://a:1"] * 6 + ["tcp://b:2"] * 2
     assert _dask_homes(FakeClient({"tcp://a:1": {"nthreads": 2}}), 3) == [None] * 3
+
+
+@linux
+def test_three_jobs_fork_two_workers(marked):
+    warm_worker()
+    got = dict(iter_local(slow_in_worker, list(range(12)), jobs=3))
+    assert sorted(got) == list(range(12))
+    pids = set(got.values())
+    assert len(pids) == 3 and os.getpid() in pids
