@@ -374,13 +374,20 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
         pending[fut] = i
         fut.add_done_callback(refill)
 
+    def top_up() -> None:  # under lock
+        # one running and one queued per worker; near the end only one each, so the last
+        # items are not left queued behind a busy worker
+        depth = 2 * workers if len(todo) > 2 * workers else workers
+        while todo and sum(not f.done() for f in pending) < depth:
+            submit()
+
     def refill(_done: Any) -> None:
         # runs in the pool's result thread as a worker's item finishes: its next one
         with lock:
-            if state["stop"] or not todo:
+            if state["stop"]:
                 return
             with suppress(BrokenProcessPool, RuntimeError):  # broken or shut down: seen
-                submit()  # by this thread in the item's future
+                top_up()  # by this thread in the item's future
 
     try:
         if start == "fork":
@@ -397,16 +404,14 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
                                              mp_context=mp.get_context("fork"),
                                              initializer=forked_worker)
                     with lock:  # the pool forks all its workers at its first submit
-                        for _ in range(min(2 * workers, len(todo))):
-                            submit()
+                        top_up()
         if ex is None and todo:
             with _WorkerEnv():  # spawned workers start with one thread per pool
                 ex = ProcessPoolExecutor(max_workers=workers,
                                          mp_context=mp.get_context("spawn"),
                                          initializer=spawned_worker)
                 with lock:
-                    for _ in range(min(2 * workers, len(todo))):
-                        submit()
+                    top_up()
         while True:
             with lock:
                 done = [(pending.pop(f), f) for f in

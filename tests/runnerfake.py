@@ -50,7 +50,7 @@ def slow_in_worker(item: int) -> int:
 
 
 def fast_in_worker(item: int) -> int:
-    """``item``'s pid, after 0.02 s in a worker and 0.5 s in the process whose pid is
-    :data:`MARK` (but 0.02 s for item 0, which warms it)."""
-    time.sleep(0.5 if os.getpid() == MARK and item else 0.02)
+    """``item``'s pid, after 0.02 s, but 2 s for item 1 in the process whose pid is
+    :data:`MARK`."""
+    time.sleep(2.0 if os.getpid() == MARK and item == 1 else 0.02)
     return os.getpid()

@@ -142,9 +142,10 @@ def test_a_fast_worker_gets_its_next_item_while_this_process_is_busy(marked):
     got = dict(iter_local(fast_in_worker, list(range(8)), jobs=2))
     assert sorted(got) == list(range(8))
     by_worker = sorted(i for i, pid in got.items() if pid != marked)
-    # this process took item 0 and, while it was on its next (slow) item, the worker
-    # took one item after another
-    assert len(by_worker) >= 5
+    # this process took item 0, then item 1 (2 s); meanwhile the worker took one item
+    # after another, all the rest (were it fed only when this process is between two
+    # items of its own, it would have run out after two)
+    assert by_worker == [2, 3, 4, 5, 6, 7]
 
 
 @pytest.mark.parametrize("start", ["fork", "spawn"])
