@@ -40,7 +40,21 @@ linux = pytest.mark.skipif(not fork_start(), reason="workers fork on Linux only"
 
 
 @pytest.fixture
-def marked(monkeypatch):
+def alone(request):
+    """These tests need this process to have one thread (a fork is made only then): when
+    an earlier test left one running (Dask's and Rerun's stay for the session), the test
+    runs in a fresh pytest process instead, and passes or fails there."""
+    if single_threaded() or os.environ.get("DODGELAB_TEST_ALONE") or not fork_start():
+        return
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        request.node.nodeid], cwd=ROOT, capture_output=True, text=True,
+                       env=dict(os.environ, DODGELAB_TEST_ALONE="1"))
+    assert r.returncode == 0, r.stdout[-3000:]
+    pytest.skip("passed in a fresh process (this one has other threads)")
+
+
+@pytest.fixture
+def marked(alone, monkeypatch):
     monkeypatch.setattr(runnerfake, "MARK", os.getpid())
     monkeypatch.setattr(runnerfake, "SEEN", [])
     return os.getpid()
@@ -202,7 +216,7 @@ def test_ctrl_c_on_a_sweep_leaves_no_process_behind(tmp_path):
 
 
 @pytest.mark.parametrize("bar", [False, True])
-def test_the_cli_progress_is_paused_to_one_thread_and_resumes(monkeypatch, bar):
+def test_the_cli_progress_is_paused_to_one_thread_and_resumes(alone, monkeypatch, bar):
     import dodgelab.cli as cli
     from dodgelab.runner_cli import paused
 
@@ -218,7 +232,7 @@ def test_the_cli_progress_is_paused_to_one_thread_and_resumes(monkeypatch, bar):
 
 @linux
 @pytest.mark.skipif(not (SMOKE / "smoke-0001.mcap").is_file(), reason="no smoke logs")
-def test_a_sweep_on_forked_workers_gives_the_bytes_of_one_process(tmp_path):
+def test_a_sweep_on_forked_workers_gives_the_bytes_of_one_process(alone, tmp_path):
     from dodgelab.sweep import run_sweep
 
     logs = [SMOKE / "smoke-0000.mcap", SMOKE / "smoke-0001.mcap"]
