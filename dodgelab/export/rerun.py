@@ -38,16 +38,20 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
   track), at every perception output's ``t_visible_s`` (empty rows clear them).
 
 Sensor-derived data is logged at its stamp; decisions at the time they took effect.
-Bulk series go through ``send_columns``. The recording is named ``trial / system /
-planner`` (:func:`recording_name`), its start time is the trial's t0 and the default
-timeline is ``trial_time``. With a ``recording_id`` the file is reproducible byte for
-byte: every message of the stream is (:func:`write_rrd`), and the footer, which the SDK
-lays out in hash-map order, is rewritten in a canonical order (:func:`canonical_footer`).
-The recording is written under a ``.part`` name and renamed once flushed.
+Bulk series go through ``send_columns``. The chunks are built directly from those
+columns by a :class:`ChunkLog` (no scratch recording; the SDK's own logging path,
+:func:`raw_chunks`, stays as the tests' reference) and written by one
+:class:`rerun.RecordingStream`. The recording is named ``trial / system / planner``
+(:func:`recording_name`), its start time is the trial's t0 and the default timeline is
+``trial_time``. With a ``recording_id`` the file is reproducible byte for byte: every
+message of the stream is (:func:`write_rrd`), and the footer, which the SDK lays out in
+hash-map order, is rewritten in a canonical order (:func:`canonical_footer`). The
+recording is written under a ``.part`` name and renamed once flushed.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -59,26 +63,26 @@ from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from numba import njit
 
-from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of, sample_candidate
+from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of
+from dodgelab.export.view import (  # noqa: F401 - DEPTH_* are this module's too
+    DEPTH_EVERY,
+    DEPTH_STRIDE,
+    JPEG_QUALITY,
+    ViewFrame,
+    view_frame,
+)
 from dodgelab.sim.trace import ReplayTrace
-from dodgelab.threat.ivory import ThreatSet, is_finite_candidate
+from dodgelab.threat.ballistic import predict
+from dodgelab.threat.ivory import ThreatSet, is_finite_candidate, radius
 from dodgelab.types import COCO17, COCO17_EDGES, RgbdFrame
 
 APPLICATION_ID = "dodgelab"
-#: Depth is logged for every N-th frame (10 Hz at 30 fps), subsampled by
-#: :data:`DEPTH_STRIDE` in both axes (nearest: no mixing across edges) under its own
-#: pinhole: raw uint16 depth is the bulk of the file (614 KB a 640x480 frame, and
-#: sensor noise defeats LZ4), and the views only need it as context.
-DEPTH_EVERY = 3
-DEPTH_STRIDE = 2
-JPEG_QUALITY = 85
 #: Candidate trajectories are drawn with a point every 50 ms (a parabola needs few), and
 #: their expiries are shown on a 1/30 s grid.
 RRD_TRAJ_STEP_S = 0.05
@@ -233,6 +237,117 @@ class _Clock:
                 rr.TimeColumn("trial_time", duration=rel.astype("timedelta64[ns]"))]
 
 
+def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
+    """The 16-byte TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers``, as one Arrow array."""
+    words = np.empty((len(numbers), 2), ">u8")
+    words[:, 0] = int(base) & (2**64 - 1)
+    words[:, 1] = np.asarray(numbers, np.uint64)
+    return pa.FixedSizeBinaryArray.from_buffers(pa.binary(16), len(numbers),
+                                                [None, pa.py_buffer(words.tobytes())])
+
+
+class ChunkLog:
+    """The chunks of a recording, built directly from the logged columns.
+
+    A stand-in for :class:`rerun.RecordingStream` with the three calls the loggers here
+    (and a blueprint's ``_log_to_stream``) use: ``set_time``, ``log`` and
+    ``send_columns``, without the SDK's batcher, scratch file or wall clock. Ids are
+    deterministic: the n-th row logged gets the TUID ``(base, 2**40 + n)``, and the chunks,
+    numbered by their first row, ``(base, k)`` — the numbering the renumbered SDK stream
+    had. Every ``send_columns`` call is one chunk; ``log`` rows of one entity with the same
+    components and timelines share one (as the batcher cut them). ``prefix`` goes before
+    every entity path (arms side by side).
+    """
+
+    def __init__(self, base: int, prefix: str = "") -> None:
+        self.base, self.prefix = int(base), prefix
+        self._rows = 0
+        self._time: dict[str, tuple[pa.DataType, int]] = {}
+        self._groups: dict[tuple, list] = {}
+        self._chunks: list[tuple[int, Any, np.ndarray, np.ndarray | None]] = []
+
+    def set_time(self, timeline: str, *, sequence: int | None = None,
+                 duration: np.timedelta64 | None = None,
+                 timestamp: np.datetime64 | None = None) -> None:
+        """The time of the following ``log`` rows on ``timeline`` (ns, or a sequence)."""
+        if sequence is not None:
+            self._time[timeline] = (pa.int64(), int(sequence))
+        elif duration is not None:
+            self._time[timeline] = (pa.duration("ns"),
+                                    int(np.timedelta64(duration, "ns").astype(np.int64)))
+        elif timestamp is not None:
+            self._time[timeline] = (pa.timestamp("ns"),
+                                    int(np.datetime64(timestamp, "ns").astype(np.int64)))
+        else:
+            raise TypeError("set_time needs a sequence, duration or timestamp")
+
+    def log(self, path: str, entity: Any, static: bool = False) -> None:
+        """One row of ``entity``'s components (an archetype or component batches)."""
+        batches = (entity.as_component_batches() if hasattr(entity, "as_component_batches")
+                   else entity)
+        cols: dict[Any, pa.Array] = {}
+        for b in batches:
+            arr = b.as_arrow_array()
+            if arr is not None:
+                cols.setdefault(b.component_descriptor(), arr)  # the first wins, as in rr.log
+        times = () if static else tuple(sorted(self._time.items()))
+        key = (self.prefix + path, tuple(cols), tuple((n, t) for n, (t, _) in times))
+        self._groups.setdefault(key, []).append(
+            (self._rows, [v for _, (_, v) in times], list(cols.values())))
+        self._rows += 1
+
+    def send_columns(self, path: str, indexes: Iterable[Any], columns: Iterable[Any]) -> None:
+        """One chunk of the columns, rows in order (:func:`rerun.send_columns`)."""
+        from rerun.chunk import Chunk
+
+        chunk = Chunk.from_columns(self.prefix + path, indexes, columns)
+        if chunk.num_rows:
+            self._chunks.append((self._rows, chunk, self._rows + np.arange(
+                chunk.num_rows, dtype=np.uint64), None))
+            self._rows += chunk.num_rows
+
+    def chunks(self) -> list[Any]:
+        """Every chunk, identified and in the order of its first row."""
+        from rerun.chunk import Chunk
+        from rerun_bindings import ChunkInternal
+
+        built = list(self._chunks)
+        for (path, descs, tl), rows in self._groups.items():
+            times = {n: pa.array([r[1][k] for r in rows], t) for k, (n, t) in enumerate(tl)}
+            cols = {}
+            for k, d in enumerate(descs):
+                parts = [r[2][k] for r in rows]
+                if len(parts) == 1:
+                    off = pa.array([0, len(parts[0])], pa.int32())
+                else:
+                    off = pa.array(np.concatenate([[0], np.cumsum([len(p) for p in parts])]),
+                                   pa.int32())
+                cols[d] = pa.ListArray.from_arrays(
+                    off, parts[0] if len(parts) == 1 else pa.concat_arrays(parts))
+            # what Chunk.from_columns does once its columns are checked; rows of a group are
+            # numbered in logging order, but not consecutively. from_columns sorts the rows
+            # by the (alphabetically) first timeline, stably; the SDK's batcher keeps the
+            # logging order: ``back`` restores it
+            c = Chunk(ChunkInternal.from_columns(path, times, cols))
+            back = None
+            if tl and len(rows) > 1:
+                perm = np.argsort(np.array([r[1][0] for r in rows], np.int64), kind="stable")
+                if np.any(perm != np.arange(len(rows))):
+                    back = np.argsort(perm)
+            built.append((rows[0][0], c, np.array([r[0] for r in rows], np.uint64), back))
+        out = []
+        for k, (_, chunk, numbers, back) in enumerate(sorted(built, key=lambda x: x[0])):
+            rb = chunk.to_record_batch()
+            if back is not None:
+                rb = rb.take(pa.array(back))
+            md = dict(rb.schema.metadata)
+            md[b"rerun:id"] = b"chunk_" + _tuid(self.base, k).hex().upper().encode()
+            rb = rb.set_column(0, rb.schema.field(0), _tuids(self.base, (1 << 40) + numbers)
+                               ).replace_schema_metadata(md)
+            out += Chunk.from_record_batch(rb)
+        return out
+
+
 def _series(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, y: np.ndarray,
             name: str, color: Sequence[int]) -> None:
     rec.log(path, rr.SeriesLines(colors=[list(color)], names=[name]), static=True)
@@ -270,6 +385,17 @@ def _strips_arrow(strips: Sequence[np.ndarray]) -> pa.Array:
     dt = rr.components.LineStrip3DBatch._ARROW_DATATYPE
     inner = pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1), pa.float32()),
                                               type=dt.value_type)
+    return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dt)
+
+
+def _strips_flat(points: np.ndarray, lengths: np.ndarray) -> pa.Array:
+    """Line strips given as their points concatenated (n, 3) and their lengths, as one
+    Arrow LineStrip3D array (:func:`_strips_arrow` without the list)."""
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+    dt = rr.components.LineStrip3DBatch._ARROW_DATATYPE
+    inner = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.asarray(points, np.float32).reshape(-1), pa.float32()),
+        type=dt.value_type)
     return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dt)
 
 
@@ -344,50 +470,38 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     (t ≤ t_l) or expired less than :data:`FADE_S` ago. Rows are at the perception
     outputs' ``t_visible_s`` and at the releases and expiries rounded up to a
     :data:`CANDIDATE_DT_S` grid, so the row count stays near the frame count however many
-    candidates there are (each row holds every shown candidate).
+    candidates there are (each row holds every shown candidate). Rows × candidates are
+    one boolean table, and the strips and spheres of each row are gathered from every
+    candidate's samples, sampled once.
     """
-    start, rel, end, lines, centers, radii, cands = [], [], [], [], [], [], []
+    start, cands = [], []
     for prec in trace.perception:
         for c in prec.new_candidates:
             until = float(c.t_release_s) + float(c.survival_s)
             if not is_finite_candidate(c) or until + FADE_S <= prec.t_visible_s:
                 continue
-            sph = sample_candidate(trace, c, SPHERE_STEP_S)
             start.append(float(prec.t_visible_s))
-            rel.append(float(c.t_release_s))
-            end.append(until)
-            lines.append(sample_candidate(trace, c, RRD_TRAJ_STEP_S).positions)
-            centers.append(sph.positions)
-            radii.append(sph.radii)
             cands.append(c)
     if not start:
         return
     tab = _Candidates(trace, cands, start)
-    t_on, t_l, t_off = np.asarray(start), np.asarray(rel), np.asarray(end)
+    lines, line_off, _ = tab.samples(RRD_TRAJ_STEP_S)
+    centers, sph_off, radii = tab.samples(SPHERE_STEP_S)
+    t_on, t_l, t_off = tab.t_vis, tab.t_l, tab.t_l + tab.Ts
     grid = np.concatenate([t_l, t_off, t_off + FADE_S])
     grid = np.ceil(grid / CANDIDATE_DT_S - 1e-9) * CANDIDATE_DT_S
     rows = np.unique(np.concatenate([t_on, grid[grid > t_on.min()]]))
-    strong, n_strong, faint, n_faint, cen, rad, n_env = [], [], [], [], [], [], []
-    near_t, near_line, near_cen, near_rad = [], [], [], []
-    for t in rows:
-        shown = (t_on <= t) & (t < t_off + FADE_S)
-        live = shown & (t_l < t) & (t < t_off)
-        alive = np.flatnonzero(live).tolist()
-        faded = np.flatnonzero(shown & ~live).tolist()
-        strong += [lines[i] for i in alive]
-        faint += [lines[i] for i in faded]
-        cen += [centers[i] for i in alive]
-        rad += [radii[i] for i in alive]
-        n_strong.append(len(alive))
-        n_faint.append(len(faded))
-        n_env.append(sum(len(radii[i]) for i in alive))
-        m = tab.margins(np.asarray(alive, np.int64), float(t))
-        if alive and np.isfinite(m).any():
-            k = alive[int(np.nanargmin(m))]
-            near_t.append(float(t))
-            near_line.append(lines[k])
-            near_cen.append(centers[k])
-            near_rad.append(radii[k])
+    T = rows[:, None]
+    shown = (t_on <= T) & (t_off + FADE_S > T)
+    live = shown & (t_l < T) & (t_off > T)
+    pending = shown & ~live
+    r_alive, alive = np.nonzero(live)  # row by row, candidates in index order
+    faded = np.nonzero(pending)[1]
+    n_env = np.bincount(r_alive, weights=np.diff(sph_off)[alive],
+                        minlength=len(rows)).astype(np.int64)
+    m = tab.margin_table(rows, live)
+    near = np.flatnonzero(np.isfinite(m).any(axis=1))
+    k = np.array([int(np.nanargmin(m[r])) for r in near], np.int64)
     tc = clock.columns(rows)
     rec.log(CAND + "/surviving",
             rr.LineStrips3D.from_fields(colors=[_C_CAND], radii=[0.006]), static=True)
@@ -395,28 +509,48 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
             rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.0025]), static=True)
     rec.log(CAND + "/envelopes",
             rr.Ellipsoids3D.from_fields(colors=[_C_ENV], line_radii=[0.003]), static=True)
-    for leaf, strips, n in (("surviving", strong, n_strong), ("pruned", faint, n_faint)):
+    for leaf, sel in (("surviving", alive), ("pruned", faded)):
         rec.send_columns(f"{CAND}/{leaf}", indexes=tc,
-                         columns=rr.LineStrips3D.columns(strips=_strips_arrow(strips))
-                         .partition(n))
-    c = np.concatenate(cen) if cen else np.zeros((0, 3))
-    r = np.concatenate(rad) if rad else np.zeros(0)
+                         columns=rr.LineStrips3D.columns(strips=_strips_flat(
+                             *_gather(lines, line_off, sel))).partition(
+                             (live if leaf == "surviving" else pending).sum(axis=1)))
+    sph, _ = _segments(sph_off, alive)
     rec.send_columns(CAND + "/envelopes", indexes=tc,
-                     columns=rr.Ellipsoids3D.columns(centers=c, half_sizes=np.repeat(
-                         r[:, None], 3, axis=1)).partition(n_env))
-    if near_t:  # the tube that sets the risk margin: the one the planner must dodge
-        nc = clock.columns(np.array(near_t))
+                     columns=rr.Ellipsoids3D.columns(centers=centers[sph], half_sizes=np.repeat(
+                         radii[sph][:, None], 3, axis=1)).partition(n_env))
+    if len(near):  # the tube that sets the risk margin: the one the planner must dodge
+        nc = clock.columns(rows[near])
         rec.log(NEAREST + "/tube", rr.Ellipsoids3D.from_fields(
             colors=[_C_NEAR], line_radii=[0.004],
             fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
+        sph, n_near = _segments(sph_off, k)
         rec.send_columns(NEAREST + "/tube", indexes=nc, columns=rr.Ellipsoids3D.columns(
-            centers=np.concatenate(near_cen), half_sizes=np.repeat(
-                np.concatenate(near_rad)[:, None], 3, axis=1)).partition(
-            [len(x) for x in near_rad]))
+            centers=centers[sph], half_sizes=np.repeat(
+                radii[sph][:, None], 3, axis=1)).partition(n_near))
         rec.log(NEAREST + "/trajectory",
                 rr.LineStrips3D.from_fields(colors=[_C_NEAR], radii=[0.02]), static=True)
         rec.send_columns(NEAREST + "/trajectory", indexes=nc,
-                         columns=rr.LineStrips3D.columns(strips=_strips_arrow(near_line)))
+                         columns=rr.LineStrips3D.columns(
+                             strips=_strips_flat(*_gather(lines, line_off, k))))
+
+
+def _segments(offsets: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The row indices of the segments ``sel`` (in that order) of an array cut at
+    ``offsets``, and their lengths."""
+    sel = np.asarray(sel, np.int64)
+    lens = (offsets[1:] - offsets[:-1])[sel]
+    if not len(sel):
+        return np.zeros(0, np.int64), lens
+    starts = np.repeat(offsets[:-1][sel] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
+    return np.arange(int(lens.sum())) + starts, lens
+
+
+def _gather(flat: np.ndarray, offsets: np.ndarray, sel: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The segments ``sel`` (in that order) of ``flat``, cut at ``offsets``: their rows
+    concatenated and their lengths."""
+    idx, lens = _segments(offsets, sel)
+    return flat[idx], lens
 
 
 def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
@@ -446,6 +580,39 @@ class _Candidates:
         self.v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in cands],
                            float).reshape(n, 3)
 
+    def samples(self, step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every candidate's flight sampled as :func:`sample_candidate` does (θ ∈ [0, T_s]
+        every ``step_s``, end point included; eq. 2 and eq. 3 + R_s), all at once:
+        (positions (n, 3) concatenated, offsets (N + 1,), radii (n,))."""
+        Ts = np.maximum(self.Ts, 0.0)
+        n = np.maximum(2, np.ceil(Ts / step_s - 1e-9).astype(np.int64) + 1)
+        off = np.concatenate([[0], np.cumsum(n)])
+        which = np.repeat(np.arange(len(n)), n)
+        theta = np.minimum((np.arange(int(off[-1])) - off[:-1][which]) * step_s, Ts[which])
+        a, b, g = self.trace.ivory
+        p = predict(self.p0[which], self.v0[which], theta, gravity_of(self.trace))
+        return p, off, radius(theta, float(a), float(b), float(g)) + float(
+            self.trace.safety_radius_m)
+
+    def margin_table(self, times: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """(len(times), N): :meth:`margins` of every candidate where ``mask`` holds (NaN
+        elsewhere and where the simulated UAV has no sample), all at once."""
+        trace, times = self.trace, np.asarray(times, float)
+        out = np.full(mask.shape, np.nan)
+        if not len(trace.sim_t):
+            return out
+        mask = mask & ((trace.sim_t[0] <= times) & (times <= trace.sim_t[-1]))[:, None]
+        r, i = np.nonzero(mask)
+        if not len(r):
+            return out
+        uav = np.array([np.interp(times[r], trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
+        a, b, g = trace.ivory
+        dt = times[r] - self.t_l[i]  # θ = t − t_l (eqs. 2–4)
+        pos = np.ascontiguousarray(predict(self.p0[i], self.v0[i], dt, gravity_of(trace)).T)
+        out[r, i] = np.linalg.norm(uav - pos, axis=0) - (
+            radius(dt, float(a), float(b), float(g)) + float(trace.safety_radius_m))
+        return out
+
     def margins(self, idx: np.ndarray, t: float) -> np.ndarray:
         """:func:`candidate_margins` of the candidates ``idx`` at ``t``."""
         trace = self.trace
@@ -459,6 +626,22 @@ class _Candidates:
                        gravity=gravity_of(trace))
         pos, _ = ts.state(ts.dt)  # θ = t − t_l for every candidate at once
         return np.linalg.norm(uav[:, None] - pos, axis=0) - (ts.radius(ts.dt) + ts.R_s)
+
+    def risk_margins(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`risk_margin` at each of ``times``, all at once."""
+        times = np.asarray(times, float)
+        T = times[:, None]
+        live = (self.t_vis <= T) & (self.t_l < T) & (self.t_l + self.Ts > T)
+        m = self.margin_table(times, live)
+        ok = live.any(axis=1)
+        if len(self.trace.sim_t):
+            ok &= (self.trace.sim_t[0] <= times) & (times <= self.trace.sim_t[-1])
+        else:
+            ok[:] = False
+        out = np.full(len(times), np.nan)
+        if ok.any():
+            out[ok] = np.where(live[ok], m[ok], np.inf).min(axis=1)
+        return out
 
     def risk_margin(self, t: float) -> float:
         """:func:`risk_margin` at ``t``."""
@@ -542,33 +725,26 @@ def _log_pinholes(rec: rr.RecordingStream, K: np.ndarray, width: int, height: in
 
 
 def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
-                frames: Iterable[RgbdFrame], pinhole_done: bool) -> None:
+                frames: Iterable[RgbdFrame | ViewFrame], pinhole_done: bool) -> None:
     """Camera poses, JPEG colour images and subsampled depth at the frames' stamps,
-    gathered while the frames stream by and sent as one column each."""
-    params = [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY]
+    gathered while the frames stream by (each as its :func:`view_frame`, unless it is
+    one already) and sent as one column each."""
     pose_t, pose_T, rgb_t, rgb, media, depth_t, depth = [], [], [], [], [], [], []
     for i, fr in enumerate(frames):
-        if not pinhole_done and fr.camera is not None:
-            _log_pinholes(rec, fr.camera.K, fr.camera.width, fr.camera.height)
+        vf = fr if isinstance(fr, ViewFrame) else view_frame(fr, i)
+        if not pinhole_done and vf.camera is not None:
+            _log_pinholes(rec, vf.camera.K, vf.camera.width, vf.camera.height)
             pinhole_done = True
-        if fr.T_world_cam is not None:
-            pose_t.append(int(fr.stamp_ns))
-            pose_T.append(np.asarray(fr.T_world_cam, float))
-        if fr.rgb_encoded is not None:  # the log's own JPEG/PNG bytes, passed through
-            rgb_t.append(int(fr.stamp_ns))
-            media.append(fr.rgb_encoded[0])
-            rgb.append(fr.rgb_encoded[1])
-        elif fr.rgb is not None:
-            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR), params)
-            if ok:
-                rgb_t.append(int(fr.stamp_ns))
-                media.append("image/jpeg")
-                rgb.append(buf.tobytes())
-        if fr.depth_m is not None and i % DEPTH_EVERY == 0:
-            d = np.asarray(fr.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE]
-            mm = np.clip(np.nan_to_num(d * 1000.0 + 0.5, nan=0.0, posinf=0.0), 0, 65535)
-            depth_t.append(int(fr.stamp_ns))
-            depth.append(mm.astype(np.uint16))
+        if vf.T_world_cam is not None:
+            pose_t.append(vf.stamp_ns)
+            pose_T.append(np.asarray(vf.T_world_cam, float))
+        if vf.rgb_encoded is not None:  # the log's own JPEG/PNG bytes, passed through
+            rgb_t.append(vf.stamp_ns)
+            media.append(vf.rgb_encoded[0])
+            rgb.append(vf.rgb_encoded[1])
+        if vf.depth_sub is not None:
+            depth_t.append(vf.stamp_ns)
+            depth.append(vf.depth_sub)
     if pose_t:
         T = np.stack(pose_T)
         rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t),
@@ -579,21 +755,48 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
         if one:
             rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type=media[0]),
                     static=True)
+        blobs = _blobs(rgb)
         rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
-                         columns=rr.EncodedImage.columns(blob=rgb) if one else
-                         rr.EncodedImage.columns(blob=rgb, media_type=media))
+                         columns=rr.EncodedImage.columns(blob=blobs) if one else
+                         rr.EncodedImage.columns(blob=blobs, media_type=media))
     if depth_t:
         rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
                 static=True)
         fmt = [rr.components.ImageFormat(width=m.shape[1], height=m.shape[0],
                                          channel_datatype="U16") for m in depth]
         rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t),
-                         columns=rr.DepthImage.columns(buffer=[m.tobytes() for m in depth],
-                                                       format=fmt))
+                         columns=rr.DepthImage.columns(buffer=_depth_mm(depth), format=fmt))
 
 
+def _blobs(parts: Sequence[bytes]) -> pa.Array:
+    """Byte strings as one Arrow Blob array (the ``bytes`` list converted at once)."""
+    lens = np.fromiter((len(b) for b in parts), np.int64, len(parts))
+    off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+    flat = np.frombuffer(b"".join(parts), np.uint8)
+    return pa.ListArray.from_arrays(pa.array(off), pa.array(flat),
+                                    type=rr.components.BlobBatch._ARROW_DATATYPE)
+
+
+def _depth_mm(depth: Sequence[np.ndarray]) -> pa.Array:
+    """Depth images (m, float32) as uint16 mm images, one Blob each: round half up
+    (+ 0.5, truncated), NaN/±inf → 0, clipped to [0, 65535]; all in one float32 buffer."""
+    n = [m.size for m in depth]
+    off = np.concatenate([[0], np.cumsum(n)])
+    buf = np.empty(int(off[-1]), np.float32)
+    for k, m in enumerate(depth):
+        np.multiply(m, np.float32(1000.0), out=buf[off[k]:off[k + 1]].reshape(m.shape))
+    buf += np.float32(0.5)
+    buf[~np.isfinite(buf)] = 0.0
+    np.clip(buf, 0, 65535, out=buf)
+    mm = buf.astype(np.uint16).view(np.uint8)
+    return pa.ListArray.from_arrays(pa.array((2 * off).astype(np.int32)), pa.array(mm),
+                                    type=rr.components.ImageBufferBatch._ARROW_DATATYPE)
+
+
+@functools.cache
 def _skeleton_context() -> rr.AnnotationContext:
-    """Class 0 = person: COCO-17 joint names (shown on hover) and the skeleton's edges."""
+    """Class 0 = person: COCO-17 joint names (shown on hover) and the skeleton's edges
+    (built once: 0.9 ms of archetype conversion, the same for every recording)."""
     return rr.AnnotationContext([rr.ClassDescription(
         info=rr.AnnotationInfo(id=0, label="person", color=_C_SKEL),
         keypoint_annotations=[rr.AnnotationInfo(id=i, label=n) for i, n in enumerate(COCO17)],
@@ -653,8 +856,7 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     tv = np.array([p.t_visible_s for p in pr], float)
     _series(rec, clock, "/metrics/surviving", tv,
             np.array([p.surviving for p in pr], float), *style("surviving candidates", _C_CAND))
-    tab = _Candidates(trace)
-    margin = np.array([tab.risk_margin(t) for t in tv], float)
+    margin = _Candidates(trace).risk_margins(tv)
     ok = np.isfinite(margin)
     _series(rec, clock, "/metrics/risk_margin", tv[ok], margin[ok],
             *style("risk margin (m)", _C_CLOSEST))
@@ -677,11 +879,6 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
 #: Chunks are cut only by size/row limits far above a replay's and by explicit flushes,
 #: never by the batcher's wall-clock tick, so two runs cut the same chunks.
 _BATCHER = dict(flush_tick=1e9, flush_num_bytes=1 << 40, flush_num_rows=1 << 40)
-
-
-_BATCHER_ENV = {"RERUN_FLUSH_TICK_SECS": _BATCHER["flush_tick"],
-                "RERUN_FLUSH_NUM_BYTES": _BATCHER["flush_num_bytes"],
-                "RERUN_FLUSH_NUM_ROWS": _BATCHER["flush_num_rows"]}
 
 
 def _batcher() -> rr.ChunkBatcherConfig:
@@ -733,40 +930,19 @@ def _renumbered(chunks: Sequence[Any], base: int) -> list[Any]:
     return sorted(out, key=lambda c: c.id)  # the SDK writes chunks in no fixed order
 
 
-def _blueprint_storage(bp: rrb.Blueprint, tmp: Path, base: int) -> Any:
-    """The blueprint as an in-memory blueprint store with deterministic ids."""
-    from rerun.chunk import RrdReader
-
-    # a blueprint stream takes its batcher from the environment: no timer, so the
-    # chunks are cut the same way every time
-    saved = {k: os.environ.get(k) for k in _BATCHER_ENV}
-    os.environ.update({k: str(v) for k, v in _BATCHER_ENV.items()})
-    try:
-        raw = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
-            application_id=APPLICATION_ID, make_default=False, make_thread_default=False,
-            default_enabled=True))
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    raw.set_log_time_enabled(False)
-    raw.save(tmp)
-    raw.set_time("blueprint", sequence=0)
-    bp._log_to_stream(raw)
-    raw.flush()
-    raw.disconnect()
-    reader = RrdReader(tmp)
-    chunks = _renumbered(list(reader.stream(store=reader.blueprints()[0])), base)
-    tmp.unlink()
-    clean = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
+def _blueprint_storage(bp: rrb.Blueprint, base: int) -> Any:
+    """The blueprint as an in-memory blueprint store with deterministic ids: its rows are
+    built by a :class:`ChunkLog` (at ``blueprint`` = 0) and sent one chunk at a time."""
+    log = ChunkLog(base)
+    log.set_time("blueprint", sequence=0)
+    bp._log_to_stream(log)  # type: ignore[arg-type]
+    stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
         application_id=APPLICATION_ID, make_default=False, make_thread_default=False,
         default_enabled=True))
-    for c in chunks:  # one at a time: a list is sent in no fixed order
-        clean.send_chunks(c)
-        clean.flush()
-    return clean.memory_recording().storage
+    for c in log.chunks():  # one at a time: the batcher forwards single chunks in order
+        stream.send_chunks(c)
+    stream.flush()
+    return stream.memory_recording().storage
 
 
 #: Seed of the xxHash32 checksum of the RRD footer (the RRD stream format's constant).
@@ -827,32 +1003,52 @@ def xxh32_fast(data: bytes, seed: int) -> int:
     return int(_xxh32_kernel(np.frombuffer(data, np.uint8), int(seed)))
 
 
-def _scrub_headers(path: Path, blueprint_id: str) -> None:
-    """Make the last wall-clock and hash-order bytes of an RRD file deterministic.
+def _scrub_file(path: Path, blueprint_id: str) -> None:
+    """Make the last wall-clock and hash-order bytes of an RRD file deterministic, in place.
 
     Zeroes the TUIDs of the store-info messages, gives the blueprint store (whose id the
     SDK draws at random) the fixed id ``rec_<blueprint_id>`` (same length) wherever it
     occurs outside the compressed payloads, and puts the footer in canonical order
-    (:func:`canonical_footer`, which recomputes its checksum).
+    (:func:`canonical_footer`, which recomputes its checksum). Only the message headers,
+    the store's small messages and the footer are read: the chunks stay where the SDK
+    wrote them.
     """
-    b = bytearray(path.read_bytes())
-    off = 12  # RRD stream header: FourCC, version, options
-    ids: set[bytes] = set()
-    while off + 16 <= len(b):
-        kind, length = struct.unpack_from("<QQ", b, off)
-        p = off + 16
-        if kind == 0:  # end of stream; its payload is the footer
-            break
-        if kind == 1 and b[p:p + 3] == b"\x0a\x12\x09" and b[p + 11] == 0x11:
-            b[p + 3:p + 11] = bytes(8)
-            b[p + 12:p + 20] = bytes(8)
-            ids.update(re.findall(rb"rec_[0-9a-f]{32}", bytes(b[p:p + length])))
-        off = p + length
     fixed = ("rec_" + blueprint_id[:32]).encode()
-    data = bytes(b)
-    for rid in ids:
-        data = data.replace(rid, fixed)
-    path.write_bytes(canonical_footer(data))
+    with open(path, "r+b") as f:
+        size = f.seek(0, os.SEEK_END)
+        off, ids, patches = 12, set(), []  # RRD stream header: FourCC, version, options
+        while off + 16 <= size:
+            f.seek(off)
+            kind, length = struct.unpack("<QQ", f.read(16))
+            p = off + 16
+            if kind == 0:  # end of stream; its payload is the footer
+                break
+            head = f.read(min(length, 96))
+            if kind == 1 and head[:3] == b"\x0a\x12\x09" and head[11] == 0x11:
+                body = bytearray(head + f.read(length - len(head)))
+                body[3:11] = bytes(8)
+                body[12:20] = bytes(8)
+                ids.update(re.findall(rb"rec_[0-9a-f]{32}", bytes(body)))
+                patches.append((p, body))
+            elif any(rid in head for rid in ids) or kind == 3:
+                patches.append((p, bytearray(head + f.read(length - len(head)))))
+            off = p + length
+        for p, body in patches:
+            data = bytes(body)
+            for rid in ids:
+                data = data.replace(rid, fixed)
+            f.seek(p)
+            f.write(data)
+        if off + 16 > size or kind != 0:
+            return
+        f.seek(off)
+        tail = f.read()
+        for rid in ids:
+            tail = tail.replace(rid, fixed)
+        new = _canonical_tail(tail, off)
+        f.seek(off)
+        f.write(new)
+        f.truncate()
 
 
 def _pb_fields(buf: bytes) -> list[tuple[int, int, bytes]]:
@@ -931,12 +1127,24 @@ def canonical_footer(data: bytes) -> bytes:
     tail = len(data) - 32
     if tail < 12 or data[tail + 20:tail + 28] != b"RRF2FOOT":
         return data
-    foff, flen = struct.unpack_from("<QQ", data, tail)
-    kind, n = struct.unpack_from("<QQ", data, foff - 16)
-    if kind != 0 or n != flen or foff + flen != tail:
+    foff = struct.unpack_from("<Q", data, tail)[0]
+    if foff < 28:
         return data
+    return data[:foff - 16] + _canonical_tail(data[foff - 16:], foff - 16)
+
+
+def _canonical_tail(tail: bytes, at: int) -> bytes:
+    """The End message (at byte ``at`` of the file), footer and stream footer ``tail`` of
+    an RRD file, the footer in canonical order (:func:`canonical_footer`); unchanged when
+    it is not such a tail."""
+    if len(tail) < 48 or tail[-12:-4] != b"RRF2FOOT":
+        return tail
+    foff, flen = struct.unpack_from("<QQ", tail, len(tail) - 32)
+    kind, n = struct.unpack_from("<QQ", tail, 0)
+    if kind != 0 or n != flen or foff != at + 16 or 16 + flen + 32 != len(tail):
+        return tail
     manifests = []
-    for num, wt, raw in _pb_fields(data[foff:foff + flen]):
+    for num, wt, raw in _pb_fields(tail[16:16 + flen]):
         fields = _pb_fields(raw) if (num, wt) == (1, 2) else []
         for k, (fnum, fwt, fraw) in enumerate(fields):
             if (fnum, fwt) == (2, 2):  # sorbet_schema: Schema { bytes arrow_schema = 1 }
@@ -946,19 +1154,40 @@ def canonical_footer(data: bytes) -> bytes:
         store = next((v for m, w, v in fields if (m, w) == (1, 2)), b"")
         manifests.append((store, num, wt, _pb_encode(fields) if fields else raw))
     footer = _pb_encode([(num, wt, raw) for _, num, wt, raw in sorted(manifests)])
-    head = data[:foff - 16] + struct.pack("<QQ", 0, len(footer))
-    stream_footer = (struct.pack("<QQI", foff, len(footer), xxh32_fast(footer, RRD_FOOTER_SEED))
-                     + data[tail + 20:])
-    return head + footer + stream_footer
+    return (struct.pack("<QQ", 0, len(footer)) + footer
+            + struct.pack("<QQI", foff, len(footer), xxh32_fast(footer, RRD_FOOTER_SEED))
+            + tail[-12:])
+
+
+def _log_properties(rec: Any, name: str, t0_ns: int) -> None:
+    """The recording's name and start time (what ``send_recording_name`` and
+    ``send_recording_start_time_nanos`` send), as static rows of ``/__properties``."""
+    rec.log("/__properties", rr.archetypes.RecordingInfo.from_fields(name=name), static=True)
+    rec.log("/__properties", rr.archetypes.RecordingInfo.from_fields(start_time=int(t0_ns)),
+            static=True)
+
+
+def log_trace(log: ChunkLog, trace: ReplayTrace, frames: Iterable[RgbdFrame] | None,
+              sim_color: Sequence[int] | None = None, arm: str | None = None,
+              properties: bool = True) -> None:
+    """Log ``trace`` (and the camera ``frames``, consumed once) into ``log``.
+
+    ``sim_color`` recolours the flown UAV and, with ``arm``, the time series, named
+    ``arm: …`` (arms side by side); ``properties`` adds the recording's name and start
+    time first (a single recording)."""
+    if properties:
+        _log_properties(log, recording_name(trace), int(trace.t0_ns))
+    _log_trace(log, trace, frames, sim_color=sim_color, arm=arm)  # type: ignore[arg-type]
 
 
 def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path,
                sim_color: Sequence[int] | None = None, arm: str | None = None) -> list[Any]:
-    """Log ``trace`` into a scratch file ``tmp`` and return its chunks (file removed).
+    """The reference path: ``trace`` logged through the SDK's own
+    :class:`rerun.RecordingStream` into a scratch file ``tmp``, its chunks read back (file
+    removed) and renumbered from the trial's t0 (:func:`_renumbered`).
 
-    ``sim_color`` recolours the flown UAV and, with ``arm``, the time series, named
-    ``arm: …`` (arms side by side); the recording's properties (name, start time) are
-    among the chunks.
+    :func:`log_trace` builds the same chunks directly (the tests compare the two); this
+    one stays as the check that the direct chunks are what the SDK would log.
     """
     from rerun.chunk import RrdReader
 
@@ -977,40 +1206,40 @@ def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path
         raise
     rec.disconnect()
     try:
-        return list(RrdReader(tmp).stream())
+        return _renumbered(list(RrdReader(tmp).stream()), int(trace.t0_ns))
     finally:
         tmp.unlink(missing_ok=True)
 
 
 def write_chunks(chunks: Sequence[Any], path: Path, blueprint: rrb.Blueprint, base_ns: int,
                  recording_id: str | None = None) -> Path:
-    """Write ``chunks`` as one recording with ``blueprint`` to ``path`` (via ``.part``).
+    """Write ``chunks`` (in order, ids as given) as one recording with ``blueprint`` to
+    ``path`` (via ``.part``).
 
-    With a ``recording_id`` the stream is reproducible (module doc): ids renumbered from
-    ``base_ns``, blueprint ids fixed, store-info stamps zeroed.
+    With a ``recording_id`` the stream is reproducible (module doc): the chunks come with
+    deterministic ids (a :class:`ChunkLog` from ``base_ns``), the blueprint's are built
+    from ``base_ns``, and the store-info stamps, the blueprint's store id and the
+    footer's order are fixed in place.
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
-    scratch = path.with_name(path.name + ".bp.part")
     deterministic = recording_id is not None
     rid = recording_id if deterministic else str(uuid.uuid4())
     base = int(base_ns) if deterministic else time.time_ns()
     try:
-        chunks = _renumbered(chunks, base)
-        storage = _blueprint_storage(blueprint, scratch, base)
+        storage = _blueprint_storage(blueprint, base)
         out = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False,
                                  batcher_config=_batcher())
         rr.bindings.save(path=str(tmp), default_blueprint=storage,  # type: ignore[attr-defined]
                          recording=out.to_native(), write_footer=True)
-        for c in chunks:  # one at a time, flushed: a list is sent in no fixed order
+        for c in chunks:  # one at a time: the batcher forwards single chunks in order
             out.send_chunks(c)
-            out.flush()
+        out.flush()
         out.disconnect()
         if deterministic:
-            _scrub_headers(tmp, hashlib.sha256(rid.encode()).hexdigest())
+            _scrub_file(tmp, hashlib.sha256(rid.encode()).hexdigest())
     except BaseException:
         tmp.unlink(missing_ok=True)
-        scratch.unlink(missing_ok=True)
         raise
     os.replace(tmp, path)
     return path
@@ -1020,15 +1249,17 @@ def write_rrd(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, path: Path
               recording_id: str | None = None) -> Path:
     """Write ``trace`` (and the camera ``frames``, consumed once, if given) to ``path``.
 
-    Uses its own :class:`rerun.RecordingStream` (no global state, no viewer) saved with
-    :func:`default_blueprint`; ``recording_id`` makes the id deterministic (else random),
-    and with it the stream: the SDK's wall-clock ids are renumbered (see
-    :func:`_renumbered`), chunks are cut without the batcher's timer, and no wall-clock
-    timestamp is logged. The file is written as ``path + '.part'``, flushed and
-    disconnected (footer written) and then renamed. Returns ``path``.
+    The chunks are built directly (:func:`log_trace` into a :class:`ChunkLog`, no scratch
+    file, no viewer, no global state) and written by a :class:`rerun.RecordingStream`
+    saved with :func:`default_blueprint`; ``recording_id`` makes the id deterministic
+    (else random), and with it every byte: row and chunk ids count from the trial's t0,
+    no wall-clock timestamp is logged, and the footer is put in canonical order. The file
+    is written as ``path + '.part'``, flushed and disconnected (footer written) and then
+    renamed. Returns ``path``.
     """
     path = Path(path)
-    raw = path.with_name(path.name + ".raw.part")
-    chunks = raw_chunks(trace, frames, raw)
-    return write_chunks(chunks, path, default_blueprint(eye=side_eye(trace)),
-                        int(trace.t0_ns), recording_id)
+    base = int(trace.t0_ns) if recording_id is not None else time.time_ns()
+    log = ChunkLog(base)
+    log_trace(log, trace, frames)
+    return write_chunks(log.chunks(), path, default_blueprint(eye=side_eye(trace)), base,
+                        recording_id)
