@@ -225,7 +225,8 @@ def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
 
 def warm_worker() -> bool:
     """A worker's one-time start: one thread for BLAS pools already loaded, numba's BLAS
-    and cffi probes skipped (:func:`dodgelab.skip_numba_blas_probe`) and the replay stack
+    and cffi probes skipped (:func:`dodgelab.skip_numba_blas_probe`), its compiler
+    registries deferred (:func:`dodgelab.defer_numba_registries`) and the replay stack
     imported. numba's compiler context is set up by the first cached kernel, inside the
     first task (compiling a throw-away function here to do it cost ~0.2 CPU-s more)."""
     try:
@@ -234,9 +235,10 @@ def warm_worker() -> bool:
         threadpool_limits(1)
     except ImportError:  # the environment (WORKER_ENV) already holds the threads
         pass
-    from dodgelab import skip_numba_blas_probe
+    from dodgelab import defer_numba_registries, skip_numba_blas_probe
 
     skip_numba_blas_probe()
+    defer_numba_registries()  # as the dodgelab command does: cached kernels load lighter
     import dodgelab.export.outputs_mcap  # noqa: F401
     import dodgelab.metrics.result  # noqa: F401
     import dodgelab.planning.uad  # noqa: F401
