@@ -15,15 +15,33 @@
   ``report ablation`` keeps results in memory and hands them to
   :func:`dodgelab.report.ablation.build_report`, which only turns results into documents.
 
-**Warm workers.** A local pool of ``jobs`` is this process plus ``jobs - 1`` spawned
-processes, started once; each imports the replay stack once (its initializer) and then
-takes group after group, while this process replays groups itself, so the workers'
-start-up overlaps useful work. BLAS, OpenMP and
-numba are held to one thread per worker through the environment the workers are
-spawned with (set before anything is imported there), so two workers on two cores do
-not fight over threads. Dask workers get the same environment (a ``LocalCluster``
-started here) and the same warm-up (``client.run``); the workers of an external
-scheduler are warmed but keep the environment they were started with.
+**Warm workers.** A local pool of ``jobs`` is this process plus ``jobs - 1`` worker
+processes, started once, that take group after group while this process replays groups
+itself. How the workers start depends on the platform:
+
+* Linux: this process replays the first group itself (so it has imported the replay
+  stack, loaded the compiled kernels and perceived that trial) and then *forks* the
+  workers, which inherit all of it and start working at once. The fork happens at a
+  controlled moment: between two groups, on this process's only thread. A caller with
+  background threads (the CLI's progress display) passes ``pause``, a context manager
+  that stops them for the fork; if any other thread is still alive then (Python or
+  native, counted in ``/proc/self/task``; an OpenBLAS pool is allowed, it stops itself
+  at fork), the workers are spawned instead. The group's other tasks with the same
+  recording go to the middle of the queue, where this process (taking from the front)
+  and the workers (from the back) meet, so the trial whose perception both hold is the
+  one they share.
+* elsewhere (macOS, Windows: fork is unsafe or absent), and on Linux when forking is not
+  safe: the workers are *spawned* right away, each imports the stack once (its
+  initializer) while this process works, so their start-up overlaps useful work.
+
+BLAS, OpenMP and numba are held to one thread per worker (spawned workers get
+``WORKER_ENV`` before anything is imported there; forked ones inherit this process's
+pools and are limited with threadpoolctl), so two workers on two cores do not fight over
+threads. Dask workers get the same environment (a ``LocalCluster`` started here) and
+the same warm-up (``client.run``); the workers of an external scheduler are warmed but
+keep the environment they were started with. A worker that dies (killed, out of memory)
+ends the command with one line (:class:`~dodgelab.errors.DodgelabError`, exit code 1);
+a sweep resumes from its results file.
 """
 
 from __future__ import annotations
@@ -31,16 +49,22 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import signal
+import sys
+import threading
+import time
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import AbstractContextManager, nullcontext, suppress
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from dodgelab.config import Config, apply_overrides
-from dodgelab.errors import UsageError
+from dodgelab.errors import DodgelabError, UsageError
 from dodgelab.sim.batch import TrialSpec, atomic_write, guarded
 
 if TYPE_CHECKING:
@@ -54,6 +78,8 @@ WORKER_ENV: dict[str, str] = {k: "1" for k in (
     "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS")}
 
 Progress = Callable[[int, int], None]
+#: Stops the caller's background threads while the local pool forks its workers.
+Pause = Callable[[], AbstractContextManager[None]]
 
 
 @dataclass(frozen=True)
@@ -199,7 +225,8 @@ def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
 
 def warm_worker() -> bool:
     """A worker's one-time start: one thread for BLAS pools already loaded, numba's BLAS
-    and cffi probes skipped (:func:`dodgelab.skip_numba_blas_probe`) and the replay stack
+    and cffi probes skipped (:func:`dodgelab.skip_numba_blas_probe`), its compiler
+    registries deferred (:func:`dodgelab.defer_numba_registries`) and the replay stack
     imported. numba's compiler context is set up by the first cached kernel, inside the
     first task (compiling a throw-away function here to do it cost ~0.2 CPU-s more)."""
     try:
@@ -208,9 +235,10 @@ def warm_worker() -> bool:
         threadpool_limits(1)
     except ImportError:  # the environment (WORKER_ENV) already holds the threads
         pass
-    from dodgelab import skip_numba_blas_probe
+    from dodgelab import defer_numba_registries, skip_numba_blas_probe
 
     skip_numba_blas_probe()
+    defer_numba_registries()  # as the dodgelab command does: cached kernels load lighter
     import dodgelab.export.outputs_mcap  # noqa: F401
     import dodgelab.metrics.result  # noqa: F401
     import dodgelab.planning.uad  # noqa: F401
@@ -235,44 +263,184 @@ class _WorkerEnv:
                 os.environ[k] = v
 
 
-def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int
-               ) -> Iterator[tuple[int, Any]]:
+def fork_start() -> bool:
+    """Workers may be started by ``fork`` on this platform (Linux; not macOS, where
+    system frameworks are not fork-safe, nor Windows, which has no fork)."""
+    return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
+
+
+def _blas_pool_threads() -> int:
+    """Threads of the OpenBLAS pthreads pools loaded here (0 without threadpoolctl).
+    OpenBLAS stops its pool before a fork (a ``pthread_atfork`` handler) and the child
+    restarts it on demand, so these threads do not make a fork unsafe."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return 0
+    return sum(max(0, int(p.get("num_threads") or 1) - 1) for p in threadpool_info()
+               if p.get("internal_api") == "openblas" and p.get("threading_layer") == "pthreads")
+
+
+def single_threaded() -> bool:
+    """True when this process runs on its one thread only: no other Python thread and no
+    other OS thread (``/proc/self/task``) but an OpenBLAS pool's. Only then is a fork
+    safe: a thread that does not exist cannot hold a lock the child would wait on."""
+    if threading.active_count() != 1:
+        return False
+    allowed = None
+    for _ in range(100):  # a thread just joined is listed until its exit completes
+        try:
+            n = len(os.listdir("/proc/self/task"))
+        except OSError:
+            return False
+        if n == 1:
+            return True
+        if allowed is None:
+            allowed = 1 + _blas_pool_threads()
+        if n <= allowed:
+            return True
+        time.sleep(0.001)
+    return False
+
+
+def forked_worker() -> bool:
+    """A forked worker's start: it inherited this process's imports, compiled kernels and
+    perception cache; only the thread limits of :func:`warm_worker` are applied (and
+    ``WORKER_ENV`` for anything loaded later). Ctrl-C is left to this process, which
+    stops its workers (no traceback from a worker)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.update(WORKER_ENV)
+    return warm_worker()
+
+
+def spawned_worker() -> bool:
+    """A spawned worker's start: :func:`warm_worker`; Ctrl-C is left to this process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return warm_worker()
+
+
+def _to_middle(todo: deque[int], affinity: Sequence[Hashable], key: Hashable) -> None:
+    """Move the items of ``todo`` whose affinity is ``key`` to the middle of the others
+    (both keep their order)."""
+    same = [i for i in todo if affinity[i] == key]
+    if not same:
+        return
+    rest = [i for i in todo if affinity[i] != key]
+    half = len(rest) // 2
+    todo.clear()
+    todo.extend([*rest[:half], *same, *rest[half:]])
+
+
+def _pool_died(exc: BaseException) -> DodgelabError:
+    return DodgelabError(f"a worker process died ({exc}); finished results are kept (a "
+                         "sweep resumes from its results file): rerun, or use --jobs 1")
+
+
+def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
+               pause: Pause | None = None, affinity: Sequence[Hashable] | None = None,
+               start: str | None = None) -> Iterator[tuple[int, Any]]:
     """``(index, fn(item))`` as they finish: in-process for ``jobs <= 1`` (or one item),
-    else on this process plus ``jobs - 1`` warm spawned workers (see the module
-    docstring). This process takes items itself while the workers start, so their
-    start-up overlaps useful work; each worker always has its next item queued."""
+    else on this process plus ``jobs - 1`` warm workers (see the module docstring).
+
+    ``pause``: stops the caller's background threads while the workers are forked.
+    ``affinity``: per item, what its cached state depends on (the recording): the first
+    item's followers go where the two sides meet. ``start``: ``"fork"`` or ``"spawn"``
+    (default: fork where :func:`fork_start` allows it and, without ``pause``, no other
+    thread runs). A worker gets its next item the moment it finishes one (not when this
+    process is between two items of its own), and has one queued behind the one it runs,
+    so nothing waits long behind a busy worker at the end."""
     if jobs <= 1 or len(items) <= 1:
         for i, it in enumerate(items):
             yield i, fn(it)
         return
+    if start is None:
+        start = "fork" if fork_start() and (pause is not None or single_threaded()) \
+            else "spawn"
+    if start not in ("fork", "spawn"):
+        raise ValueError(f"start={start!r}: use 'fork' or 'spawn'")
     workers = min(jobs, len(items)) - 1
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                             initializer=warm_worker)
     # this process takes items from the front, the workers from the back: callers order
     # items trial by trial, so each side keeps to its own trials and their cached
     # perception (only the trial where the two meet is perceived twice)
     todo = deque(range(len(items)))
     pending: dict[Any, int] = {}
+    # todo and pending: this thread and the pool's result thread (re-entrant: a future
+    # that is done before its callback is added runs the callback at once, here)
+    lock = threading.RLock()
+    state = {"stop": False}
+    ex: ProcessPoolExecutor | None = None
+
+    def submit() -> None:  # under lock
+        i = todo.pop()
+        fut = ex.submit(fn, items[i])  # type: ignore[union-attr]
+        pending[fut] = i
+        fut.add_done_callback(refill)
+
+    def top_up() -> None:  # under lock
+        # one running and one queued per worker; near the end only one each, so the last
+        # items are not left queued behind a busy worker
+        depth = 2 * workers if len(todo) > 2 * workers else workers
+        while todo and sum(not f.done() for f in pending) < depth:
+            submit()
+
+    def refill(_done: Any) -> None:
+        # runs in the pool's result thread as a worker's item finishes: its next one
+        with lock:
+            if state["stop"]:
+                return
+            with suppress(BrokenProcessPool, RuntimeError):  # broken or shut down: seen
+                top_up()  # by this thread in the item's future
+
     try:
-        while todo or pending:
+        if start == "fork":
+            first = todo.popleft()  # warms this process: imports, kernels, perception
+            yield first, fn(items[first])
+            if affinity is not None:
+                _to_middle(todo, affinity, affinity[first])
+            workers = min(workers, len(todo))
+            with pause() if pause is not None else nullcontext():
+                if todo and single_threaded():
+                    sys.stdout.flush()  # nothing buffered is written twice
+                    sys.stderr.flush()
+                    ex = ProcessPoolExecutor(max_workers=workers,
+                                             mp_context=mp.get_context("fork"),
+                                             initializer=forked_worker)
+                    with lock:  # the pool forks all its workers at its first submit
+                        top_up()
+        if ex is None and todo:
             with _WorkerEnv():  # spawned workers start with one thread per pool
-                # one running and one queued per worker; near the end one each, so the
-                # last items are not left queued behind a busy worker
-                depth = 2 * workers if len(todo) > 2 * workers else workers
-                while todo and len(pending) < depth:
-                    i = todo.pop()
-                    pending[ex.submit(fn, items[i])] = i
-            for fut in sorted((f for f in pending if f.done()), key=pending.__getitem__):
-                yield pending.pop(fut), fut.result()
-            if todo:  # this process's share
-                i = todo.popleft()
-                yield i, fn(items[i])
-            elif pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in sorted(done, key=pending.__getitem__):
-                    yield pending.pop(fut), fut.result()
+                ex = ProcessPoolExecutor(max_workers=workers,
+                                         mp_context=mp.get_context("spawn"),
+                                         initializer=spawned_worker)
+                with lock:
+                    top_up()
+        while True:
+            with lock:
+                done = [(pending.pop(f), f) for f in
+                        sorted((f for f in pending if f.done()), key=pending.__getitem__)]
+                mine = todo.popleft() if todo else None
+                left = bool(pending)
+            for i, fut in done:
+                yield i, fut.result()
+            if mine is not None:  # this process's share
+                yield mine, fn(items[mine])
+            elif left:
+                with lock:
+                    waiting = list(pending)
+                wait(waiting, return_when=FIRST_COMPLETED)
+            elif not done:
+                break
+    except BrokenProcessPool as exc:
+        raise _pool_died(exc) from None
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+        with lock:
+            state["stop"] = True
+        if ex is not None:
+            if pending:  # interrupted or failed: what the workers run is not wanted
+                for proc in list((getattr(ex, "_processes", None) or {}).values()):
+                    proc.terminate()
+            # nothing is cancelled: a broken pool sets every pending future itself
+            ex.shutdown(wait=True)
 
 
 def dask_available() -> bool:
@@ -317,8 +485,15 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
     try:
         if items:
             client.run(warm_worker)
-            futures = client.map(fn, list(items), key=list(keys) if keys else None,
-                                 pure=False)
+            names = list(keys) if keys else [None] * len(items)
+            home = _dask_homes(client, len(items))
+            # each worker prefers a contiguous block of the (trial-ordered) items, run in
+            # order, so it keeps to its own trials and their cached perception, as the
+            # local pool does; the scheduler may still move an item to an idle worker
+            futures = [client.submit(fn, it, key=k, pure=False, priority=-i,
+                                     **({} if w is None else
+                                        {"workers": [w], "allow_other_workers": True}))
+                       for i, (it, k, w) in enumerate(zip(items, names, home, strict=True))]
             index = {f.key: i for i, f in enumerate(futures)}
             for fut, res in as_completed(futures, with_results=True):
                 yield index[fut.key], res
@@ -330,19 +505,37 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
             cluster.close()
 
 
+def _dask_homes(client: Any, n: int) -> list[str | None]:
+    """The preferred worker of each of ``n`` items: contiguous blocks, one per worker in
+    address order, sized by its threads (None for all with fewer than two workers)."""
+    workers = client.scheduler_info(n_workers=-1).get("workers", {})
+    addrs = sorted(workers)
+    if len(addrs) < 2:
+        return [None] * n
+    threads = [max(1, int(workers[a].get("nthreads") or 1)) for a in addrs]
+    total, out, acc = sum(threads), [], 0
+    for a, t in zip(addrs, threads, strict=True):
+        acc += t
+        out += [a] * (round(n * acc / total) - len(out))
+    return out
+
+
 def iter_groups(groups: Sequence[Sequence[TrialTask]], executor: str = "local", jobs: int = 1,
                 scheduler: str | None = None,
-                runner: Callable[[TrialTask], dict[str, Any]] | None = None
+                runner: Callable[[TrialTask], dict[str, Any]] | None = None,
+                pause: Pause | None = None
                 ) -> Iterator[tuple[int, list[dict[str, Any]]]]:
     """``(group index, its results)`` as groups finish. ``runner`` replaces the replay of
-    one task (tests inject a cheap module-level function the workers can import)."""
+    one task (tests inject a cheap module-level function the workers can import);
+    ``pause`` stops the caller's background threads while local workers are forked
+    (:func:`iter_local`)."""
     if executor not in EXECUTORS:
         raise UsageError(f"--executor {executor!r}: use one of {', '.join(EXECUTORS)}")
     fn: Callable[[Any], list[dict[str, Any]]] = run_group if runner is None else \
         partial(_each, runner)
     items = [list(g) for g in groups]
-    if executor == "local":
-        return iter_local(fn, items, jobs)
+    if executor == "local":  # a group's cached perception depends on its recording
+        return iter_local(fn, items, jobs, pause=pause, affinity=[g[0].log for g in items])
     return iter_dask(fn, items, jobs, scheduler,
                      keys=[_group_key(g) for g in items])
 
@@ -363,12 +556,13 @@ def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str | None = N
                  keypoints: str = "recorded", config: Config | None = None,
                  topics: dict[str, str] | None = None, seed: int = 0, rerun: bool = False,
                  jobs: int = 1, strict: bool = False, keypoint_options: dict | None = None,
-                 progress: Progress | None = None, system: str = "papt-uad") -> Path:
+                 progress: Progress | None = None, system: str = "papt-uad",
+                 pause: Pause | None = None) -> Path:
     """Replay every trial into ``out_root/<trial>/`` and write ``out_root/results.jsonl``.
 
     Results are written in trial order whatever ``jobs`` is, so the file is identical
     for ``--jobs 1`` and ``--jobs 2``; ``progress(done, total)`` follows trial order too.
-    A trial that fails is recorded with its error.
+    A trial that fails is recorded with its error. ``pause``: see :func:`iter_local`.
     """
     cfg = config or Config()
     out_root.mkdir(parents=True, exist_ok=True)
@@ -378,7 +572,7 @@ def replay_batch(specs: list[TrialSpec], out_root: Path, planner: str | None = N
                        str(out_root / s.trial), rerun) for s in specs]
     results: dict[int, dict[str, Any]] = {}
     shown = 0
-    for i, res in iter_groups([[t] for t in tasks], "local", jobs):
+    for i, res in iter_groups([[t] for t in tasks], "local", jobs, pause=pause):
         results[i] = res[0]
         while shown in results:  # in trial order, as the results file
             shown += 1
@@ -441,13 +635,13 @@ def run_ablation(inputs: Sequence[Path], planners: Sequence[str],
                  systems: Sequence[str] | None, out_dir: Path,
                  from_results: Sequence[Path] | None = None, jobs: int = 1,
                  config: Config | None = None, command: str = "",
-                 progress: Progress | None = None) -> Path:
+                 progress: Progress | None = None, pause: Pause | None = None) -> Path:
     """Replay every (trial, arm) not already in ``from_results`` or ``OUT/runs`` (into
     ``OUT/runs/<planner>/<trial>/``), then write the report from the results.
 
     ``inputs`` are recordings, folders or ``suite.json`` files (may be empty with
     ``from_results``). The arms of one trial under ``papt-uad`` are one task group (one
-    perception pass). Returns the path of ``report.md``.
+    perception pass). ``pause``: see :func:`iter_local`. Returns the path of ``report.md``.
     """
     from dodgelab.report.ablation import build_report, load_results
     from dodgelab.report.tables import Arm, arm_of
@@ -483,7 +677,7 @@ def run_ablation(inputs: Sequence[Path], planners: Sequence[str],
     if progress:
         progress(0, total)
     groups = group_tasks(todo)
-    for gi, res in iter_groups(groups, "local", jobs):
+    for gi, res in iter_groups(groups, "local", jobs, pause=pause):
         for t, r in zip(groups[gi], res, strict=True):
             new[t.key] = r
         done += len(res)
