@@ -996,7 +996,7 @@ def main() -> None:
         for k in ONE_THREAD_ENV:
             os.environ.setdefault(k, "1")
     try:
-        app(args=legacy_json_path(sys.argv[1:]), standalone_mode=False)
+        rc = app(args=legacy_json_path(sys.argv[1:]), standalone_mode=False)
     except DodgelabError as exc:
         say(err, "error", "red", exc)
         sys.exit(exc.exit_code)
@@ -1017,6 +1017,12 @@ def main() -> None:
             sys.exit(2)  # help already; no arguments is still a usage error
         say(err, "error", "red", _usage_line(exc))
         sys.exit(2)
+    # without standalone mode click returns an Exit's code instead of exiting: typer turns
+    # Ctrl-C into Exit(130), and a command may raise typer.Exit(n)
+    if isinstance(rc, int) and not isinstance(rc, bool) and rc != 0:
+        if rc == 130:
+            say(err, "error", "red", "interrupted")
+        sys.exit(rc)
 
 
 if __name__ == "__main__":

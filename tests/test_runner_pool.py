@@ -212,7 +212,9 @@ def test_ctrl_c_on_a_sweep_leaves_no_process_behind(tmp_path):
     while _group(proc.pid) and time.monotonic() - t0 < 5:
         time.sleep(0.05)
     assert _group(proc.pid) == []  # no worker (or helper) outlives the command
-    assert "Traceback" not in proc.stderr.read().decode()
+    stderr = proc.stderr.read().decode()
+    assert "Traceback" not in stderr
+    assert proc.returncode == 130 and "error: interrupted" in stderr  # the shell's Ctrl-C code
 
 
 @pytest.mark.parametrize("bar", [False, True])
