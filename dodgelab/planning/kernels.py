@@ -301,6 +301,101 @@ def _searchsorted_right(a: np.ndarray, v: float) -> int:  # pragma: no cover - c
     return lo
 
 
+@njit(cache=True, error_model="numpy", nogil=True, inline="always")
+def _threat_sums(cols, p0T: np.ndarray, v0T: np.ndarray, dt: np.ndarray, Ts: np.ndarray,
+                 Z, consts, has_d: bool, has_gap: bool, has_v: bool, fade: bool) -> None:
+    # pragma: no cover - compiled
+    # J_d (eq. 8) and J_v (eq. 10) summed into Z = (z0, z1, z2, G0, G1, G2, V0, V1, V2)
+    # over the threats l = 0, 1, ... for every sample of ``cols``. Inlined with literal
+    # flags, the branches on them fold away and the sample loop has no conditional
+    # store, so LLVM vectorises it (elementwise, without reassociating); each sample's
+    # sums are kept in locals and stored once per threat, in the same order as before.
+    px, py, pz, ux, uy, uz, ts, st = cols
+    z0, z1, z2, G0, G1, G2, V0, V1, V2 = Z
+    wd, wv, gap, v_max, g, alpha, beta, gamma, R_s, eps, taper, K = consts
+    S = px.shape[0]
+    c2 = 2.0 * wd * gap / K
+    cfade = -6.0 * wv / taper
+    for l in range(dt.shape[0]):
+        vx = v0T[0, l]
+        vy = v0T[1, l]
+        vz = v0T[2, l]
+        ax = p0T[0, l]
+        ay = p0T[1, l]
+        az = p0T[2, l]
+        dtl = dt[l]
+        Tsl = Ts[l]
+        vh2 = vx * vx + vy * vy
+        for s in range(S):
+            a0 = z0[s]
+            a1 = z1[s]
+            a2 = z2[s]
+            e0 = G0[s]
+            e1 = G1[s]
+            e2 = G2[s]
+            b0 = V0[s]
+            b1 = V1[s]
+            b2 = V2[s]
+            th = ts[s] + dtl
+            d0 = px[s] - ax - vx * th
+            d1 = py[s] - ay - vy * th
+            d2 = pz[s] - az - vz * th + (0.5 * g) * (th * th)
+            # eq. 2 inlined (threat.ballistic.predict / predict_velocity)
+            n = max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-12)
+            vpz = vz - g * th
+            if has_d:
+                h = (alpha * th + beta) * th + gamma + R_s - n
+                rate = (2.0 * alpha) * th + beta
+                sp = math.sqrt(vh2 + vpz * vpz)
+                if has_gap:
+                    h += (gap * st[s]) * (sp + v_max)
+                    rate -= ((gap * g) * st[s]) * vpz / max(sp, 1e-12)
+                if th > Tsl or not h > 0.0:
+                    h = 0.0  # landed, or outside the grown envelope: eq. 8 hinge
+                if has_gap:
+                    a2 += h * (sp + v_max) * c2
+                a0 += h * h * wd
+                hn = h / n * (-2.0 * wd)
+                e0 += hn * d0
+                e1 += hn * d1
+                e2 += hn * d2
+                a1 += h * rate * (2.0 * wd) - hn * (d0 * vx + d1 * vy + d2 * vpz)
+            if has_v:
+                r0 = ux[s] - vx
+                r1 = uy[s] - vy
+                r2 = uz[s] - vz + g * th
+                ine = 1.0 / (n + eps)
+                u = (r0 * d0 + r1 * d1 + r2 * d2) * ine
+                if fade:
+                    xw = min(max((Tsl - th) * (1.0 / taper), 0.0), 1.0)
+                    wu = (wv * (3.0 - 2.0 * xw) * xw * xw) * u
+                    a1 += (cfade * xw * (1.0 - xw)) * u * u
+                else:
+                    wu = wv * u
+                a0 += wu * u
+                tw = 2.0 * wu * ine
+                b0 += tw * d0
+                b1 += tw * d1
+                b2 += tw * d2
+                un = u / n
+                q0 = r0 - un * d0
+                q1 = r1 - un * d1
+                q2 = r2 - un * d2
+                e0 += tw * q0
+                e1 += tw * q1
+                e2 += tw * q2
+                a1 += tw * (g * d2 - (q0 * vx + q1 * vy + q2 * vpz))
+            z0[s] = a0
+            z1[s] = a1
+            z2[s] = a2
+            G0[s] = e0
+            G1[s] = e1
+            G2[s] = e2
+            V0[s] = b0
+            V1[s] = b1
+            V2[s] = b2
+
+
 #: order of the scalars in the ``params`` vector of :func:`uad_eval`
 PARAMS = ("w_s", "w_t", "w_f_chi_f", "w_o_chi_o", "w_d_chi_d", "w_v_chi_v", "epsilon",
           "gap", "v_max", "a_max", "mu", "taper", "clearance", "T_cover", "T_max", "K",
@@ -519,68 +614,14 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
         V0 = np.zeros(S)
         V1 = np.zeros(S)
         V2 = np.zeros(S)
-        c2 = 2.0 * wd * gap / K
-        cfade = -6.0 * wv / taper
-        for l in range(L):
-            vx = v0T[0, l]
-            vy = v0T[1, l]
-            vz = v0T[2, l]
-            ax = p0T[0, l]
-            ay = p0T[1, l]
-            az = p0T[2, l]
-            dtl = dt[l]
-            Tsl = Ts[l]
-            vh2 = vx * vx + vy * vy
-            for s in range(S):
-                th = ts[s] + dtl
-                d0 = px[s] - ax - vx * th
-                d1 = py[s] - ay - vy * th
-                d2 = pz[s] - az - vz * th + (0.5 * g) * (th * th)
-                # eq. 2 inlined (threat.ballistic.predict / predict_velocity)
-                n = max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-12)
-                vpz = vz - g * th
-                if wd != 0.0:
-                    h = (alpha * th + beta) * th + gamma + R_s - n
-                    rate = (2.0 * alpha) * th + beta
-                    sp = math.sqrt(vh2 + vpz * vpz)
-                    if gap > 0.0:
-                        h += (gap * st[s]) * (sp + v_max)
-                        rate -= ((gap * g) * st[s]) * vpz / max(sp, 1e-12)
-                    if th > Tsl or not h > 0.0:
-                        h = 0.0  # landed, or outside the grown envelope: eq. 8 hinge
-                    if gap > 0.0:
-                        z2[s] += h * (sp + v_max) * c2
-                    z0[s] += h * h * wd
-                    hn = h / n * (-2.0 * wd)
-                    G0[s] += hn * d0
-                    G1[s] += hn * d1
-                    G2[s] += hn * d2
-                    z1[s] += h * rate * (2.0 * wd) - hn * (d0 * vx + d1 * vy + d2 * vpz)
-                if wv != 0.0:
-                    r0 = ux[s] - vx
-                    r1 = uy[s] - vy
-                    r2 = uz[s] - vz + g * th
-                    ine = 1.0 / (n + eps)
-                    u = (r0 * d0 + r1 * d1 + r2 * d2) * ine
-                    if fade:
-                        xw = min(max((Tsl - th) * (1.0 / taper), 0.0), 1.0)
-                        wu = (wv * (3.0 - 2.0 * xw) * xw * xw) * u
-                        z1[s] += (cfade * xw * (1.0 - xw)) * u * u
-                    else:
-                        wu = wv * u
-                    z0[s] += wu * u
-                    tw = 2.0 * wu * ine
-                    V0[s] += tw * d0
-                    V1[s] += tw * d1
-                    V2[s] += tw * d2
-                    un = u / n
-                    q0 = r0 - un * d0
-                    q1 = r1 - un * d1
-                    q2 = r2 - un * d2
-                    G0[s] += tw * q0
-                    G1[s] += tw * q1
-                    G2[s] += tw * q2
-                    z1[s] += tw * (g * d2 - (q0 * vx + q1 * vy + q2 * vpz))
+        Z = (z0, z1, z2, G0, G1, G2, V0, V1, V2)
+        cols = (px, py, pz, ux, uy, uz, ts, st)
+        consts = (wd, wv, gap, v_max, g, alpha, beta, gamma, R_s, eps, taper, K)
+        if wd != 0.0 and gap > 0.0 and wv != 0.0:  # the planner's case: no branch but fade
+            _threat_sums(cols, p0T, v0T, dt, Ts, Z, consts, True, True, True, fade)
+        else:
+            _threat_sums(cols, p0T, v0T, dt, Ts, Z, consts, wd != 0.0, gap > 0.0,
+                         wv != 0.0, fade)
         for s in range(S):
             P[s] += z0[s]
             dPdt[s] = z1[s]
