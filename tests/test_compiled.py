@@ -329,3 +329,21 @@ def test_escape_direction_table_is_cos_sin_of_its_angles() -> None:
     for a, c, s in zip(uad._ESC_ANG, uad._ESC_COS, uad._ESC_SIN, strict=True):
         assert float(c) == math.cos(float(a))
         assert float(s) == math.sin(float(a))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_escape_grid_equals_the_threat_set_bit_for_bit(seed: int) -> None:
+    """The escape guesses' compiled grid: θ, eq. 2's position and velocity and R + R_s as
+    ``ThreatSet.state`` / ``ThreatSet.radius`` compute them, to the bit."""
+    from dodgelab.planning.uad import _ESC_S
+
+    rng = np.random.default_rng(500 + seed)
+    ts = _threats(rng, int(rng.integers(1, 50)), 10.0, spatial=bool(seed % 2))
+    theta = _ESC_S[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
+    pp, vp = ts.state(theta)
+    rad = ts.radius(theta) + ts.R_s
+    got = kernels.escape_grid(_ESC_S, ts.p0, ts.v0, ts.dt, ts.Ts,
+                              np.array([ts.alpha, ts.beta, ts.gamma, ts.R_s, ts.gravity]))
+    for g, w in zip(got, (theta, pp, vp, rad), strict=True):
+        assert g.shape == w.shape
+        assert g.tobytes() == w.tobytes()

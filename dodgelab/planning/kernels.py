@@ -689,37 +689,93 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
 
 
 @_jit
+def _margin_at(e0: float, e1: float, e2: float, px: np.ndarray, py: np.ndarray,
+               pz: np.ndarray, rr: np.ndarray, v: np.ndarray) -> tuple[float, int]:
+    # pragma: no cover - compiled
+    # min over the flattened (time, threat) points of ‖e − p_pro‖ − radius and the first
+    # point that has it (−1 if none is below inf): the distances in one loop without a
+    # reduction (it vectorises), then their minimum (no reassociation)
+    N = px.shape[0]
+    for j in range(N):
+        r0 = e0 - px[j]
+        r1 = e1 - py[j]
+        r2 = e2 - pz[j]
+        v[j] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - rr[j]
+    m = np.inf
+    jm = -1
+    for j in range(N):
+        if v[j] < m:
+            m = v[j]
+            jm = j
+    return m, jm
+
+
+@_jit
+def _point_margin(e0: float, e1: float, e2: float, px: np.ndarray, py: np.ndarray,
+                  pz: np.ndarray, rr: np.ndarray, j: int) -> float:
+    # pragma: no cover - compiled
+    # v[j] of :func:`_margin_at`, the same operations
+    r0 = e0 - px[j]
+    r1 = e1 - py[j]
+    r2 = e2 - pz[j]
+    return math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - rr[j]
+
+
+@_jit
+def _flat_points(pp: np.ndarray, rad: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    # pragma: no cover - compiled
+    N = pp.shape[1] * pp.shape[2]
+    return (pp[0].copy().reshape(N), pp[1].copy().reshape(N), pp[2].copy().reshape(N),
+            rad.copy().reshape(N))
+
+
+@_jit
 def escape_margins(p0: np.ndarray, dirs: np.ndarray, D: np.ndarray, pp: np.ndarray,
                    rad: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """min over (time, threat) of ‖p0 + D_b n_a − p_pro‖ − radius for every direction
     ``dirs[a]`` (A, 3) and distance ``D[b]``: (A, B). ``pp`` (3, n, L), ``rad`` (n, L)."""
     A = dirs.shape[0]
     B = D.shape[0]
-    N = pp.shape[1] * pp.shape[2]
-    # (time, threat) flattened; each point's distances in one loop without a reduction
-    # (it vectorises), then their minimum (order-free: a minimum needs no reassociation)
-    px = pp[0].copy().reshape(N)
-    py = pp[1].copy().reshape(N)
-    pz = pp[2].copy().reshape(N)
-    rr = rad.copy().reshape(N)
-    v = np.empty(N)
+    px, py, pz, rr = _flat_points(pp, rad)
+    v = np.empty(px.shape[0])
     out = np.full((A, B), np.inf)
     for a in range(A):
         for b in range(B):
-            e0 = p0[0] + D[b] * dirs[a, 0]
-            e1 = p0[1] + D[b] * dirs[a, 1]
-            e2 = p0[2] + D[b] * dirs[a, 2]
-            for j in range(N):
-                r0 = e0 - px[j]
-                r1 = e1 - py[j]
-                r2 = e2 - pz[j]
-                v[j] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - rr[j]
-            m = np.inf
-            for j in range(N):
-                if v[j] < m:
-                    m = v[j]
-            out[a, b] = m
+            out[a, b] = _margin_at(p0[0] + D[b] * dirs[a, 0], p0[1] + D[b] * dirs[a, 1],
+                                   p0[2] + D[b] * dirs[a, 2], px, py, pz, rr, v)[0]
     return out
+
+
+@_jit
+def escape_grid(S: np.ndarray, p0: np.ndarray, v0: np.ndarray, dt: np.ndarray,
+                Ts: np.ndarray, coef: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    # pragma: no cover - compiled
+    """The escape guesses' grid over each threat's flight: θ = S_i (T_s − Δt) + Δt
+    (n, L), eq. 2's position and velocity there (3, n, L) and R(θ) + R_s (eq. 3) (n, L),
+    with ``coef`` = (α, β, γ, R_s, g). The same operations, in the same order, as
+    ``ThreatSet.state`` / ``ThreatSet.radius`` on that θ (the tests compare the bits)."""
+    n = S.shape[0]
+    L = dt.shape[0]
+    alpha, beta, gamma, R_s, g = coef[0], coef[1], coef[2], coef[3], coef[4]
+    theta = np.empty((n, L))
+    pp = np.empty((3, n, L))
+    vp = np.empty((3, n, L))
+    rad = np.empty((n, L))
+    hg = 0.5 * g
+    for i in range(n):
+        for l in range(L):
+            th = S[i] * (Ts[l] - dt[l]) + dt[l]
+            theta[i, l] = th
+            pp[0, i, l] = p0[l, 0] + v0[l, 0] * th
+            pp[1, i, l] = p0[l, 1] + v0[l, 1] * th
+            pp[2, i, l] = (p0[l, 2] + v0[l, 2] * th) - hg * th * th
+            vp[0, i, l] = v0[l, 0]
+            vp[1, i, l] = v0[l, 1]
+            vp[2, i, l] = v0[l, 2] - g * th
+            rad[i, l] = ((alpha * th + beta) * th + gamma) + R_s
+    return theta, pp, vp, rad
 
 
 @_jit
@@ -1007,21 +1063,40 @@ def escape_choice(p0: np.ndarray, pp: np.ndarray, vp: np.ndarray, rad: np.ndarra
         for b in range(B):
             for k in range(3):
                 pts[a, b, k] = p0[k] + dirs[a, k] * D[b]
-    marg = escape_margins(p0, dirs, D, pp, rad)
+    # each direction's margins only up to its first clear distance (the later ones are
+    # not used), and a distance is known not to be clear as soon as one point is closer
+    # than escape_margin: the point that blocked the last distance is tried first. The
+    # choices, and every margin used (at the first clear distance, or the last one when
+    # none is clear), are those of the full grid of :func:`escape_margins`.
+    px, py, pz, rr = _flat_points(pp, rad)
+    v = np.empty(px.shape[0])
     first = np.empty(A, dtype=np.int64)
     key = np.empty(A, dtype=np.int64)
     neg = np.empty(A)
+    jw = -1  # a point that kept an earlier distance from being clear
     for a in range(A):
         first[a] = -1
+        m = -np.inf
         for b in range(B):
             if pts[a, b, 2] < min_height:  # do not dodge into the floor
-                marg[a, b] = -np.inf
-            if first[a] < 0 and marg[a, b] >= escape_margin:
+                m = -np.inf
+            else:
+                e0 = p0[0] + D[b] * dirs[a, 0]
+                e1 = p0[1] + D[b] * dirs[a, 1]
+                e2 = p0[2] + D[b] * dirs[a, 2]
+                if b < B - 1 and jw >= 0 and _point_margin(
+                        e0, e1, e2, px, py, pz, rr, jw) < escape_margin:
+                    continue  # not clear; its margin is not needed
+                m, jm = _margin_at(e0, e1, e2, px, py, pz, rr, v)
+                if m < escape_margin:
+                    jw = jm
+            if m >= escape_margin:
                 first[a] = b
+                break
         key[a] = first[a] if first[a] >= 0 else 99
         if first[a] < 0:
             first[a] = B - 1
-        neg[a] = -marg[a, first[a]]
+        neg[a] = -m  # the margin at first[a] (the last one computed)
     order = np.arange(A)
     for a in range(1, A):  # stable insertion sort: by key, then by −margin
         o = order[a]

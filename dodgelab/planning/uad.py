@@ -430,13 +430,17 @@ class UadPlanner(CountingPlanner):
             Tu = max(norm3(goal - p0) / (0.5 * c.v_max), M * _T_MIN, 0.5)
             s = np.arange(1, M) / M
             return [(p0 + s[:, None] * (goal - p0), np.full(M, Tu / M))]
-        theta = _ESC_S[:, None] * (ts.Ts - ts.dt)[None, :] + ts.dt[None, :]
-        pp, vp = ts.state(theta)  # (3, n, L)
-        rad = ts.radius(theta) + ts.R_s
+        dt = np.ascontiguousarray(ts.dt, dtype=float)
+        # θ over each flight, eq. 2's state there (3, n, L) and R(θ) + R_s: one compiled
+        # pass, the bits of ts.state / ts.radius
+        theta, pp, vp, rad = kernels.escape_grid(
+            _ESC_S, np.ascontiguousarray(ts.p0, dtype=float),
+            np.ascontiguousarray(ts.v0, dtype=float), dt,
+            np.ascontiguousarray(ts.Ts, dtype=float),
+            np.array([ts.alpha, ts.beta, ts.gamma, ts.R_s, ts.gravity]))
         order, first, pts, t_arr = kernels.escape_choice(
-            np.ascontiguousarray(p0, dtype=float), pp, vp, np.ascontiguousarray(rad),
-            theta, np.ascontiguousarray(ts.dt, dtype=float), _ESC_COS, _ESC_SIN, _ESC_D,
-            float(c.min_height_m), float(c.escape_margin))
+            np.ascontiguousarray(p0, dtype=float), pp, vp, rad, theta, dt, _ESC_COS,
+            _ESC_SIN, _ESC_D, float(c.min_height_m), float(c.escape_margin))
         out = []
         Tu = max(T_max, T_cover)
         for k in order[:2]:
