@@ -117,50 +117,79 @@ def band_lu(A: np.ndarray) -> tuple[np.ndarray, bool]:  # pragma: no cover - com
 @_jit
 def lu_solve(LU: np.ndarray, piv: np.ndarray, b: np.ndarray) -> np.ndarray:
     # pragma: no cover - compiled
-    """Solve A x = b (b (n, m)) with the factors of :func:`band_lu` (``dgbtrs``, N)."""
-    n, m = b.shape
+    """Solve A x = b (b (n, 3)) with the factors of :func:`band_lu` (``dgbtrs``, N).
+    The three columns go through each step together (independent chains, so the CPU
+    overlaps them); each column sees the operations of a column-by-column solve in the
+    same order."""
+    n = b.shape[0]
     x = b.copy()
     for j in range(n - 1):  # L, with the interchanges in order
         p = piv[j]
-        last = min(n - 1, j + KL)
-        for c in range(m):
-            if p != j:
+        if p != j:
+            for c in range(3):
                 tmp = x[j, c]
                 x[j, c] = x[p, c]
                 x[p, c] = tmp
-            xj = x[j, c]
-            for i in range(j + 1, last + 1):
-                x[i, c] -= LU[i, j] * xj
-    for c in range(m):  # U, column-oriented back substitution
-        for j in range(n - 1, -1, -1):
-            x[j, c] /= LU[j, j]
-            xj = x[j, c]
-            for i in range(max(0, j - KL - KU), j):
-                x[i, c] -= xj * LU[i, j]
+        x0 = x[j, 0]
+        x1 = x[j, 1]
+        x2 = x[j, 2]
+        for i in range(j + 1, min(n - 1, j + KL) + 1):
+            lij = LU[i, j]
+            x[i, 0] -= lij * x0
+            x[i, 1] -= lij * x1
+            x[i, 2] -= lij * x2
+    for j in range(n - 1, -1, -1):  # U, column-oriented back substitution
+        d = LU[j, j]
+        x0 = x[j, 0] / d
+        x1 = x[j, 1] / d
+        x2 = x[j, 2] / d
+        x[j, 0] = x0
+        x[j, 1] = x1
+        x[j, 2] = x2
+        for i in range(max(0, j - KL - KU), j):
+            u = LU[i, j]
+            x[i, 0] -= x0 * u
+            x[i, 1] -= x1 * u
+            x[i, 2] -= x2 * u
     return x
 
 
 @_jit
 def lu_solve_T(LU: np.ndarray, piv: np.ndarray, b: np.ndarray) -> np.ndarray:
     # pragma: no cover - compiled
-    """Solve Aᵀ x = b with the factors of :func:`band_lu` (``dgbtrs``, T)."""
-    n, m = b.shape
+    """Solve Aᵀ x = b (b (n, 3)) with the factors of :func:`band_lu` (``dgbtrs``, T),
+    the three columns together as in :func:`lu_solve`."""
+    n = b.shape[0]
     x = b.copy()
-    for c in range(m):  # Uᵀ, forward
-        for j in range(n):
-            s = x[j, c]
-            for i in range(max(0, j - KL - KU), j):
-                s -= LU[i, j] * x[i, c]
-            x[j, c] = s / LU[j, j]
+    for j in range(n):  # Uᵀ, forward
+        s0 = x[j, 0]
+        s1 = x[j, 1]
+        s2 = x[j, 2]
+        for i in range(max(0, j - KL - KU), j):
+            u = LU[i, j]
+            s0 -= u * x[i, 0]
+            s1 -= u * x[i, 1]
+            s2 -= u * x[i, 2]
+        d = LU[j, j]
+        x[j, 0] = s0 / d
+        x[j, 1] = s1 / d
+        x[j, 2] = s2 / d
     for j in range(n - 2, -1, -1):  # Lᵀ, backward, then undo the interchange
         last = min(n - 1, j + KL)
+        s0 = x[j, 0]
+        s1 = x[j, 1]
+        s2 = x[j, 2]
+        for i in range(j + 1, last + 1):
+            lij = LU[i, j]
+            s0 -= lij * x[i, 0]
+            s1 -= lij * x[i, 1]
+            s2 -= lij * x[i, 2]
+        x[j, 0] = s0
+        x[j, 1] = s1
+        x[j, 2] = s2
         p = piv[j]
-        for c in range(m):
-            s = x[j, c]
-            for i in range(j + 1, last + 1):
-                s -= LU[i, j] * x[i, c]
-            x[j, c] = s
-            if p != j:
+        if p != j:
+            for c in range(3):
                 tmp = x[j, c]
                 x[j, c] = x[p, c]
                 x[p, c] = tmp
