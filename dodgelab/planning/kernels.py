@@ -506,8 +506,8 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
         frac[j] = j / K
     # B̂[d, j, k] = FALLING[d, k] · frac_j^(k−d)
     Bh = np.zeros((4, K1, 6))
+    fp = np.empty(6)
     for j in range(K1):
-        fp = np.empty(6)
         fp[0] = 1.0
         for k in range(1, 6):
             fp[k] = fp[k - 1] * frac[j]
@@ -520,6 +520,7 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
     W = np.empty(N)
     tau_s = np.empty(N)
     step = np.empty(N)
+    bk = np.empty(6)
     cs = 0.0
     for i in range(M):
         cs += T[i]
@@ -530,14 +531,22 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
             tau_s[s] = start + T[i] * frac[j]
             step[s] = T[i] / K
             for d in range(4):
-                for xx in range(3):
-                    acc = 0.0
+                for k in range(6):
+                    bk[k] = Bh[d, j, k] * Tp[i, k - d if k >= d else 0]
+                if d < 3:
                     for k in range(6):
-                        b = Bh[d, j, k] * Tp[i, k - d if k >= d else 0]
-                        if d < 3 and xx == 0:
-                            Bs[d, s, k] = b
-                        acc += b * c[i, k, xx]
-                    X[d, s, xx] = acc
+                        Bs[d, s, k] = bk[k]
+                # the three coordinates' sums together, each over k in order
+                a0 = 0.0
+                a1 = 0.0
+                a2 = 0.0
+                for k in range(6):
+                    a0 += bk[k] * c[i, k, 0]
+                    a1 += bk[k] * c[i, k, 1]
+                    a2 += bk[k] * c[i, k, 2]
+                X[d, s, 0] = a0
+                X[d, s, 1] = a1
+                X[d, s, 2] = a2
 
     # --- integrands: value, ∂/∂p, ∂/∂v, ∂/∂a, ∂/∂t, ∂/∂T_i per sample -----------------
     P = np.zeros(N)
