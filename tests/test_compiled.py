@@ -241,6 +241,12 @@ def test_compiled_lbfgs_equals_the_python_loop_bit_for_bit(seed: int) -> None:
     assert obj.n_evals - n0 == got.n_evals
     _same_result(got, ref)
     assert ref.n_evals > 1
+    # the caller's evaluation at x0 is not repeated inside, but counted as the
+    # optimiser's: the same result and count, the caller's own evaluation on top
+    n0 = obj.n_evals
+    f0, g0 = obj(x0)
+    _same_result(obj.minimize(x0, p, start=(f0, g0)), ref)
+    assert obj.n_evals - n0 == 1 + ref.n_evals
     # warm: seeded with the memory of the first solve, from a perturbed point
     x1 = ref.x + rng.normal(0.0, 0.05, ref.x.shape)
     _same_result(obj.minimize(x1, p, ref.memory), minimize(obj, x1, p, ref.memory))

@@ -877,13 +877,15 @@ def _lbfgs_push(S: np.ndarray, Y: np.ndarray, RHO: np.ndarray, k: int, s: np.nda
 @_jit
 def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.ndarray,
               params: np.ndarray, mem_S: np.ndarray, mem_Y: np.ndarray, m: int,
-              lp: np.ndarray):  # pragma: no cover - compiled
+              lp: np.ndarray, f0: float, g0: np.ndarray):  # pragma: no cover - compiled
     """:func:`dodgelab.planning.lbfgs.minimize` of :func:`uad_eval` in one compiled call,
     operation for operation (the Python function is the reference the tests compare
     against: same iterates, evaluations and memory to the last bit).
 
     ``mem_S``/``mem_Y`` (r, n): curvature pairs to seed (already cut to the newest m of
-    the right shape); ``lp``: the settings named by :data:`LBFGS_PARAMS`. Returns
+    the right shape); ``lp``: the settings named by :data:`LBFGS_PARAMS`; ``(f0, g0)``:
+    :func:`uad_eval` at ``x0`` when the caller already has it (``g0`` of length 0 when
+    not; the evaluation counts in ``n_evals`` either way, as the reference's). Returns
     (x, f, g, n_iter, n_evals, status index into :data:`LBFGS_STATUS`, S, Y, k): the
     memory is the first k rows of S and Y.
     """
@@ -905,7 +907,11 @@ def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.n
     RHO = np.empty(m)
     k = 0
     x = x0.copy()
-    f, g = uad_eval(x, ends, thr, obstacles, params)
+    if g0.shape[0] == n:  # the same call at the same x0 would give these bits again
+        f = f0
+        g = g0.copy()
+    else:
+        f, g = uad_eval(x, ends, thr, obstacles, params)
     n_evals = 1
     finite = math.isfinite(f)
     for i in range(n):

@@ -122,6 +122,26 @@ def obstacle_array(obstacles: Sequence[costs.Obstacle]) -> np.ndarray:
     return out
 
 
+_NO_START = np.zeros(0)  # uad_lbfgs: no known evaluation at the start point
+
+
+def _memory_rows(memory: LbfgsMemory | None, m: int, shape: tuple[int, ...]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The newest ≤ m pairs of ``memory`` of this ``shape`` as two (r, n) arrays (as
+    :func:`~dodgelab.planning.lbfgs.minimize` seeds them)."""
+    n = shape[0]
+    if memory is None:
+        return np.zeros((0, n)), np.zeros((0, n))
+    S, Y = memory.S[-m:], memory.Y[-m:]
+    if len(S) != len(Y):
+        raise ValueError("LbfgsMemory: S and Y differ in length")
+    if not all(si.shape == shape for si in S):
+        keep = [i for i, si in enumerate(S) if si.shape == shape]
+        S, Y = [S[i] for i in keep], [Y[i] for i in keep]
+    return (np.array(S, dtype=float).reshape(len(S), n),
+            np.array(Y, dtype=float).reshape(len(Y), n))
+
+
 class UadObjective(MincoObjective):
     """Cost of eq. 6 over x = [q (M-1)×3 row-major, τ (M)], with its gradient.
 
@@ -165,27 +185,29 @@ class UadObjective(MincoObjective):
         return float(J), g
 
     def minimize(self, x0: np.ndarray, params: LbfgsParams,
-                 memory: LbfgsMemory | None = None) -> LbfgsResult:
+                 memory: LbfgsMemory | None = None,
+                 start: tuple[float, np.ndarray] | None = None) -> LbfgsResult:
         """:func:`~dodgelab.planning.lbfgs.minimize` of this objective as one compiled call
         (:func:`dodgelab.planning.kernels.uad_lbfgs`): the same iterates, evaluations,
         status and memory (the tests compare the two); the evaluations count in
-        ``n_evals``."""
+        ``n_evals``. ``start``: this objective's (cost, gradient) at ``x0`` when the
+        caller has them (the optimiser then does not repeat that evaluation; it still
+        counts it, as the reference does, so the count and what the latency model
+        charges for it do not change)."""
         x = np.array(x0, dtype=float)
         n = x.shape[0]
         if x.shape != (4 * self.M - 3,):
             raise ValueError(f"x has shape {x.shape}, expected ({4 * self.M - 3},)")
         m = max(1, params.mem_size)
-        rows = [] if memory is None else [
-            (si, yi) for si, yi in zip(memory.S[-m:], memory.Y[-m:], strict=True)
-            if si.shape == x.shape]
-        mS = np.array([np.asarray(si, float) for si, _ in rows]).reshape(len(rows), n)
-        mY = np.array([np.asarray(yi, float) for _, yi in rows]).reshape(len(rows), n)
+        mS, mY = _memory_rows(memory, m, x.shape)
         lp = np.array([float(getattr(params, k)) for k in kernels.LBFGS_PARAMS])
+        f0, g0 = (0.0, _NO_START) if start is None else (
+            float(start[0]), np.ascontiguousarray(start[1], dtype=float).reshape(n))
         xo, f, g, it, ev, st, S, Y, k = kernels.uad_lbfgs(x, *self._args,
-                                                           mS, mY, m, lp)
+                                                           mS, mY, m, lp, f0, g0)
         self.n_evals += int(ev)
-        mem = None if k < 0 else LbfgsMemory([S[i].copy() for i in range(k)],
-                                             [Y[i].copy() for i in range(k)])
+        # the rows of the kernel's fresh arrays (nothing else holds them)
+        mem = None if k < 0 else LbfgsMemory(list(S[:k]), list(Y[:k]))
         return LbfgsResult(xo, float(f), g, int(it), int(ev), kernels.LBFGS_STATUS[st], mem)
 
     def reference(self, x: np.ndarray) -> tuple[float, np.ndarray]:
@@ -334,6 +356,19 @@ class UadPlanner(CountingPlanner):
                     T_cover)
         inflated = dataclasses.replace(threats, R_s=threats.R_s + c.clearance_margin_m)
         obj = UadObjective(head, tail, M, inflated, c, self.obstacles, T_cover, T_max)
+        return self._optimise(obj, t, threats, goal, warm, memory, max_iterations,
+                              prev_margin)
+
+    def _optimise(self, obj: UadObjective, t: float, threats: ThreatSet, goal: np.ndarray,
+                  warm: Trajectory | None, memory: LbfgsMemory | None,
+                  max_iterations: int | None, prev_margin: float | None) -> PlanResult:
+        """The body of :meth:`solve` on its objective ``obj`` (which a cold retry reuses:
+        the same problem); the evaluations counted are this call's."""
+        c = self.planning
+        M = obj.M
+        head = obj.minco.head
+        T_cover, T_max = obj.T_cover, obj.T_max
+        n0 = obj.n_evals
         guesses = []
         is_warm = warm is not None and warm.t_end - t > 0.1
         if is_warm:
@@ -342,43 +377,44 @@ class UadPlanner(CountingPlanner):
             memory = None
         if not guesses:
             guesses = self._escape_guesses(head[0], goal, threats, M, T_cover, T_max)
-        best_x, best_f = None, float("inf")
+        best_x, best_f, best_g = None, float("inf"), None
         for q, T in guesses:
             x = obj.join(q, T)
-            f, _ = obj(x)
+            f, g = obj(x)
             if f < best_f:
-                best_x, best_f = x, f
+                best_x, best_f, best_g = x, f, g
         if best_x is None:
-            return PlanResult(None, float("inf"), obj.n_evals, 0, NOT_FINITE)
+            return PlanResult(None, float("inf"), obj.n_evals - n0, 0, NOT_FINITE)
         params = LbfgsParams(mem_size=c.lbfgs_memory, past=c.lbfgs_past, delta=c.lbfgs_delta,
                              max_iterations=max_iterations if max_iterations is not None
                              else c.lbfgs_warm_max_iterations if is_warm
                              else c.lbfgs_max_iterations, interpolate=c.lbfgs_interpolate)
-        res = obj.minimize(best_x, params, memory)
+        res = obj.minimize(best_x, params, memory, start=(best_f, best_g))
         if np.isfinite(res.f) and c.lbfgs_extra_iterations > 0 and self._at_risk(
                 obj, res.x, threats):
             # the capped solve still fails the risk test: keep iterating
             more = obj.minimize(res.x, dataclasses.replace(
-                params, max_iterations=c.lbfgs_extra_iterations), res.memory)
+                params, max_iterations=c.lbfgs_extra_iterations), res.memory,
+                start=(res.f, res.g))
             if more.f <= res.f:
                 more.n_iter += res.n_iter
                 res = more
         x = res.x if np.isfinite(res.f) else best_x
         q, T = obj.split(x)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(T))):
-            return PlanResult(None, float("inf"), obj.n_evals, res.n_iter, NOT_FINITE)
+            return PlanResult(None, float("inf"), obj.n_evals - n0, res.n_iter, NOT_FINITE)
         obj.minco.set(q, T)
         traj = Trajectory(float(t), T.copy(), obj.minco.coeffs.copy())
         risk = self._risk(traj, threats)
-        out = PlanResult(traj, float(min(res.f, best_f)), obj.n_evals, res.n_iter, res.status,
-                         res.memory, risk.margin_m)
+        out = PlanResult(traj, float(min(res.f, best_f)), obj.n_evals - n0, res.n_iter,
+                         res.status, res.memory, risk.margin_m)
         if (is_warm and risk.at_risk and c.lbfgs_retry_max_iterations > 0
                 and (prev_margin is None or c.retry_every_failing_replan
                      or risk.margin_m < prev_margin - c.retry_margin_drop_m)):
             # the warm start sits in a basin that cuts an envelope: try a cold start and
             # keep the safer plan
-            cold = self.solve(t, uav_state, threats, goal,
-                              max_iterations=c.lbfgs_retry_max_iterations)
+            cold = self._optimise(obj, t, threats, goal, None, None,
+                                  c.lbfgs_retry_max_iterations, None)
             n = out.n_evals + cold.n_evals
             if cold.trajectory is not None and cold.margin_m > risk.margin_m:
                 out = cold
