@@ -167,6 +167,25 @@ def test_time_map_round_trip_and_derivative() -> None:
     assert d2 == pytest.approx(1.0, rel=1e-5)
 
 
+def test_compiled_time_maps_equal_numpy_elementwise_bit_for_bit() -> None:
+    """T(τ) and its inverse are compiled loops; numpy's elementwise formulas (what they
+    replaced) give the same bits, edge values and NaN included, for any input shape."""
+    rng = np.random.default_rng(11)
+    tau = np.concatenate([rng.normal(0.0, 2.0, 500), [0.0, -0.0, 1e-300, -1e-300, 40.0,
+                                                        -40.0, 1e200, -1e200, np.nan]])
+    T = np.concatenate([rng.uniform(0.0, 5.0, 500), np.geomspace(1e-6, 1e6, 50),
+                        [1.0, 0.5, 0.0, -0.0, 1e-310, -1.0, np.inf, np.nan]])
+    with np.errstate(over="ignore", invalid="ignore"):
+        want_T = np.where(tau > 0, (0.5 * tau + 1.0) * tau + 1.0,
+                          1.0 / ((0.5 * tau - 1.0) * tau + 1.0))
+        hi = np.sqrt(np.maximum(2.0 * T - 1.0, 0.0)) - 1.0
+        lo = 1.0 - np.sqrt(np.maximum(2.0 / np.maximum(T, 1e-300) - 1.0, 0.0))
+    assert tau_to_T(tau).tobytes() == want_T.tobytes()
+    assert T_to_tau(T).tobytes() == np.where(T > 1.0, hi, lo).tobytes()
+    assert T_to_tau(T.reshape(-1, 2)).shape == (T.size // 2, 2)
+    assert tau_to_T(np.array(0.5)).shape == ()
+
+
 def test_evaluate_clamps_and_rest_to_rest_closed_form() -> None:
     D, Tt = 2.0, 1.7
     head = np.zeros((3, 3))

@@ -15,6 +15,11 @@ factored by Gaussian elimination with partial pivoting restricted to the band (t
 algorithm of LAPACK's ``dgbtf2``: row interchanges, multipliers by the reciprocal
 pivot, upper bandwidth kl + ku after pivoting); the adjoint solve of the gradient
 reuses the factors.
+
+Speed comes from doing the same operations with less overhead (loops the vectoriser can
+take without reassociating, independent chains side by side, work done once that was
+done per coordinate or per distance), never from other arithmetic: every sum keeps its
+order, and ``tests/test_compiled_bits.py`` pins the results to the bit.
 """
 
 from __future__ import annotations
@@ -34,6 +39,33 @@ _jit = njit(cache=True, error_model="numpy", nogil=True)
 
 # FALLING[d, k] = k!/(k−d)! (the same table as minco.FALLING, as a compile-time constant)
 _FALL = np.array([[float(math.perm(k, d)) for k in range(6)] for d in range(6)])
+
+
+@_jit
+def tau_to_T(tau: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """GCOPTER's C² duration map T(τ) elementwise (minco.md §3; :func:`minco.tau_to_T`)."""
+    out = np.empty(tau.shape[0])
+    for i in range(tau.shape[0]):
+        t = tau[i]
+        if t > 0:
+            out[i] = (0.5 * t + 1.0) * t + 1.0
+        else:
+            out[i] = 1.0 / ((0.5 * t - 1.0) * t + 1.0)
+    return out
+
+
+@_jit
+def T_to_tau(T: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Inverse of :func:`tau_to_T` elementwise (:func:`minco.T_to_tau`); ``max`` here
+    keeps a NaN first argument, as ``numpy.maximum`` does."""
+    out = np.empty(T.shape[0])
+    for i in range(T.shape[0]):
+        t = T[i]
+        if t > 1.0:
+            out[i] = math.sqrt(max(2.0 * t - 1.0, 0.0)) - 1.0
+        else:
+            out[i] = 1.0 - math.sqrt(max(2.0 / max(t, 1e-300) - 1.0, 0.0))
+    return out
 
 
 @_jit
@@ -1051,9 +1083,10 @@ def escape_choice(p0: np.ndarray, pp: np.ndarray, vp: np.ndarray, rad: np.ndarra
     """The escape points of ``UadPlanner._escape_guesses`` (its numpy reference is in the
     tests): the most dangerous (time, threat) sample (first minimum of ‖p0 − p_pro‖ −
     radius, numpy's ``argmin``), the directions ``cos_a·side + sin_a·up`` across its
-    velocity, points p0 + D_b n_a, their margins (:func:`escape_margins`, −inf below
-    ``min_height``), each direction's first clear distance, and the directions ordered
-    as ``numpy.lexsort((−margin at it, first clear or 99))``.
+    velocity, points p0 + D_b n_a, their margins (:func:`escape_margins`' values, −inf
+    below ``min_height``; computed only as far as the choice needs them), each
+    direction's first clear distance, and the directions ordered as
+    ``numpy.lexsort((−margin at it, first clear or 99))``.
     Returns (order (A,), first (A,), points (A, B, 3), time to the sample)."""
     n = pp.shape[1]
     L = pp.shape[2]

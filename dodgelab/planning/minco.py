@@ -44,17 +44,17 @@ def beta(t: np.ndarray, d: int) -> np.ndarray:
 
 
 def tau_to_T(tau: np.ndarray) -> np.ndarray:
-    """GCOPTER's C² duration map T(τ) (minco.md §3): ½τ²+τ+1 for τ>0, 1/(½τ²−τ+1) else."""
+    """GCOPTER's C² duration map T(τ) (minco.md §3): ½τ²+τ+1 for τ>0, 1/(½τ²−τ+1) else
+    (a compiled loop: a few elements, called per solve)."""
     tau = np.asarray(tau, dtype=float)
-    return np.where(tau > 0, (0.5 * tau + 1.0) * tau + 1.0, 1.0 / ((0.5 * tau - 1.0) * tau + 1.0))
+    return kernels.tau_to_T(np.ascontiguousarray(tau).reshape(-1)).reshape(tau.shape)
 
 
 def T_to_tau(T: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`tau_to_T` (T > 0)."""
+    """Inverse of :func:`tau_to_T` (T > 0): √(2T − 1) − 1 for T > 1, 1 − √(2/T − 1)
+    else (compiled, as :func:`tau_to_T`)."""
     T = np.asarray(T, dtype=float)
-    hi = np.sqrt(np.maximum(2.0 * T - 1.0, 0.0)) - 1.0
-    lo = 1.0 - np.sqrt(np.maximum(2.0 / np.maximum(T, 1e-300) - 1.0, 0.0))
-    return np.where(T > 1.0, hi, lo)
+    return kernels.T_to_tau(np.ascontiguousarray(T).reshape(-1)).reshape(T.shape)
 
 
 def dT_dtau(tau: np.ndarray) -> np.ndarray:
