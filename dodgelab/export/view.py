@@ -29,11 +29,50 @@ from dodgelab.errors import InputNotFoundError, UsageError
 from dodgelab.sim.trace import PerceptionRecord, PlanRecord, ReplayTrace
 from dodgelab.types import ReleaseCandidate
 
+#: Depth is logged for every N-th frame (10 Hz at 30 fps), subsampled by
+#: :data:`DEPTH_STRIDE` in both axes (nearest: no mixing across edges) under its own
+#: pinhole: raw uint16 depth is the bulk of the file (614 KB a 640x480 frame, and
+#: sensor noise defeats LZ4), and the views only need it as context.
+DEPTH_EVERY = 3
+DEPTH_STRIDE = 2
+JPEG_QUALITY = 85
 TRACE_FILE = "trace.npz"
 TRACE_SCHEMA = "dodgelab.trace/1"
 #: One colour per arm for the flown UAV (first arm keeps the single-run colour).
 ARM_COLORS = ((0, 170, 255), (255, 120, 200), (120, 230, 120), (250, 200, 60),
               (180, 140, 255), (255, 255, 255))
+
+
+@dataclass
+class ViewFrame:
+    """What ``replay.rrd`` shows of a camera frame (:func:`view_frame`): its stamp,
+    camera, pose, colour as JPEG/PNG bytes and, on every :data:`DEPTH_EVERY`-th frame,
+    the depth subsampled by :data:`DEPTH_STRIDE` (float32 m, a copy)."""
+
+    stamp_ns: int
+    camera: Any
+    T_world_cam: np.ndarray | None
+    rgb_encoded: tuple[str, bytes] | None
+    depth_sub: np.ndarray | None
+
+
+def view_frame(frame: Any, index: int) -> ViewFrame:
+    """The :class:`ViewFrame` of ``frame``, the ``index``-th of its replay: the log's own
+    JPEG/PNG bytes as they are (raw colour encoded as JPEG at :data:`JPEG_QUALITY`), the
+    subsampled depth on the :data:`DEPTH_EVERY` grid. A replay that writes ``replay.rrd``
+    keeps these instead of the decoded frames (a 640x480 float depth is 1.2 MB; the view
+    keeps 1/12 of them)."""
+    enc = frame.rgb_encoded
+    if enc is None and frame.rgb is not None:
+        import cv2
+
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR),
+                               [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY])
+        enc = ("image/jpeg", buf.tobytes()) if ok else None
+    depth = None
+    if frame.depth_m is not None and index % DEPTH_EVERY == 0:
+        depth = np.asarray(frame.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE].copy()
+    return ViewFrame(int(frame.stamp_ns), frame.camera, frame.T_world_cam, enc, depth)
 
 
 def _arrays(trace: ReplayTrace) -> dict[str, np.ndarray]:
@@ -232,43 +271,22 @@ def write_side_by_side(arms: Sequence[Arm], out: Path) -> Path:
     if not arms:
         raise UsageError("no arm to show")
     traces = [read_trace_npz(a.folder / TRACE_FILE) for a in arms]
-    chunks: list[Any] = []
-    for i, (arm, tr) in enumerate(zip(arms, traces, strict=True)):
-        raw = er.raw_chunks(tr, None, out.with_name(f"{out.name}.{i}.part"),
-                            sim_color=ARM_COLORS[i % len(ARM_COLORS)], arm=arm.label)
-        for c in raw:
-            if c.entity_path == "/__properties":
-                continue
-            chunks.append(c.with_entity_path(f"/{arm.label}{c.entity_path}"))
     name = f"{traces[0].trial} / " + " vs ".join(a.label for a in arms)
-    chunks += _root_chunks(name, int(traces[0].t0_ns), out)
+    import rerun as rr
+
+    log = er.ChunkLog(int(traces[0].t0_ns))
+    er._log_properties(log, name, int(traces[0].t0_ns))
+    for i, (arm, tr) in enumerate(zip(arms, traces, strict=True)):
+        log.prefix = f"/{arm.label}"
+        er.log_trace(log, tr, None, sim_color=ARM_COLORS[i % len(ARM_COLORS)], arm=arm.label,
+                     properties=False)
+    log.prefix = ""
+    log.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # the root: Z up
     h = hashlib.sha256(name.encode())
     for a in arms:
         h.update((a.folder / TRACE_FILE).read_bytes())
     d = h.hexdigest()
     rid = f"{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}"
     bp = er.default_blueprint(roots=[f"/{a.label}" for a in arms], eye=er.side_eye(traces[0]))
-    return er.write_chunks(chunks, out, bp, int(traces[0].t0_ns), rid)
+    return er.write_chunks(log.chunks(), out, bp, int(traces[0].t0_ns), rid)
 
-
-def _root_chunks(name: str, t0_ns: int, out: Path) -> list[Any]:
-    """The recording's name and start time and the root's Z-up coordinates."""
-    import rerun as rr
-    from rerun.chunk import RrdReader
-
-    from dodgelab.export import rerun as er
-
-    tmp = out.with_name(out.name + ".root.part")
-    rec = rr.RecordingStream(er.APPLICATION_ID, recording_id="scratch", send_properties=False,
-                             batcher_config=er._batcher())
-    rec.set_log_time_enabled(False)
-    rec.save(tmp)
-    rec.send_recording_name(name)
-    rec.send_recording_start_time_nanos(t0_ns)
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    rec.flush()
-    rec.disconnect()
-    try:
-        return list(RrdReader(tmp).stream())
-    finally:
-        tmp.unlink(missing_ok=True)
