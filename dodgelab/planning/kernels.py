@@ -15,6 +15,11 @@ factored by Gaussian elimination with partial pivoting restricted to the band (t
 algorithm of LAPACK's ``dgbtf2``: row interchanges, multipliers by the reciprocal
 pivot, upper bandwidth kl + ku after pivoting); the adjoint solve of the gradient
 reuses the factors.
+
+Speed comes from doing the same operations with less overhead (loops the vectoriser can
+take without reassociating, independent chains side by side, work done once that was
+done per coordinate or per distance), never from other arithmetic: every sum keeps its
+order, and ``tests/test_compiled_bits.py`` pins the results to the bit.
 """
 
 from __future__ import annotations
@@ -34,6 +39,33 @@ _jit = njit(cache=True, error_model="numpy", nogil=True)
 
 # FALLING[d, k] = k!/(k−d)! (the same table as minco.FALLING, as a compile-time constant)
 _FALL = np.array([[float(math.perm(k, d)) for k in range(6)] for d in range(6)])
+
+
+@_jit
+def tau_to_T(tau: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """GCOPTER's C² duration map T(τ) elementwise (minco.md §3; :func:`minco.tau_to_T`)."""
+    out = np.empty(tau.shape[0])
+    for i in range(tau.shape[0]):
+        t = tau[i]
+        if t > 0:
+            out[i] = (0.5 * t + 1.0) * t + 1.0
+        else:
+            out[i] = 1.0 / ((0.5 * t - 1.0) * t + 1.0)
+    return out
+
+
+@_jit
+def T_to_tau(T: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Inverse of :func:`tau_to_T` elementwise (:func:`minco.T_to_tau`); ``max`` here
+    keeps a NaN first argument, as ``numpy.maximum`` does."""
+    out = np.empty(T.shape[0])
+    for i in range(T.shape[0]):
+        t = T[i]
+        if t > 1.0:
+            out[i] = math.sqrt(max(2.0 * t - 1.0, 0.0)) - 1.0
+        else:
+            out[i] = 1.0 - math.sqrt(max(2.0 / max(t, 1e-300) - 1.0, 0.0))
+    return out
 
 
 @_jit
@@ -117,50 +149,79 @@ def band_lu(A: np.ndarray) -> tuple[np.ndarray, bool]:  # pragma: no cover - com
 @_jit
 def lu_solve(LU: np.ndarray, piv: np.ndarray, b: np.ndarray) -> np.ndarray:
     # pragma: no cover - compiled
-    """Solve A x = b (b (n, m)) with the factors of :func:`band_lu` (``dgbtrs``, N)."""
-    n, m = b.shape
+    """Solve A x = b (b (n, 3)) with the factors of :func:`band_lu` (``dgbtrs``, N).
+    The three columns go through each step together (independent chains, so the CPU
+    overlaps them); each column sees the operations of a column-by-column solve in the
+    same order."""
+    n = b.shape[0]
     x = b.copy()
     for j in range(n - 1):  # L, with the interchanges in order
         p = piv[j]
-        last = min(n - 1, j + KL)
-        for c in range(m):
-            if p != j:
+        if p != j:
+            for c in range(3):
                 tmp = x[j, c]
                 x[j, c] = x[p, c]
                 x[p, c] = tmp
-            xj = x[j, c]
-            for i in range(j + 1, last + 1):
-                x[i, c] -= LU[i, j] * xj
-    for c in range(m):  # U, column-oriented back substitution
-        for j in range(n - 1, -1, -1):
-            x[j, c] /= LU[j, j]
-            xj = x[j, c]
-            for i in range(max(0, j - KL - KU), j):
-                x[i, c] -= xj * LU[i, j]
+        x0 = x[j, 0]
+        x1 = x[j, 1]
+        x2 = x[j, 2]
+        for i in range(j + 1, min(n - 1, j + KL) + 1):
+            lij = LU[i, j]
+            x[i, 0] -= lij * x0
+            x[i, 1] -= lij * x1
+            x[i, 2] -= lij * x2
+    for j in range(n - 1, -1, -1):  # U, column-oriented back substitution
+        d = LU[j, j]
+        x0 = x[j, 0] / d
+        x1 = x[j, 1] / d
+        x2 = x[j, 2] / d
+        x[j, 0] = x0
+        x[j, 1] = x1
+        x[j, 2] = x2
+        for i in range(max(0, j - KL - KU), j):
+            u = LU[i, j]
+            x[i, 0] -= x0 * u
+            x[i, 1] -= x1 * u
+            x[i, 2] -= x2 * u
     return x
 
 
 @_jit
 def lu_solve_T(LU: np.ndarray, piv: np.ndarray, b: np.ndarray) -> np.ndarray:
     # pragma: no cover - compiled
-    """Solve Aᵀ x = b with the factors of :func:`band_lu` (``dgbtrs``, T)."""
-    n, m = b.shape
+    """Solve Aᵀ x = b (b (n, 3)) with the factors of :func:`band_lu` (``dgbtrs``, T),
+    the three columns together as in :func:`lu_solve`."""
+    n = b.shape[0]
     x = b.copy()
-    for c in range(m):  # Uᵀ, forward
-        for j in range(n):
-            s = x[j, c]
-            for i in range(max(0, j - KL - KU), j):
-                s -= LU[i, j] * x[i, c]
-            x[j, c] = s / LU[j, j]
+    for j in range(n):  # Uᵀ, forward
+        s0 = x[j, 0]
+        s1 = x[j, 1]
+        s2 = x[j, 2]
+        for i in range(max(0, j - KL - KU), j):
+            u = LU[i, j]
+            s0 -= u * x[i, 0]
+            s1 -= u * x[i, 1]
+            s2 -= u * x[i, 2]
+        d = LU[j, j]
+        x[j, 0] = s0 / d
+        x[j, 1] = s1 / d
+        x[j, 2] = s2 / d
     for j in range(n - 2, -1, -1):  # Lᵀ, backward, then undo the interchange
         last = min(n - 1, j + KL)
+        s0 = x[j, 0]
+        s1 = x[j, 1]
+        s2 = x[j, 2]
+        for i in range(j + 1, last + 1):
+            lij = LU[i, j]
+            s0 -= lij * x[i, 0]
+            s1 -= lij * x[i, 1]
+            s2 -= lij * x[i, 2]
+        x[j, 0] = s0
+        x[j, 1] = s1
+        x[j, 2] = s2
         p = piv[j]
-        for c in range(m):
-            s = x[j, c]
-            for i in range(j + 1, last + 1):
-                s -= LU[i, j] * x[i, c]
-            x[j, c] = s
-            if p != j:
+        if p != j:
+            for c in range(3):
                 tmp = x[j, c]
                 x[j, c] = x[p, c]
                 x[p, c] = tmp
@@ -301,6 +362,101 @@ def _searchsorted_right(a: np.ndarray, v: float) -> int:  # pragma: no cover - c
     return lo
 
 
+@njit(cache=True, error_model="numpy", nogil=True, inline="always")
+def _threat_sums(cols, p0T: np.ndarray, v0T: np.ndarray, dt: np.ndarray, Ts: np.ndarray,
+                 Z, consts, has_d: bool, has_gap: bool, has_v: bool, fade: bool) -> None:
+    # pragma: no cover - compiled
+    # J_d (eq. 8) and J_v (eq. 10) summed into Z = (z0, z1, z2, G0, G1, G2, V0, V1, V2)
+    # over the threats l = 0, 1, ... for every sample of ``cols``. Inlined with literal
+    # flags, the branches on them fold away and the sample loop has no conditional
+    # store, so LLVM vectorises it (elementwise, without reassociating); each sample's
+    # sums are kept in locals and stored once per threat, in the same order as before.
+    px, py, pz, ux, uy, uz, ts, st = cols
+    z0, z1, z2, G0, G1, G2, V0, V1, V2 = Z
+    wd, wv, gap, v_max, g, alpha, beta, gamma, R_s, eps, taper, K = consts
+    S = px.shape[0]
+    c2 = 2.0 * wd * gap / K
+    cfade = -6.0 * wv / taper
+    for l in range(dt.shape[0]):
+        vx = v0T[0, l]
+        vy = v0T[1, l]
+        vz = v0T[2, l]
+        ax = p0T[0, l]
+        ay = p0T[1, l]
+        az = p0T[2, l]
+        dtl = dt[l]
+        Tsl = Ts[l]
+        vh2 = vx * vx + vy * vy
+        for s in range(S):
+            a0 = z0[s]
+            a1 = z1[s]
+            a2 = z2[s]
+            e0 = G0[s]
+            e1 = G1[s]
+            e2 = G2[s]
+            b0 = V0[s]
+            b1 = V1[s]
+            b2 = V2[s]
+            th = ts[s] + dtl
+            d0 = px[s] - ax - vx * th
+            d1 = py[s] - ay - vy * th
+            d2 = pz[s] - az - vz * th + (0.5 * g) * (th * th)
+            # eq. 2 inlined (threat.ballistic.predict / predict_velocity)
+            n = max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-12)
+            vpz = vz - g * th
+            if has_d:
+                h = (alpha * th + beta) * th + gamma + R_s - n
+                rate = (2.0 * alpha) * th + beta
+                sp = math.sqrt(vh2 + vpz * vpz)
+                if has_gap:
+                    h += (gap * st[s]) * (sp + v_max)
+                    rate -= ((gap * g) * st[s]) * vpz / max(sp, 1e-12)
+                if th > Tsl or not h > 0.0:
+                    h = 0.0  # landed, or outside the grown envelope: eq. 8 hinge
+                if has_gap:
+                    a2 += h * (sp + v_max) * c2
+                a0 += h * h * wd
+                hn = h / n * (-2.0 * wd)
+                e0 += hn * d0
+                e1 += hn * d1
+                e2 += hn * d2
+                a1 += h * rate * (2.0 * wd) - hn * (d0 * vx + d1 * vy + d2 * vpz)
+            if has_v:
+                r0 = ux[s] - vx
+                r1 = uy[s] - vy
+                r2 = uz[s] - vz + g * th
+                ine = 1.0 / (n + eps)
+                u = (r0 * d0 + r1 * d1 + r2 * d2) * ine
+                if fade:
+                    xw = min(max((Tsl - th) * (1.0 / taper), 0.0), 1.0)
+                    wu = (wv * (3.0 - 2.0 * xw) * xw * xw) * u
+                    a1 += (cfade * xw * (1.0 - xw)) * u * u
+                else:
+                    wu = wv * u
+                a0 += wu * u
+                tw = 2.0 * wu * ine
+                b0 += tw * d0
+                b1 += tw * d1
+                b2 += tw * d2
+                un = u / n
+                q0 = r0 - un * d0
+                q1 = r1 - un * d1
+                q2 = r2 - un * d2
+                e0 += tw * q0
+                e1 += tw * q1
+                e2 += tw * q2
+                a1 += tw * (g * d2 - (q0 * vx + q1 * vy + q2 * vpz))
+            z0[s] = a0
+            z1[s] = a1
+            z2[s] = a2
+            G0[s] = e0
+            G1[s] = e1
+            G2[s] = e2
+            V0[s] = b0
+            V1[s] = b1
+            V2[s] = b2
+
+
 #: order of the scalars in the ``params`` vector of :func:`uad_eval`
 PARAMS = ("w_s", "w_t", "w_f_chi_f", "w_o_chi_o", "w_d_chi_d", "w_v_chi_v", "epsilon",
           "gap", "v_max", "a_max", "mu", "taper", "clearance", "T_cover", "T_max", "K",
@@ -382,8 +538,8 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
         frac[j] = j / K
     # B̂[d, j, k] = FALLING[d, k] · frac_j^(k−d)
     Bh = np.zeros((4, K1, 6))
+    fp = np.empty(6)
     for j in range(K1):
-        fp = np.empty(6)
         fp[0] = 1.0
         for k in range(1, 6):
             fp[k] = fp[k - 1] * frac[j]
@@ -396,6 +552,7 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
     W = np.empty(N)
     tau_s = np.empty(N)
     step = np.empty(N)
+    bk = np.empty(6)
     cs = 0.0
     for i in range(M):
         cs += T[i]
@@ -406,14 +563,22 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
             tau_s[s] = start + T[i] * frac[j]
             step[s] = T[i] / K
             for d in range(4):
-                for xx in range(3):
-                    acc = 0.0
+                for k in range(6):
+                    bk[k] = Bh[d, j, k] * Tp[i, k - d if k >= d else 0]
+                if d < 3:
                     for k in range(6):
-                        b = Bh[d, j, k] * Tp[i, k - d if k >= d else 0]
-                        if d < 3 and xx == 0:
-                            Bs[d, s, k] = b
-                        acc += b * c[i, k, xx]
-                    X[d, s, xx] = acc
+                        Bs[d, s, k] = bk[k]
+                # the three coordinates' sums together, each over k in order
+                a0 = 0.0
+                a1 = 0.0
+                a2 = 0.0
+                for k in range(6):
+                    a0 += bk[k] * c[i, k, 0]
+                    a1 += bk[k] * c[i, k, 1]
+                    a2 += bk[k] * c[i, k, 2]
+                X[d, s, 0] = a0
+                X[d, s, 1] = a1
+                X[d, s, 2] = a2
 
     # --- integrands: value, ∂/∂p, ∂/∂v, ∂/∂a, ∂/∂t, ∂/∂T_i per sample -----------------
     P = np.zeros(N)
@@ -519,68 +684,14 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
         V0 = np.zeros(S)
         V1 = np.zeros(S)
         V2 = np.zeros(S)
-        c2 = 2.0 * wd * gap / K
-        cfade = -6.0 * wv / taper
-        for l in range(L):
-            vx = v0T[0, l]
-            vy = v0T[1, l]
-            vz = v0T[2, l]
-            ax = p0T[0, l]
-            ay = p0T[1, l]
-            az = p0T[2, l]
-            dtl = dt[l]
-            Tsl = Ts[l]
-            vh2 = vx * vx + vy * vy
-            for s in range(S):
-                th = ts[s] + dtl
-                d0 = px[s] - ax - vx * th
-                d1 = py[s] - ay - vy * th
-                d2 = pz[s] - az - vz * th + (0.5 * g) * (th * th)
-                # eq. 2 inlined (threat.ballistic.predict / predict_velocity)
-                n = max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-12)
-                vpz = vz - g * th
-                if wd != 0.0:
-                    h = (alpha * th + beta) * th + gamma + R_s - n
-                    rate = (2.0 * alpha) * th + beta
-                    sp = math.sqrt(vh2 + vpz * vpz)
-                    if gap > 0.0:
-                        h += (gap * st[s]) * (sp + v_max)
-                        rate -= ((gap * g) * st[s]) * vpz / max(sp, 1e-12)
-                    if th > Tsl or not h > 0.0:
-                        h = 0.0  # landed, or outside the grown envelope: eq. 8 hinge
-                    if gap > 0.0:
-                        z2[s] += h * (sp + v_max) * c2
-                    z0[s] += h * h * wd
-                    hn = h / n * (-2.0 * wd)
-                    G0[s] += hn * d0
-                    G1[s] += hn * d1
-                    G2[s] += hn * d2
-                    z1[s] += h * rate * (2.0 * wd) - hn * (d0 * vx + d1 * vy + d2 * vpz)
-                if wv != 0.0:
-                    r0 = ux[s] - vx
-                    r1 = uy[s] - vy
-                    r2 = uz[s] - vz + g * th
-                    ine = 1.0 / (n + eps)
-                    u = (r0 * d0 + r1 * d1 + r2 * d2) * ine
-                    if fade:
-                        xw = min(max((Tsl - th) * (1.0 / taper), 0.0), 1.0)
-                        wu = (wv * (3.0 - 2.0 * xw) * xw * xw) * u
-                        z1[s] += (cfade * xw * (1.0 - xw)) * u * u
-                    else:
-                        wu = wv * u
-                    z0[s] += wu * u
-                    tw = 2.0 * wu * ine
-                    V0[s] += tw * d0
-                    V1[s] += tw * d1
-                    V2[s] += tw * d2
-                    un = u / n
-                    q0 = r0 - un * d0
-                    q1 = r1 - un * d1
-                    q2 = r2 - un * d2
-                    G0[s] += tw * q0
-                    G1[s] += tw * q1
-                    G2[s] += tw * q2
-                    z1[s] += tw * (g * d2 - (q0 * vx + q1 * vy + q2 * vpz))
+        Z = (z0, z1, z2, G0, G1, G2, V0, V1, V2)
+        cols = (px, py, pz, ux, uy, uz, ts, st)
+        consts = (wd, wv, gap, v_max, g, alpha, beta, gamma, R_s, eps, taper, K)
+        if wd != 0.0 and gap > 0.0 and wv != 0.0:  # the planner's case: no branch but fade
+            _threat_sums(cols, p0T, v0T, dt, Ts, Z, consts, True, True, True, fade)
+        else:
+            _threat_sums(cols, p0T, v0T, dt, Ts, Z, consts, wd != 0.0, gap > 0.0,
+                         wv != 0.0, fade)
         for s in range(S):
             P[s] += z0[s]
             dPdt[s] = z1[s]
@@ -648,37 +759,93 @@ def uad_eval(x: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.nda
 
 
 @_jit
+def _margin_at(e0: float, e1: float, e2: float, px: np.ndarray, py: np.ndarray,
+               pz: np.ndarray, rr: np.ndarray, v: np.ndarray) -> tuple[float, int]:
+    # pragma: no cover - compiled
+    # min over the flattened (time, threat) points of ‖e − p_pro‖ − radius and the first
+    # point that has it (−1 if none is below inf): the distances in one loop without a
+    # reduction (it vectorises), then their minimum (no reassociation)
+    N = px.shape[0]
+    for j in range(N):
+        r0 = e0 - px[j]
+        r1 = e1 - py[j]
+        r2 = e2 - pz[j]
+        v[j] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - rr[j]
+    m = np.inf
+    jm = -1
+    for j in range(N):
+        if v[j] < m:
+            m = v[j]
+            jm = j
+    return m, jm
+
+
+@_jit
+def _point_margin(e0: float, e1: float, e2: float, px: np.ndarray, py: np.ndarray,
+                  pz: np.ndarray, rr: np.ndarray, j: int) -> float:
+    # pragma: no cover - compiled
+    # v[j] of :func:`_margin_at`, the same operations
+    r0 = e0 - px[j]
+    r1 = e1 - py[j]
+    r2 = e2 - pz[j]
+    return math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - rr[j]
+
+
+@_jit
+def _flat_points(pp: np.ndarray, rad: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    # pragma: no cover - compiled
+    N = pp.shape[1] * pp.shape[2]
+    return (pp[0].copy().reshape(N), pp[1].copy().reshape(N), pp[2].copy().reshape(N),
+            rad.copy().reshape(N))
+
+
+@_jit
 def escape_margins(p0: np.ndarray, dirs: np.ndarray, D: np.ndarray, pp: np.ndarray,
                    rad: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """min over (time, threat) of ‖p0 + D_b n_a − p_pro‖ − radius for every direction
     ``dirs[a]`` (A, 3) and distance ``D[b]``: (A, B). ``pp`` (3, n, L), ``rad`` (n, L)."""
     A = dirs.shape[0]
     B = D.shape[0]
-    N = pp.shape[1] * pp.shape[2]
-    # (time, threat) flattened; each point's distances in one loop without a reduction
-    # (it vectorises), then their minimum (order-free: a minimum needs no reassociation)
-    px = pp[0].copy().reshape(N)
-    py = pp[1].copy().reshape(N)
-    pz = pp[2].copy().reshape(N)
-    rr = rad.copy().reshape(N)
-    v = np.empty(N)
+    px, py, pz, rr = _flat_points(pp, rad)
+    v = np.empty(px.shape[0])
     out = np.full((A, B), np.inf)
     for a in range(A):
         for b in range(B):
-            e0 = p0[0] + D[b] * dirs[a, 0]
-            e1 = p0[1] + D[b] * dirs[a, 1]
-            e2 = p0[2] + D[b] * dirs[a, 2]
-            for j in range(N):
-                r0 = e0 - px[j]
-                r1 = e1 - py[j]
-                r2 = e2 - pz[j]
-                v[j] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - rr[j]
-            m = np.inf
-            for j in range(N):
-                if v[j] < m:
-                    m = v[j]
-            out[a, b] = m
+            out[a, b] = _margin_at(p0[0] + D[b] * dirs[a, 0], p0[1] + D[b] * dirs[a, 1],
+                                   p0[2] + D[b] * dirs[a, 2], px, py, pz, rr, v)[0]
     return out
+
+
+@_jit
+def escape_grid(S: np.ndarray, p0: np.ndarray, v0: np.ndarray, dt: np.ndarray,
+                Ts: np.ndarray, coef: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    # pragma: no cover - compiled
+    """The escape guesses' grid over each threat's flight: θ = S_i (T_s − Δt) + Δt
+    (n, L), eq. 2's position and velocity there (3, n, L) and R(θ) + R_s (eq. 3) (n, L),
+    with ``coef`` = (α, β, γ, R_s, g). The same operations, in the same order, as
+    ``ThreatSet.state`` / ``ThreatSet.radius`` on that θ (the tests compare the bits)."""
+    n = S.shape[0]
+    L = dt.shape[0]
+    alpha, beta, gamma, R_s, g = coef[0], coef[1], coef[2], coef[3], coef[4]
+    theta = np.empty((n, L))
+    pp = np.empty((3, n, L))
+    vp = np.empty((3, n, L))
+    rad = np.empty((n, L))
+    hg = 0.5 * g
+    for i in range(n):
+        for l in range(L):
+            th = S[i] * (Ts[l] - dt[l]) + dt[l]
+            theta[i, l] = th
+            pp[0, i, l] = p0[l, 0] + v0[l, 0] * th
+            pp[1, i, l] = p0[l, 1] + v0[l, 1] * th
+            pp[2, i, l] = (p0[l, 2] + v0[l, 2] * th) - hg * th * th
+            vp[0, i, l] = v0[l, 0]
+            vp[1, i, l] = v0[l, 1]
+            vp[2, i, l] = v0[l, 2] - g * th
+            rad[i, l] = ((alpha * th + beta) * th + gamma) + R_s
+    return theta, pp, vp, rad
 
 
 @_jit
@@ -742,13 +909,15 @@ def _lbfgs_push(S: np.ndarray, Y: np.ndarray, RHO: np.ndarray, k: int, s: np.nda
 @_jit
 def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.ndarray,
               params: np.ndarray, mem_S: np.ndarray, mem_Y: np.ndarray, m: int,
-              lp: np.ndarray):  # pragma: no cover - compiled
+              lp: np.ndarray, f0: float, g0: np.ndarray):  # pragma: no cover - compiled
     """:func:`dodgelab.planning.lbfgs.minimize` of :func:`uad_eval` in one compiled call,
     operation for operation (the Python function is the reference the tests compare
     against: same iterates, evaluations and memory to the last bit).
 
     ``mem_S``/``mem_Y`` (r, n): curvature pairs to seed (already cut to the newest m of
-    the right shape); ``lp``: the settings named by :data:`LBFGS_PARAMS`. Returns
+    the right shape); ``lp``: the settings named by :data:`LBFGS_PARAMS`; ``(f0, g0)``:
+    :func:`uad_eval` at ``x0`` when the caller already has it (``g0`` of length 0 when
+    not; the evaluation counts in ``n_evals`` either way, as the reference's). Returns
     (x, f, g, n_iter, n_evals, status index into :data:`LBFGS_STATUS`, S, Y, k): the
     memory is the first k rows of S and Y.
     """
@@ -770,7 +939,11 @@ def uad_lbfgs(x0: np.ndarray, ends: np.ndarray, thr: np.ndarray, obstacles: np.n
     RHO = np.empty(m)
     k = 0
     x = x0.copy()
-    f, g = uad_eval(x, ends, thr, obstacles, params)
+    if g0.shape[0] == n:  # the same call at the same x0 would give these bits again
+        f = f0
+        g = g0.copy()
+    else:
+        f, g = uad_eval(x, ends, thr, obstacles, params)
     n_evals = 1
     finite = math.isfinite(f)
     for i in range(n):
@@ -910,9 +1083,10 @@ def escape_choice(p0: np.ndarray, pp: np.ndarray, vp: np.ndarray, rad: np.ndarra
     """The escape points of ``UadPlanner._escape_guesses`` (its numpy reference is in the
     tests): the most dangerous (time, threat) sample (first minimum of ‖p0 − p_pro‖ −
     radius, numpy's ``argmin``), the directions ``cos_a·side + sin_a·up`` across its
-    velocity, points p0 + D_b n_a, their margins (:func:`escape_margins`, −inf below
-    ``min_height``), each direction's first clear distance, and the directions ordered
-    as ``numpy.lexsort((−margin at it, first clear or 99))``.
+    velocity, points p0 + D_b n_a, their margins (:func:`escape_margins`' values, −inf
+    below ``min_height``; computed only as far as the choice needs them), each
+    direction's first clear distance, and the directions ordered as
+    ``numpy.lexsort((−margin at it, first clear or 99))``.
     Returns (order (A,), first (A,), points (A, B, 3), time to the sample)."""
     n = pp.shape[1]
     L = pp.shape[2]
@@ -966,21 +1140,40 @@ def escape_choice(p0: np.ndarray, pp: np.ndarray, vp: np.ndarray, rad: np.ndarra
         for b in range(B):
             for k in range(3):
                 pts[a, b, k] = p0[k] + dirs[a, k] * D[b]
-    marg = escape_margins(p0, dirs, D, pp, rad)
+    # each direction's margins only up to its first clear distance (the later ones are
+    # not used), and a distance is known not to be clear as soon as one point is closer
+    # than escape_margin: the point that blocked the last distance is tried first. The
+    # choices, and every margin used (at the first clear distance, or the last one when
+    # none is clear), are those of the full grid of :func:`escape_margins`.
+    px, py, pz, rr = _flat_points(pp, rad)
+    v = np.empty(px.shape[0])
     first = np.empty(A, dtype=np.int64)
     key = np.empty(A, dtype=np.int64)
     neg = np.empty(A)
+    jw = -1  # a point that kept an earlier distance from being clear
     for a in range(A):
         first[a] = -1
+        m = -np.inf
         for b in range(B):
             if pts[a, b, 2] < min_height:  # do not dodge into the floor
-                marg[a, b] = -np.inf
-            if first[a] < 0 and marg[a, b] >= escape_margin:
+                m = -np.inf
+            else:
+                e0 = p0[0] + D[b] * dirs[a, 0]
+                e1 = p0[1] + D[b] * dirs[a, 1]
+                e2 = p0[2] + D[b] * dirs[a, 2]
+                if b < B - 1 and jw >= 0 and _point_margin(
+                        e0, e1, e2, px, py, pz, rr, jw) < escape_margin:
+                    continue  # not clear; its margin is not needed
+                m, jm = _margin_at(e0, e1, e2, px, py, pz, rr, v)
+                if m < escape_margin:
+                    jw = jm
+            if m >= escape_margin:
                 first[a] = b
+                break
         key[a] = first[a] if first[a] >= 0 else 99
         if first[a] < 0:
             first[a] = B - 1
-        neg[a] = -marg[a, first[a]]
+        neg[a] = -m  # the margin at first[a] (the last one computed)
     order = np.arange(A)
     for a in range(1, A):  # stable insertion sort: by key, then by −margin
         o = order[a]
