@@ -525,13 +525,17 @@ def replay(
 
             raise TrialsFailedError(f"{specs[0].trial}: {res['error']}")
         return
+    from functools import partial
+
     from dodgelab.runner import replay_batch  # the pool is for several trials only
+    from dodgelab.runner_cli import paused
 
     with Progress(f"replay {planner}" if planner else "replay", len(specs)) as prog:
         path = replay_batch(specs, out_dir, planner=planner, keypoints=keypoints, config=cfg,
                             topics=_topics(topic), seed=seed, rerun=rerun, jobs=jobs,
                             strict=strict, keypoint_options=kopts, system=system,
-                            progress=lambda d, t: prog.update(d, t, specs[d - 1].trial))
+                            progress=lambda d, t: prog.update(d, t, specs[d - 1].trial),
+                            pause=partial(paused, prog))  # workers fork with one thread
     results = [json.loads(line) for line in path.read_text().splitlines()]
     emit_json({"results": results}, json_out, json_file)
     if not json_out:
