@@ -11,6 +11,8 @@ import re
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, get_args
 
@@ -181,9 +183,35 @@ class Progress:
             self._bar.__enter__()
             self._task = self._bar.add_task(self.what, total=self.total)
         else:
-            self._beat = threading.Thread(target=self._heartbeat, daemon=True)
-            self._beat.start()
+            self._start_beat()
         return self
+
+    def _start_beat(self) -> None:
+        self._stop = threading.Event()
+        self._beat = threading.Thread(target=self._heartbeat, daemon=True)
+        self._beat.start()
+
+    @contextmanager
+    def paused(self) -> Iterator[None]:
+        """This progress without its background thread — the rich bar's refresh thread or
+        the plain heartbeat — stopped and joined while the body runs (the runner forks its
+        workers there), then started again."""
+        bar, beat = self._bar, self._beat
+        if bar is not None:
+            refresher = getattr(bar.live, "_refresh_thread", None)
+            bar.stop()
+            if refresher is not None:
+                refresher.join()
+        elif beat is not None:
+            self._stop.set()
+            beat.join()
+        try:
+            yield
+        finally:
+            if bar is not None:
+                bar.start()
+            elif beat is not None:
+                self._start_beat()
 
     def _heartbeat(self) -> None:
         while not self._stop.wait(PLAIN_EVERY_S):
@@ -525,17 +553,14 @@ def replay(
 
             raise TrialsFailedError(f"{specs[0].trial}: {res['error']}")
         return
-    from functools import partial
-
     from dodgelab.runner import replay_batch  # the pool is for several trials only
-    from dodgelab.runner_cli import paused
 
     with Progress(f"replay {planner}" if planner else "replay", len(specs)) as prog:
         path = replay_batch(specs, out_dir, planner=planner, keypoints=keypoints, config=cfg,
                             topics=_topics(topic), seed=seed, rerun=rerun, jobs=jobs,
                             strict=strict, keypoint_options=kopts, system=system,
                             progress=lambda d, t: prog.update(d, t, specs[d - 1].trial),
-                            pause=partial(paused, prog))  # workers fork with one thread
+                            pause=prog.paused)  # workers fork with one thread
     results = [json.loads(line) for line in path.read_text().splitlines()]
     emit_json({"results": results}, json_out, json_file)
     if not json_out:

@@ -7,12 +7,9 @@ Wire them into the main app with :func:`register` (or by hand, see its docstring
 
 import shlex
 import sys
-import threading
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from functools import partial
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
@@ -56,31 +53,6 @@ def _progress_bar(description: str) -> tuple[object, Callable[[int, int], None]]
             prog.update(done, total)
 
     return prog, update
-
-
-@contextmanager
-def paused(prog: Any) -> Iterator[None]:
-    """``prog`` (a :class:`dodgelab.cli.Progress`) without its background thread — the
-    rich bar's refresh thread or the plain heartbeat — stopped and joined while the body
-    runs (the runner forks its workers there), then started again."""
-    bar, beat = getattr(prog, "_bar", None), getattr(prog, "_beat", None)
-    if bar is not None:
-        refresher = getattr(bar.live, "_refresh_thread", None)
-        bar.stop()
-        if refresher is not None:
-            refresher.join()
-    elif beat is not None:
-        prog._stop.set()
-        beat.join()
-    try:
-        yield
-    finally:
-        if bar is not None:
-            bar.start()
-        elif beat is not None:
-            prog._stop = threading.Event()
-            prog._beat = threading.Thread(target=prog._heartbeat, daemon=True)
-            prog._beat.start()
 
 
 InputsArg = Annotated[list[Path] | None, typer.Argument(
@@ -142,7 +114,7 @@ def report_ablation(
         path = run_ablation(list(inputs or []), pl, sy, out_dir,
                             from_results=list(from_results or []), jobs=jobs, config=cfg,
                             command=_command(), progress=update,
-                            pause=partial(paused, prog))
+                            pause=prog.paused)  # type: ignore[attr-defined]
     from dodgelab.cli import out
 
     out.print(f"wrote {path} (+ report.html, summary.csv, trials.csv, trials.parquet, "
@@ -203,7 +175,7 @@ def sweep(
     with prog:  # type: ignore[attr-defined]
         res = run_sweep(list(inputs), list(param or []), pl, out_dir, executor=executor,
                         scheduler=scheduler, jobs=jobs, progress=update, config=cfg,
-                        seed=seed, command=_command(), pause=partial(paused, prog))
+                        seed=seed, command=_command(), pause=prog.paused)  # type: ignore[attr-defined]
     from dodgelab.cli import out
 
     out.print(f"{res.ran} run, {res.skipped} already done, {res.total} in the grid "

@@ -220,12 +220,11 @@ def test_ctrl_c_on_a_sweep_leaves_no_process_behind(tmp_path):
 @pytest.mark.parametrize("bar", [False, True])
 def test_the_cli_progress_is_paused_to_one_thread_and_resumes(alone, monkeypatch, bar):
     import dodgelab.cli as cli
-    from dodgelab.runner_cli import paused
 
     monkeypatch.setattr(cli, "interactive", lambda: bar)  # rich bar, or plain heartbeat
     with cli.Progress("test", 3) as prog:
         assert threading.active_count() == 2 and not single_threaded()
-        with paused(prog):
+        with prog.paused():
             assert threading.active_count() == 1 and single_threaded()
         assert threading.active_count() == 2
         prog.update(1, 3)
