@@ -266,6 +266,15 @@ def object_scale(uv: np.ndarray) -> float:
     return float(np.sqrt(0.5 * h * w))
 
 
+def _ar1(state: dict, key: str, fresh: np.ndarray, rho: float) -> np.ndarray:
+    """The next standard-normal AR(1) value ``rho prev + sqrt(1 - rho^2) fresh`` (``fresh``
+    itself the first time), kept in ``state[key]``."""
+    prev = state.get(key)
+    x = fresh if prev is None else rho * prev + np.sqrt(1.0 - rho * rho) * fresh
+    state[key] = x
+    return x
+
+
 def detect(Pc: np.ndarray, uv: np.ndarray, zbuf: np.ndarray, m: DetectorModel,
            rng: np.random.Generator, quality: float = 1.0, clipped: float = 0.0,
            size: tuple[int, int] = (640, 480), uv_vel: np.ndarray | None = None,
@@ -296,21 +305,14 @@ def detect(Pc: np.ndarray, uv: np.ndarray, zbuf: np.ndarray, m: DetectorModel,
     rho = m.rho() if state is not None else 0.0
     xi = rng.standard_normal((17, 2))
     if rho > 0.0:
-        prev = state.get("xi")  # type: ignore[union-attr]
-        if prev is not None:
-            xi = rho * prev + np.sqrt(1.0 - rho * rho) * xi
-        state["xi"] = xi  # type: ignore[index]
+        xi = _ar1(state, "xi", xi, rho)  # type: ignore[arg-type]
     e = xi * sig[:, None]
     smear = np.zeros(17)
     if uv_vel is not None and exposure_s > 0:
         d = np.asarray(uv_vel, float) * exposure_s
         smear = np.linalg.norm(d, axis=1)
         if rho > 0.0:
-            w = rng.standard_normal(17)
-            prev = state.get("w")  # type: ignore[union-attr]
-            if prev is not None:
-                w = rho * prev + np.sqrt(1.0 - rho * rho) * w
-            state["w"] = w  # type: ignore[index]
+            w = _ar1(state, "w", rng.standard_normal(17), rho)  # type: ignore[arg-type]
             along = ndtr(w) - 0.5  # uniform in (-0.5, 0.5), as the fresh draw
         else:
             along = rng.uniform(-0.5, 0.5, 17)
