@@ -2,6 +2,8 @@
 
 __version__ = "0.1.0"
 
+_probe_hooks_set = False  # skip_numba_blas_probe ran in this process
+
 
 def skip_numba_blas_probe() -> None:
     """Let numba skip its BLAS probe in this process (the ``dodgelab`` command and its
@@ -17,43 +19,30 @@ def skip_numba_blas_probe() -> None:
     ``np.dot``/``np.linalg`` and no cffi support for compiled code. ``scipy.linalg`` and
     ``cffi`` import normally after. A probe whose module is already loaded is left alone.
     """
-    import importlib.abc
-    import importlib.util
     import sys
 
     probes = {m: p for m, p in (("numba.np.arraymath", "scipy.linalg"),
                                 ("numba.core.typing.cffi_utils", "cffi"))
               if m not in sys.modules}
-    if not probes or any(type(f).__name__ == "_NoProbe" for f in sys.meta_path):
+    global _probe_hooks_set
+    if not probes or _probe_hooks_set:
         return
+    _probe_hooks_set = True
 
-    class _NoProbe(importlib.abc.MetaPathFinder):
-        def find_spec(self, name, path, target=None):  # type: ignore[no-untyped-def]
-            probe = probes.pop(name, None)
-            if probe is None:
-                return None
-            sys.meta_path.remove(self)  # the module's own spec, found without this finder
+    def without(probe: str):  # type: ignore[no-untyped-def]
+        def around(load, module):  # type: ignore[no-untyped-def]
+            if probe in sys.modules:  # already loaded: the probe finds it, left alone
+                return load(module)
+            sys.modules[probe] = None  # type: ignore[assignment]  # import -> ImportError
             try:
-                spec = importlib.util.find_spec(name)
+                load(module)
             finally:
-                if probes:
-                    sys.meta_path.insert(0, self)
-            if spec is None or spec.loader is None or probe in sys.modules:
-                return spec
-            load = spec.loader.exec_module
+                if sys.modules.get(probe, 0) is None:
+                    del sys.modules[probe]
+        return around
 
-            def exec_module(module):  # type: ignore[no-untyped-def]
-                sys.modules[probe] = None  # type: ignore[assignment]  # import -> ImportError
-                try:
-                    load(module)
-                finally:
-                    if sys.modules.get(probe, 0) is None:
-                        del sys.modules[probe]
-
-            spec.loader.exec_module = exec_module  # type: ignore[method-assign]
-            return spec
-
-    sys.meta_path.insert(0, _NoProbe())
+    for name, probe in probes.items():
+        _around_import(name, without(probe))
 
 
 def defer_numba_registries() -> None:
@@ -98,25 +87,35 @@ def defer_numba_registries() -> None:
 
 def _after_import(name: str, then) -> None:  # type: ignore[no-untyped-def]
     """Call ``then(module)`` right after module ``name`` is first imported."""
+
+    def around(load, module):  # type: ignore[no-untyped-def]
+        load(module)
+        then(module)
+
+    _around_import(name, around)
+
+
+def _around_import(name: str, around) -> None:  # type: ignore[no-untyped-def]
+    """Run module ``name``'s first import as ``around(load, module)``, where
+    ``load(module)`` executes the module as its own loader would (a one-shot finder)."""
     import importlib.abc
     import importlib.util
     import sys
 
-    class _AfterImport(importlib.abc.MetaPathFinder):
+    class _Around(importlib.abc.MetaPathFinder):
         def find_spec(self, fullname, path, target=None):  # type: ignore[no-untyped-def]
             if fullname != name:
                 return None
-            sys.meta_path.remove(self)
+            sys.meta_path.remove(self)  # the module's own spec, found without this finder
             spec = importlib.util.find_spec(name)
             if spec is None or spec.loader is None:
                 return spec
             load = spec.loader.exec_module
 
             def exec_module(module):  # type: ignore[no-untyped-def]
-                load(module)
-                then(module)
+                around(load, module)
 
             spec.loader.exec_module = exec_module  # type: ignore[method-assign]
             return spec
 
-    sys.meta_path.insert(0, _AfterImport())
+    sys.meta_path.insert(0, _Around())
