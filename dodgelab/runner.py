@@ -452,6 +452,30 @@ def dask_available() -> bool:
     return True
 
 
+def dask_local_config() -> dict[str, Any]:
+    """Dask settings under which a ``LocalCluster`` is started here (``dask.config.set``;
+    its nanny hands them to the workers it spawns):
+
+    * no ``MALLOC_TRIM_THRESHOLD_`` in the workers' environment: the nanny's default
+      (64 KiB) also turns off glibc's dynamic mmap threshold, so every large numpy
+      temporary of a replay is mapped, faulted in and unmapped anew (≈ 25× the page
+      faults of the same tasks in one process; measured 373 k against 15 k minor faults
+      and 1.4 against 0.1 system CPU-s for 24 replays, ≈ 40 % more CPU per task);
+    * no statistical profiler (a thread sampling every thread's stack every 10 ms) and no
+      GIL-contention monitor: they take CPU and the GIL from the task thread, and the
+      profiles are never looked at (no dashboard).
+
+    BLAS/OpenMP thread counts stay at one (``WORKER_ENV`` is passed as the workers'
+    environment as well)."""
+    import dask
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return {"distributed.nanny.pre-spawn-environ": environ,
+            "distributed.worker.profile.enabled": False,
+            "distributed.admin.system-monitor.gil.enabled": False}
+
+
 def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
               scheduler: str | None = None, keys: Sequence[str] | None = None
               ) -> Iterator[tuple[int, Any]]:
@@ -473,9 +497,12 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
                 raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {exc}"
                                  ) from None
         else:
-            cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1,
-                                   processes=True, dashboard_address=None,
-                                   env=dict(WORKER_ENV))
+            import dask
+
+            with dask.config.set(dask_local_config()):
+                cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1,
+                                       processes=True, dashboard_address=None,
+                                       env=dict(WORKER_ENV))
             client = Client(cluster)
     except BaseException:
         if cluster is not None:

@@ -24,3 +24,12 @@ def fake_runner(task: Any) -> dict[str, Any]:
             "scoring": {"available": True, "collision_distance_m": 0.4},
             "factors": dict(task.factors), "params": dict(task.params), "key": task.key,
             "pad": "x" * int(os.environ.get("DODGELAB_FAKE_PAD", "0"))}
+
+
+def worker_settings(_item: Any) -> dict[str, Any]:
+    """What a Dask worker runs under: the malloc trim variable and the profiler switch."""
+    import dask
+
+    return {"trim": os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+            "profile": dask.config.get("distributed.worker.profile.enabled"),
+            "blas": os.environ.get("OPENBLAS_NUM_THREADS")}

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from sweepfake import fake_runner
+from sweepfake import fake_runner, worker_settings
 
 from dodgelab.errors import UsageError
 from dodgelab.runner import dask_available
@@ -49,6 +49,20 @@ def test_local_and_dask_give_the_same_lines(tmp_path):
     assert [d for d, _ in seen] == sorted(d for d, _ in seen)
     keys = {json.loads(x)["key"] for x in la}
     assert len(keys) == 24
+
+
+@needs_dask
+def test_the_local_dask_cluster_runs_without_malloc_trim_or_profiler():
+    # the nanny's default MALLOC_TRIM_THRESHOLD_ makes glibc map and fault in every large
+    # numpy temporary anew (~40 % more CPU per replay); the profiler samples every 10 ms
+    import dask
+
+    from dodgelab.runner import iter_dask
+
+    assert dask.config.get("distributed.nanny.pre-spawn-environ").get(
+        "MALLOC_TRIM_THRESHOLD_") is not None  # the default this guards against
+    got = [r for _i, r in iter_dask(worker_settings, [0, 1], 1)]
+    assert got == [{"trim": None, "profile": False, "blas": "1"}] * 2
 
 
 def test_executor_option_errors(tmp_path):

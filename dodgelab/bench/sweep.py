@@ -18,6 +18,19 @@ Linux, spawned elsewhere; see :mod:`dodgelab.runner`). ``local_tasks`` replays e
 command with its workers (``local_cpu_s_1w``/``_2w``) and ``local_ratio_2w_1w`` = wall
 of ``--jobs 1`` / wall of ``--jobs 2`` (target ≥ 1.8 on 2 cores; other load on the
 machine lowers it: ``load_avg_1min`` is printed beside it).
+
+Both sweeps above are tiny (≈ 0.1 s tasks, 3 perception passes) and mostly measure
+start-up and the 3 recordings: 3 trials cannot split evenly over 2 workers, and the serial
+start of the command (imports, numba's kernel loading, the first task, interpreter exit ≈
+1.4 s) is a third of the one-worker run. The sweeps the pool is for (the 1,008-trial grid
+× 4 planners) perceive each of many recordings once and plan it with several planners.
+The *representative* sweep (``rep_`` figures, not with ``--quick``) is that shape:
+``REP_COPIES`` hard links of each smoke log under distinct names in the private scratch
+folder (24 recordings, each perceived anew: the perception cache is keyed by path) ×
+the 4 planners of the grid = 96 tasks in 24 groups of one perception pass + 4 replays,
+run the same ways: the whole command with ``--jobs 1`` / ``--jobs 2`` (``rep_local_*``)
+and Dask with 1 / 2 warmed workers (``rep_*``). Its one-worker command takes ≈ 12 CPU-s,
+so the start-up is < 10 % of it.
 """
 
 from __future__ import annotations
@@ -31,6 +44,11 @@ import numpy as np
 
 from dodgelab.bench import BenchContext, benchmark
 
+#: Hard links per smoke log in the representative sweep (3 logs -> 24 recordings).
+REP_COPIES = 8
+#: The planners of the grid (one perception pass, four replays per recording).
+REP_PLANNERS = "uad,uad-notemporal,uad-nospatial,hover"
+
 
 def _skip(why: str) -> dict[str, Any]:
     return {"skipped": why, "p50_ms": None, "p95_ms": None, "n": 0}
@@ -39,7 +57,7 @@ def _skip(why: str) -> dict[str, Any]:
 @benchmark("sweep_throughput")
 def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
     """Trials/s of a sweep with 1 and 2 workers (Dask, then local) on the smoke logs."""
-    from dodgelab.runner import WORKER_ENV, dask_available, warm_worker
+    from dodgelab.runner import WORKER_ENV, dask_available, dask_local_config, warm_worker
     from dodgelab.sweep import run_sweep
 
     logs = sorted((ctx.sample_logs / "smoke").glob("*.mcap"))
@@ -48,44 +66,86 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
                      "sample_logs/README.md says)")
     # other load on the machine skews the ratios: report it beside the figures
     out: dict[str, Any] = {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}
-    out.update(_local_commands(ctx, logs))
+    alphas = "0.25,0.5,0.75,1,1.5,2,3,4" if not ctx.quick else "0.5,1"
+    out.update(_local_commands(ctx, logs, ["--param", f"threat.alpha={alphas}",
+                                           "--planners", "uad"], "local"))
+    rep = [] if ctx.quick else _rep_recordings(ctx, logs)
+    if rep:
+        out.update(_local_commands(ctx, rep, ["--planners", REP_PLANNERS], "rep_local"))
     if not dask_available():
         return {**out, **_skip("the Dask half needs dask[distributed]: pip install -e "
                                "'.[dask]' (the local figures are measured)")}
+    import dask
     from distributed import Client, LocalCluster
 
     alphas = "0.5,1" if ctx.quick else "0.25,0.5,1,2"
+    runs = [("", logs, [f"threat.alpha={alphas}"], ["uad"])]
+    if rep:
+        runs.append(("rep_", rep, [], REP_PLANNERS.split(",")))
     gaps_1w: list[float] = []
-    for workers in (1, 2):
-        scratch = ctx.scratch / f"sweep-{workers}w"
-        shutil.rmtree(scratch, ignore_errors=True)
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                          dashboard_address=None, env=dict(WORKER_ENV)) as cluster, \
-                Client(cluster) as client:
-            client.run(warm_worker)
-            stamps: list[float] = []
-            t0 = time.perf_counter()
-            res = run_sweep(logs, [f"threat.alpha={alphas}"], ["uad"], scratch,
-                            executor="dask", scheduler=cluster.scheduler_address,
-                            jobs=workers, progress=lambda d, t, s=stamps: s.append(
-                                time.perf_counter()))
-            wall = time.perf_counter() - t0
-        out[f"trials_per_s_{workers}w"] = res.ran / wall
-        out[f"wall_s_{workers}w"] = wall
-        out["tasks"] = res.total
-        out["failed"] = out.get("failed", 0) + res.failed
-        if workers == 1:
-            gaps_1w = list(np.diff([t0, *stamps[1:]]))
-    out["ratio_2w_1w"] = out["trials_per_s_2w"] / out["trials_per_s_1w"]
+    for prefix, inputs, params, planners in runs:
+        for workers in (1, 2):
+            scratch = ctx.scratch / f"sweep-{prefix}{workers}w"
+            shutil.rmtree(scratch, ignore_errors=True)
+            with dask.config.set(dask_local_config()):  # as iter_dask starts one
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                       processes=True, dashboard_address=None,
+                                       env=dict(WORKER_ENV))
+            with cluster, Client(cluster) as client:
+                client.run(warm_worker)
+                cpu0 = sum(client.run(_process_cpu).values())
+                stamps: list[float] = []
+                t0 = time.perf_counter()
+                res = run_sweep(inputs, params, planners, scratch,
+                                executor="dask", scheduler=cluster.scheduler_address,
+                                jobs=workers, progress=lambda d, t, s=stamps: s.append(
+                                    time.perf_counter()))
+                wall = time.perf_counter() - t0
+                cpu = sum(client.run(_process_cpu).values()) - cpu0
+            out[f"{prefix}trials_per_s_{workers}w"] = res.ran / wall
+            out[f"{prefix}wall_s_{workers}w"] = wall
+            out[f"{prefix}worker_cpu_s_{workers}w"] = cpu  # the workers' CPU in the sweep
+            out[f"{prefix}tasks"] = res.total
+            out["failed"] = out.get("failed", 0) + res.failed
+            if workers == 1 and not prefix:
+                gaps_1w = list(np.diff([t0, *stamps[1:]]))
+        out[f"{prefix}ratio_2w_1w"] = (out[f"{prefix}trials_per_s_2w"]
+                                       / out[f"{prefix}trials_per_s_1w"])
     ms = np.asarray(gaps_1w) * 1e3
     out.update({"p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
                 "n": int(ms.size)})
+    out["load_avg_1min_end"] = os.getloadavg()[0]
     return out
 
 
-def _local_commands(ctx: BenchContext, logs: list) -> dict[str, Any]:
-    """The whole ``dodgelab sweep`` command with ``--jobs 1`` and ``--jobs 2`` (see the
-    module docstring): wall and CPU seconds, start-up included."""
+def _process_cpu() -> float:
+    """CPU seconds of the calling process so far (run on each Dask worker)."""
+    return time.process_time()
+
+
+def _rep_recordings(ctx: BenchContext, logs: list) -> list:
+    """``REP_COPIES`` hard links (copies where links fail) of each log, under distinct
+    names in the scratch folder: one recording each for the perception cache."""
+    folder = ctx.scratch / "sweep-recordings"
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    made = []
+    for k in range(REP_COPIES):
+        for log in logs:
+            dst = folder / f"{log.stem}-c{k}{log.suffix}"
+            try:
+                os.link(log, dst)
+            except OSError:
+                shutil.copyfile(log, dst)
+            made.append(dst)
+    return sorted(made)
+
+
+def _local_commands(ctx: BenchContext, logs: list, grid: list[str], prefix: str
+                    ) -> dict[str, Any]:
+    """The whole ``dodgelab sweep LOGS GRID`` command with ``--jobs 1`` and ``--jobs 2``
+    (see the module docstring): wall and CPU seconds, start-up included; figures named
+    ``{prefix}_...``."""
     import resource
     import subprocess
     import sys
@@ -93,17 +153,15 @@ def _local_commands(ctx: BenchContext, logs: list) -> dict[str, Any]:
 
     import dodgelab
 
-    alphas = "0.5,1" if ctx.quick else "0.25,0.5,0.75,1,1.5,2,3,4"
     env = dict(os.environ)
     here = str(Path(dodgelab.__file__).resolve().parents[1])  # the dodgelab measured here
     env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [env.get("PYTHONPATH")])])
     out: dict[str, Any] = {}
     for jobs in (1, 2):
-        scratch = ctx.scratch / f"sweep-local-{jobs}w"
+        scratch = ctx.scratch / f"sweep-{prefix}-{jobs}w"
         shutil.rmtree(scratch, ignore_errors=True)
         cmd = [sys.executable, "-m", "dodgelab.cli", "sweep",
-               *(str(Path(p).resolve()) for p in logs), "--param",
-               f"threat.alpha={alphas}", "--planners", "uad", "--out", str(scratch),
+               *(str(Path(p).resolve()) for p in logs), *grid, "--out", str(scratch),
                "--jobs", str(jobs)]
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
@@ -115,10 +173,11 @@ def _local_commands(ctx: BenchContext, logs: list) -> dict[str, Any]:
         if done.returncode != 0:
             raise RuntimeError(f"sweep --jobs {jobs} failed: {done.stderr.strip()[-400:]}")
         lines = (scratch / "results.jsonl").read_text(encoding="utf-8").splitlines()
-        out["local_tasks"] = len(lines)
-        out[f"local_wall_s_{jobs}w"] = wall
-        out[f"local_cpu_s_{jobs}w"] = (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)
-        out[f"local_trials_per_s_{jobs}w"] = len(lines) / wall
-    out["local_ratio_2w_1w"] = out["local_wall_s_1w"] / out["local_wall_s_2w"]
-    out["local_load_avg_1min"] = os.getloadavg()[0]
+        out[f"{prefix}_tasks"] = len(lines)
+        out[f"{prefix}_wall_s_{jobs}w"] = wall
+        out[f"{prefix}_cpu_s_{jobs}w"] = (r1.ru_utime + r1.ru_stime) - (r0.ru_utime
+                                                                       + r0.ru_stime)
+        out[f"{prefix}_trials_per_s_{jobs}w"] = len(lines) / wall
+    out[f"{prefix}_ratio_2w_1w"] = out[f"{prefix}_wall_s_1w"] / out[f"{prefix}_wall_s_2w"]
+    out[f"{prefix}_load_avg_1min"] = os.getloadavg()[0]
     return out
