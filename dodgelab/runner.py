@@ -19,17 +19,19 @@
 processes, started once, that take group after group while this process replays groups
 itself. How the workers start depends on the platform:
 
-* Linux: this process replays the first group itself (so it has imported the replay
-  stack, loaded the compiled kernels and perceived that trial) and then *forks* the
-  workers, which inherit all of it and start working at once. The fork happens at a
-  controlled moment: between two groups, on this process's only thread. A caller with
+* Linux: this process imports the replay stack (:func:`import_replay_stack`) and then
+  *forks* the workers before any group runs, so they inherit the imports and start
+  working at once, with none of their own; each side then loads the compiled kernels
+  from numba's cache in its first group, at the same time (≈ 0.2–0.35 CPU-s each: less
+  wall time than one side replaying a whole first group while the other waits). The
+  fork happens at a controlled moment, on this process's only thread. A caller with
   background threads (the CLI's progress display) passes ``pause``, a context manager
   that stops them for the fork; if any other thread is still alive then (Python or
   native, counted in ``/proc/self/task``; an OpenBLAS pool is allowed, it stops itself
-  at fork), the workers are spawned instead. The group's other tasks with the same
-  recording go to the middle of the queue, where this process (taking from the front)
-  and the workers (from the back) meet, so the trial whose perception both hold is the
-  one they share.
+  at fork), the workers are spawned instead. This process takes groups from the front
+  of the (trial-ordered) queue and the workers from the back, so each side keeps to its
+  own recordings and their cached perception; only the trial where they meet may be
+  perceived twice.
 * elsewhere (macOS, Windows: fork is unsafe or absent), and on Linux when forking is not
   safe: the workers are *spawned* right away, each imports the stack once (its
   initializer) while this process works, so their start-up overlaps useful work.
@@ -54,7 +56,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Hashable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import AbstractContextManager, nullcontext, suppress
@@ -227,8 +229,9 @@ def warm_worker() -> bool:
     """A worker's one-time start: one thread for BLAS pools already loaded, numba's BLAS
     and cffi probes skipped (:func:`dodgelab.skip_numba_blas_probe`), its compiler
     registries deferred (:func:`dodgelab.defer_numba_registries`) and the replay stack
-    imported. numba's compiler context is set up by the first cached kernel, inside the
-    first task (compiling a throw-away function here to do it cost ~0.2 CPU-s more)."""
+    imported (already there in a forked worker). numba's compiler context is set up by
+    the first cached kernel, inside the first task (compiling a throw-away function here
+    to do it cost ~0.2 CPU-s more)."""
     try:
         from threadpoolctl import threadpool_limits
 
@@ -239,13 +242,17 @@ def warm_worker() -> bool:
 
     skip_numba_blas_probe()
     defer_numba_registries()  # as the dodgelab command does: cached kernels load lighter
+    import_replay_stack()
+    return True
+
+
+def import_replay_stack() -> None:
+    """Import what a replay task runs (the worker's modules; no kernel is loaded)."""
     import dodgelab.export.outputs_mcap  # noqa: F401
     import dodgelab.metrics.result  # noqa: F401
     import dodgelab.planning.uad  # noqa: F401
     import dodgelab.sim.replay  # noqa: F401
     import dodgelab.systems.papt_uad  # noqa: F401
-
-    return True
 
 
 class _WorkerEnv:
@@ -304,9 +311,9 @@ def single_threaded() -> bool:
 
 
 def forked_worker() -> bool:
-    """A forked worker's start: it inherited this process's imports, compiled kernels and
-    perception cache; only the thread limits of :func:`warm_worker` are applied (and
-    ``WORKER_ENV`` for anything loaded later). Ctrl-C is left to this process, which
+    """A forked worker's start: it inherited this process's imports; only the thread
+    limits of :func:`warm_worker` are applied (and ``WORKER_ENV`` for anything loaded
+    later). Ctrl-C is left to this process, which
     stops its workers (no traceback from a worker)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update(WORKER_ENV)
@@ -319,36 +326,24 @@ def spawned_worker() -> bool:
     return warm_worker()
 
 
-def _to_middle(todo: deque[int], affinity: Sequence[Hashable], key: Hashable) -> None:
-    """Move the items of ``todo`` whose affinity is ``key`` to the middle of the others
-    (both keep their order)."""
-    same = [i for i in todo if affinity[i] == key]
-    if not same:
-        return
-    rest = [i for i in todo if affinity[i] != key]
-    half = len(rest) // 2
-    todo.clear()
-    todo.extend([*rest[:half], *same, *rest[half:]])
-
-
 def _pool_died(exc: BaseException) -> DodgelabError:
     return DodgelabError(f"a worker process died ({exc}); finished results are kept (a "
                          "sweep resumes from its results file): rerun, or use --jobs 1")
 
 
 def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
-               pause: Pause | None = None, affinity: Sequence[Hashable] | None = None,
-               start: str | None = None) -> Iterator[tuple[int, Any]]:
+               pause: Pause | None = None, start: str | None = None,
+               prepare: Callable[[], object] | None = None) -> Iterator[tuple[int, Any]]:
     """``(index, fn(item))`` as they finish: in-process for ``jobs <= 1`` (or one item),
     else on this process plus ``jobs - 1`` warm workers (see the module docstring).
 
     ``pause``: stops the caller's background threads while the workers are forked.
-    ``affinity``: per item, what its cached state depends on (the recording): the first
-    item's followers go where the two sides meet. ``start``: ``"fork"`` or ``"spawn"``
-    (default: fork where :func:`fork_start` allows it and, without ``pause``, no other
-    thread runs). A worker gets its next item the moment it finishes one (not when this
-    process is between two items of its own), and has one queued behind the one it runs,
-    so nothing waits long behind a busy worker at the end."""
+    ``start``: ``"fork"`` or ``"spawn"`` (default: fork where :func:`fork_start` allows
+    it and, without ``pause``, no other thread runs). ``prepare``: run here once before
+    the workers are forked (the imports ``fn`` needs, so the workers inherit them instead
+    of importing them again). A worker gets its next item the moment it finishes one (not
+    when this process is between two items of its own), and has one queued behind the one
+    it runs, so nothing waits long behind a busy worker at the end."""
     if jobs <= 1 or len(items) <= 1:
         for i, it in enumerate(items):
             yield i, fn(it)
@@ -393,11 +388,8 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
 
     try:
         if start == "fork":
-            first = todo.popleft()  # warms this process: imports, kernels, perception
-            yield first, fn(items[first])
-            if affinity is not None:
-                _to_middle(todo, affinity, affinity[first])
-            workers = min(workers, len(todo))
+            if prepare is not None:
+                prepare()  # imports, inherited by the workers
             with pause() if pause is not None else nullcontext():
                 if todo and single_threaded():
                     sys.stdout.flush()  # nothing buffered is written twice
@@ -561,8 +553,9 @@ def iter_groups(groups: Sequence[Sequence[TrialTask]], executor: str = "local", 
     fn: Callable[[Any], list[dict[str, Any]]] = run_group if runner is None else \
         partial(_each, runner)
     items = [list(g) for g in groups]
-    if executor == "local":  # a group's cached perception depends on its recording
-        return iter_local(fn, items, jobs, pause=pause, affinity=[g[0].log for g in items])
+    if executor == "local":
+        return iter_local(fn, items, jobs, pause=pause,
+                          prepare=import_replay_stack if runner is None else None)
     return iter_dask(fn, items, jobs, scheduler,
                      keys=[_group_key(g) for g in items])
 

@@ -54,3 +54,10 @@ def fast_in_worker(item: int) -> int:
     :data:`MARK`."""
     time.sleep(2.0 if os.getpid() == MARK and item == 1 else 0.02)
     return os.getpid()
+
+
+def slow_first_in_main(item: int) -> int:
+    """``item``'s pid, after 0.02 s, but 2 s for item 0 in the process whose pid is
+    :data:`MARK`."""
+    time.sleep(2.0 if os.getpid() == MARK and item == 0 else 0.02)
+    return os.getpid()

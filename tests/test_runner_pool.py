@@ -1,6 +1,7 @@
-"""The local pool: how its workers start (fork from the warm process on Linux, spawn
-elsewhere or when a thread would make a fork unsafe), what they inherit, and how they
-end (a dead worker is one clear error; Ctrl-C leaves no process behind)."""
+"""The local pool: how its workers start (forked on Linux once this process has imported
+what the items need, before any item runs; spawned elsewhere or when a thread would make
+a fork unsafe), what they inherit, and how they end (a dead worker is one clear error;
+Ctrl-C leaves no process behind)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections import deque
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -20,6 +20,7 @@ from runnerfake import (
     die_in_worker,
     fast_in_worker,
     keyed_facts,
+    slow_first_in_main,
     slow_in_worker,
     worker_facts,
 )
@@ -27,7 +28,6 @@ from runnerfake import (
 from dodgelab.errors import DodgelabError
 from dodgelab.runner import (
     WORKER_ENV,
-    _to_middle,
     fork_start,
     iter_local,
     single_threaded,
@@ -119,26 +119,26 @@ def test_a_live_thread_means_spawn_unless_the_caller_pauses_it(marked):
         box["thread"].join()
 
 
-def test_the_first_items_followers_go_to_the_middle():
-    aff = ["a", "a", "a", "b", "b", "c", "c", "c", "d"]
-    todo = deque(range(1, 9))  # item 0 ("a") ran
-    _to_middle(todo, aff, "a")
-    assert list(todo) == [3, 4, 5, 1, 2, 6, 7, 8]
-    todo = deque([3, 4, 5])
-    _to_middle(todo, aff, "a")  # nothing of "a" left: unchanged
-    assert list(todo) == [3, 4, 5]
+@linux
+def test_workers_fork_after_prepare_and_before_any_item_runs(marked):
+    items = [(k, n) for k in "abc" for n in range(4)]
+    got = dict(iter_local(keyed_facts, items, jobs=2,
+                          prepare=lambda: runnerfake.SEEN.append("prepared")))
+    assert sorted(got) == list(range(len(items)))
+    w = sorted(i for i, g in got.items() if g["pid"] != os.getpid())
+    assert w
+    # the worker's first item was the last one queued; it inherited what prepare left and
+    # nothing of this process's first item (which had not run yet: no serial first item)
+    assert got[max(w)]["seen_before"] == ["prepared"]
+    assert got[0]["pid"] == os.getpid() and got[0]["seen_before"] == ["prepared"]
 
 
 @linux
-def test_a_forked_worker_starts_with_what_the_first_item_left_in_this_process(marked):
-    items = [(k, n) for k in "abc" for n in range(4)]
-    got = dict(iter_local(keyed_facts, items, jobs=2, affinity=[k for k, _ in items]))
-    assert sorted(got) == list(range(len(items)))
-    w = sorted((i for i, g in got.items() if g["pid"] != os.getpid()))
-    assert w
-    # the worker's first item was the last one queued: it already "had" item 0's key
-    first = got[max(w)]
-    assert first["seen_before"] == ["a"]
+def test_the_worker_runs_while_this_process_runs_its_first_item(marked):
+    # this process's first item takes 2 s: a worker forked only after it would share the
+    # seven others with this process; forked before it, it has taken them all by then
+    got = dict(iter_local(slow_first_in_main, list(range(8)), jobs=2, start="fork"))
+    assert sorted(i for i, pid in got.items() if pid != marked) == [1, 2, 3, 4, 5, 6, 7]
 
 
 def test_a_slow_worker_has_at_most_one_item_queued_behind_it(marked):
