@@ -48,6 +48,7 @@ a sweep resumes from its results file.
 
 from __future__ import annotations
 
+import itertools
 import json
 import multiprocessing as mp
 import os
@@ -455,7 +456,11 @@ def dask_local_config() -> dict[str, Any]:
       and 1.4 against 0.1 system CPU-s for 24 replays, ≈ 40 % more CPU per task);
     * no statistical profiler (a thread sampling every thread's stack every 10 ms) and no
       GIL-contention monitor: they take CPU and the GIL from the task thread, and the
-      profiles are never looked at (no dashboard).
+      profiles are never looked at (no dashboard);
+    * the event-loop tick (a blocked-loop watchdog, warning after 3 s) every 1 s instead
+      of every 20 ms: an idle 2-worker cluster took 0.46 CPU-s per 8 s in this process
+      (scheduler and client) and 0.2 in each worker with it, 0.20 and 0.07 without; on 2
+      cores that is CPU taken from the workers.
 
     BLAS/OpenMP thread counts stay at one (``WORKER_ENV`` is passed as the workers'
     environment as well)."""
@@ -465,7 +470,8 @@ def dask_local_config() -> dict[str, Any]:
     environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     return {"distributed.nanny.pre-spawn-environ": environ,
             "distributed.worker.profile.enabled": False,
-            "distributed.admin.system-monitor.gil.enabled": False}
+            "distributed.admin.system-monitor.gil.enabled": False,
+            "distributed.admin.tick.interval": "1s"}
 
 
 def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
@@ -509,11 +515,14 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
             # each worker prefers a contiguous block of the (trial-ordered) items, run in
             # order, so it keeps to its own trials and their cached perception, as the
             # local pool does; the scheduler may still move an item to an idle worker
-            futures = [client.submit(fn, it, key=k, pure=False, priority=-i,
-                                     **({} if w is None else
-                                        {"workers": [w], "allow_other_workers": True}))
-                       for i, (it, k, w) in enumerate(zip(items, names, home, strict=True))]
-            index = {f.key: i for i, f in enumerate(futures)}
+            # submitted round-robin over the blocks, so every worker's first item goes
+            # out at once (submitting costs the client ~10–20 ms an item: in block
+            # order the second worker waited ~0.25 s for its first of 12)
+            futures = [client.submit(fn, items[i], key=names[i], pure=False, priority=-i,
+                                     **({} if home[i] is None else
+                                        {"workers": [home[i]], "allow_other_workers": True}))
+                       for i in _round_robin(home)]
+            index = {f.key: i for i, f in zip(_round_robin(home), futures, strict=True)}
             for fut, res in as_completed(futures, with_results=True):
                 yield index[fut.key], res
     finally:
@@ -522,6 +531,16 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _round_robin(home: Sequence[str | None]) -> list[int]:
+    """Indices of ``home`` taking one item of each worker's block in turn (blocks in
+    order of their first item, each block in order)."""
+    blocks: dict[str | None, list[int]] = {}
+    for i, w in enumerate(home):
+        blocks.setdefault(w, []).append(i)
+    return [i for turn in itertools.zip_longest(*blocks.values()) for i in turn
+            if i is not None]
 
 
 def _dask_homes(client: Any, n: int) -> list[str | None]:

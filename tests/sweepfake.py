@@ -32,4 +32,5 @@ def worker_settings(_item: Any) -> dict[str, Any]:
 
     return {"trim": os.environ.get("MALLOC_TRIM_THRESHOLD_"),
             "profile": dask.config.get("distributed.worker.profile.enabled"),
+            "tick": dask.config.get("distributed.admin.tick.interval"),
             "blas": os.environ.get("OPENBLAS_NUM_THREADS")}

@@ -272,3 +272,16 @@ def test_three_jobs_fork_two_workers(marked):
     assert sorted(got) == list(range(12))
     pids = set(got.values())
     assert len(pids) == 3 and os.getpid() in pids
+
+
+def test_dask_items_go_out_round_robin_over_the_blocks():
+    from dodgelab.runner import _round_robin
+
+    home = ["a"] * 3 + ["b"] * 5
+    order = _round_robin(home)
+    assert sorted(order) == list(range(8))  # every item once
+    assert order[:2] == [0, 3]  # each worker's first item goes out first
+    for w in "ab":  # and each block keeps its order
+        mine = [i for i in order if home[i] == w]
+        assert mine == sorted(mine)
+    assert _round_robin([None] * 3) == [0, 1, 2]

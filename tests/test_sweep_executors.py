@@ -52,7 +52,7 @@ def test_local_and_dask_give_the_same_lines(tmp_path):
 
 
 @needs_dask
-def test_the_local_dask_cluster_runs_without_malloc_trim_or_profiler():
+def test_the_local_dask_cluster_runs_without_malloc_trim_profiler_or_fast_tick():
     # the nanny's default MALLOC_TRIM_THRESHOLD_ makes glibc map and fault in every large
     # numpy temporary anew (~40 % more CPU per replay); the profiler samples every 10 ms
     import dask
@@ -62,7 +62,7 @@ def test_the_local_dask_cluster_runs_without_malloc_trim_or_profiler():
     assert dask.config.get("distributed.nanny.pre-spawn-environ").get(
         "MALLOC_TRIM_THRESHOLD_") is not None  # the default this guards against
     got = [r for _i, r in iter_dask(worker_settings, [0, 1], 1)]
-    assert got == [{"trim": None, "profile": False, "blas": "1"}] * 2
+    assert got == [{"trim": None, "profile": False, "tick": "1s", "blas": "1"}] * 2
 
 
 def test_executor_option_errors(tmp_path):
