@@ -1,22 +1,25 @@
 """Benchmark ``sweep_throughput``: replays per second with 1 and 2 workers, Dask and local.
 
-Dask: the smoke sample logs × a small ``threat.alpha`` grid run through :func:`run_sweep`
-on a ``LocalCluster`` of 1, then 2 worker processes (one thread each, the runner's
-worker environment; with 2, each prefers its own contiguous block of the trial-ordered
-tasks, so the 3 trials are perceived 4 times, not 6). Cluster start-up and the first
-imports on every worker are excluded (the cluster is started and warmed first); the
-clock runs from submitting the grid to the last result on disk. Figures:
-``trials_per_s_1w``, ``trials_per_s_2w`` and their ratio, plus p50/p95 of the per-task
-time with one worker (the gaps between completions).
+Dask: the smoke sample logs × a small ``threat.alpha`` grid run through
+:func:`run_sweep` on a ``LocalCluster`` of 1, then 2 worker processes (one thread each,
+the runner's worker environment and :func:`dodgelab.runner.dask_local_config`; with 2,
+each prefers its own contiguous block of the trial-ordered tasks, so the 3 trials are
+perceived 4 times, not 6). Cluster start-up and the first imports on every worker are
+excluded (the cluster is started and warmed first); the clock runs from submitting the
+grid to the last result on disk. Figures: ``trials_per_s_1w``, ``trials_per_s_2w`` and
+their ratio, the workers' CPU (``worker_cpu_s_*``, the busier one
+``worker_cpu_max_s_*``, and ``cpu_bound_ratio_2w_1w`` = one worker's CPU / the busier of
+two: the ratio with a free core per worker), plus p50/p95 of the per-task time with one
+worker (the gaps between completions).
 
 Local: what a user waits for. The whole command ``dodgelab sweep LOGS --param
 threat.alpha=... --planners uad --jobs N`` runs as a fresh process, start-up, imports
 and writing included, with ``--jobs 1`` (everything in that one process: "one") and
-``--jobs 2`` (that process plus one worker: forked from it after its first task on
-Linux, spawned elsewhere; see :mod:`dodgelab.runner`). ``local_tasks`` replays each
-(24; 6 with ``--quick``); figures ``local_wall_s_1w``/``_2w``, the CPU seconds of each
-command with its workers (``local_cpu_s_1w``/``_2w``) and ``local_ratio_2w_1w`` = wall
-of ``--jobs 1`` / wall of ``--jobs 2`` (target ≥ 1.8 on 2 cores; other load on the
+``--jobs 2`` (that process plus one worker: forked from it after its imports, before any
+task, on Linux, spawned elsewhere; see :mod:`dodgelab.runner`). ``local_tasks`` replays
+each (24; 6 with ``--quick``); figures ``local_wall_s_1w``/``_2w``, the CPU seconds of
+each command with its workers (``local_cpu_s_1w``/``_2w``) and ``local_ratio_2w_1w`` =
+wall of ``--jobs 1`` / wall of ``--jobs 2`` (target ≥ 1.8 on 2 cores; other load on the
 machine lowers it: ``load_avg_1min`` is printed beside it).
 
 Both sweeps above are tiny (≈ 0.1 s tasks, 3 perception passes) and mostly measure
@@ -93,7 +96,7 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
                                        env=dict(WORKER_ENV))
             with cluster, Client(cluster) as client:
                 client.run(warm_worker)
-                cpu0 = sum(client.run(_process_cpu).values())
+                cpu0 = client.run(_process_cpu)
                 stamps: list[float] = []
                 t0 = time.perf_counter()
                 res = run_sweep(inputs, params, planners, scratch,
@@ -101,16 +104,23 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
                                 jobs=workers, progress=lambda d, t, s=stamps: s.append(
                                     time.perf_counter()))
                 wall = time.perf_counter() - t0
-                cpu = sum(client.run(_process_cpu).values()) - cpu0
+                cpu1 = client.run(_process_cpu)
+            per_worker = [cpu1[w] - cpu0[w] for w in cpu1 if w in cpu0]
             out[f"{prefix}trials_per_s_{workers}w"] = res.ran / wall
             out[f"{prefix}wall_s_{workers}w"] = wall
-            out[f"{prefix}worker_cpu_s_{workers}w"] = cpu  # the workers' CPU in the sweep
+            out[f"{prefix}worker_cpu_s_{workers}w"] = sum(per_worker)  # the workers' CPU
+            out[f"{prefix}worker_cpu_max_s_{workers}w"] = max(per_worker, default=0.0)
             out[f"{prefix}tasks"] = res.total
             out["failed"] = out.get("failed", 0) + res.failed
             if workers == 1 and not prefix:
                 gaps_1w = list(np.diff([t0, *stamps[1:]]))
         out[f"{prefix}ratio_2w_1w"] = (out[f"{prefix}trials_per_s_2w"]
                                        / out[f"{prefix}trials_per_s_1w"])
+        # what the ratio would be with a free core per worker: one worker's CPU over the
+        # busier of two (the scheduler's CPU not counted); other load does not move it much
+        if out[f"{prefix}worker_cpu_max_s_2w"] > 0:
+            out[f"{prefix}cpu_bound_ratio_2w_1w"] = (out[f"{prefix}worker_cpu_s_1w"]
+                                                     / out[f"{prefix}worker_cpu_max_s_2w"])
     ms = np.asarray(gaps_1w) * 1e3
     out.update({"p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
                 "n": int(ms.size)})
