@@ -137,7 +137,11 @@ def test_workers_fork_after_prepare_and_before_any_item_runs(marked):
 def test_the_worker_runs_while_this_process_runs_its_first_item(marked):
     # this process's first item takes 2 s: a worker forked only after it would share the
     # seven others with this process; forked before it, it has taken them all by then
-    got = dict(iter_local(slow_first_in_main, list(range(8)), jobs=2, start="fork"))
+    from dodgelab.runner import import_replay_stack
+
+    # prepare as a real sweep does: the worker has nothing to import after the fork
+    got = dict(iter_local(slow_first_in_main, list(range(8)), jobs=2, start="fork",
+                          prepare=import_replay_stack))
     assert sorted(i for i, pid in got.items() if pid != marked) == [1, 2, 3, 4, 5, 6, 7]
 
 
