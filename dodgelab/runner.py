@@ -80,6 +80,17 @@ WORKER_ENV: dict[str, str] = {k: "1" for k in (
     "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
     "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS")}
 
+#: glibc malloc settings of every process that replays many tasks (mallopt): blocks
+#: below 32 MiB (glibc's own ceiling for its dynamic threshold) come from the heap, and
+#: up to 128 MiB of freed heap is kept instead of returned to the system. With glibc's
+#: defaults each replay's numpy temporaries were mapped and unmapped again: 218 k minor
+#: page faults for 24 groups of the representative sweep in one process (7.9 against
+#: 9.5 CPU-s with these settings, 8 k faults), and two forked processes faulted more
+#: still (10.7 CPU-s for the same groups; 8.1 with these). Numbers are unchanged:
+#: where memory comes from does not enter any result.
+MALLOC_MMAP_THRESHOLD = 32 * 1024 * 1024
+MALLOC_TRIM_THRESHOLD = 128 * 1024 * 1024
+
 Progress = Callable[[int, int], None]
 #: Stops the caller's background threads while the local pool forks its workers.
 Pause = Callable[[], AbstractContextManager[None]]
@@ -226,6 +237,26 @@ def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
 # executors
 # ---------------------------------------------------------------------------------------
 
+def tune_malloc() -> bool:
+    """Apply :data:`MALLOC_MMAP_THRESHOLD` and :data:`MALLOC_TRIM_THRESHOLD` to this
+    process's glibc malloc (``mallopt``); False where there is no glibc (macOS, Windows,
+    musl), where nothing is changed."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    return bool(mallopt(m_mmap_threshold, MALLOC_MMAP_THRESHOLD)
+                and mallopt(m_trim_threshold, MALLOC_TRIM_THRESHOLD))
+
+
 def warm_worker() -> bool:
     """A worker's one-time start: one thread for BLAS pools already loaded, numba's BLAS
     and cffi probes skipped (:func:`dodgelab.skip_numba_blas_probe`), its compiler
@@ -239,6 +270,7 @@ def warm_worker() -> bool:
         threadpool_limits(1)
     except ImportError:  # the environment (WORKER_ENV) already holds the threads
         pass
+    tune_malloc()
     from dodgelab import defer_numba_registries, skip_numba_blas_probe
 
     skip_numba_blas_probe()

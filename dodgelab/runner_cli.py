@@ -94,8 +94,9 @@ def report_ablation(
     ablation report: Table III layout, system comparison, success-rate grid, robustness
     breakdowns, figures, Markdown + self-contained HTML, trials.csv/.parquet, summary.csv.
     """
-    from dodgelab.runner import run_ablation
+    from dodgelab.runner import run_ablation, tune_malloc
 
+    tune_malloc()  # this process replays too (and its forked workers inherit it)
     pl = _split_list(planners, "--planners")
     sy = _split_list(systems, "--systems") if systems is not None else None
     if not inputs and not from_results:
@@ -164,9 +165,11 @@ def sweep(
     skipped, never duplicated. Report on it with `dodgelab report ablation --from-results
     OUT/results.jsonl`.
     """
+    from dodgelab.runner import tune_malloc
     from dodgelab.sweep import run_sweep
     from dodgelab.systems import check_planner
 
+    tune_malloc()  # this process replays too (and its forked workers inherit it)
     pl = _split_list(planners, "--planners")
     cfg = _load_config(config, sets)
     for p in pl:

@@ -120,3 +120,21 @@ def test_dask_workers_get_the_same_environment_and_warm_up() -> None:
     got = dict(iter_dask(worker_facts, [0, 1, 2], jobs=1))
     assert sorted(got) == [0, 1, 2]
     assert all(g["env"] == WORKER_ENV and g["warm"] for g in got.values())
+
+
+def test_replaying_processes_tune_glibc_malloc() -> None:
+    import ctypes
+    import sys
+
+    import pytest
+
+    from dodgelab.runner import tune_malloc
+
+    if not sys.platform.startswith("linux"):
+        assert tune_malloc() is False
+        return
+    try:
+        ctypes.CDLL("libc.so.6").mallopt  # noqa: B018
+    except (OSError, AttributeError):
+        pytest.skip("no glibc")
+    assert tune_malloc() is True  # mallopt accepted both settings
