@@ -107,6 +107,10 @@ class PerceptionConfig:
     depth_near_min_fraction: float = param(
         0.2, ASSUMED, "the near mode must hold >= 20 % of the valid window pixels (a wrist "
         "~5 px wide in a 7 px window at 4 m)")
+    depth_layer_gap_m: float = param(
+        0.05, ASSUMED, "a window split by a 5-15 cm depth gap with both sides >= the near "
+        "fraction holds two body layers (a hand over the wrist): keep the one the joint's "
+        "track predicts; 0 = off (the median, which jumps once the hand covers half)")
     depth_temporal_rate_mps: float = param(
         5.0, ASSUMED, "the temporal gate's threshold grows 5 m/s x time since the last valid "
         "depth: a wrist moves towards the camera slower than that outside the throw", minimum=0)

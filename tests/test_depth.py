@@ -134,6 +134,36 @@ def test_window_prefers_the_near_mode_at_a_limb_edge():
     assert a.d[0] == b.d[0]
 
 
+def test_window_keeps_the_layer_the_track_predicts():
+    """A hand 10 cm in front of the wrist covers 4 of the window's 7 rows: the median sits
+    on the hand (the failure); with a track hint the layer nearer the hint is kept."""
+    img = np.full((60, 80), 2.40)
+    img[27:31, :] = 2.30  # rows 27..30 of the window 27..33 around v = 30: 28/49 pixels
+    uv = np.array([[40.0, 30.0]])
+    plain = window_depth(img, uv, window_px=7)
+    assert abs(plain.d[0] - 2.30) < 1e-9
+    wrist = window_depth(img, uv, window_px=7, layer_gap_m=0.05, d_hint=np.array([2.41]))
+    assert wrist.valid[0] and abs(wrist.d[0] - 2.40) < 1e-9
+    hand = window_depth(img, uv, window_px=7, layer_gap_m=0.05, d_hint=np.array([2.32]))
+    assert abs(hand.d[0] - 2.30) < 1e-9
+    # no hint, the rule off, or a gap below layer_gap_m: the plain rule, bit for bit
+    for kw in ({"layer_gap_m": 0.05, "d_hint": np.array([np.nan])},
+               {"layer_gap_m": 0.0, "d_hint": np.array([2.41])},
+               {"layer_gap_m": 0.15, "d_hint": np.array([2.41])}):
+        assert window_depth(img, uv, window_px=7, **kw).d[0] == plain.d[0]
+    # a side below near_min_fraction is an outlier, not a layer (7/49 = 14 % < 20 %)
+    img2 = np.full((60, 80), 2.40)
+    img2[27, :] = 2.30
+    one = window_depth(img2, uv, window_px=7, layer_gap_m=0.05, d_hint=np.array([2.31]))
+    assert abs(one.d[0] - 2.40) < 1e-9
+    # the limb-edge rule comes first: with the wall behind, the hint cannot pick the wall
+    img3 = np.full((60, 80), 5.5)
+    img3[27:31, :] = 2.40
+    edge = window_depth(img3, uv, window_px=7, near_gap_m=0.15, layer_gap_m=0.05,
+                        d_hint=np.array([5.5]))
+    assert abs(edge.d[0] - 2.40) < 1e-9
+
+
 def test_temporal_threshold_grows_with_time_since_last_valid_depth():
     """The same 1.0 m change is a jump one frame later but not 0.2 s later (0.5 + 5 dt)."""
     g = DepthTemporalGate(1, max_jump_m=0.5, max_rejects=10, max_age_s=0.3, max_rate_mps=5.0)

@@ -158,6 +158,27 @@ def test_tracked_wrist_follows_truth_with_noise():
     assert set(outs[-1].timings_ms) == {"depth", "lift", "spline", "candidates"}
 
 
+def test_hand_over_the_resting_wrist_does_not_move_its_3d_point():
+    """A hand layer 10 cm nearer than the resting wrist covers 4 of the 7 window rows in
+    one frame: the lifted point stays on the wrist (the geometric truth) with the layer
+    rule, and jumps towards the camera by the hand's offset without it."""
+    stream = synthetic_stream(12)
+    frame, kp = stream[-1]
+    uv = np.asarray(kp.persons[0].uv).reshape(17, 2)[RIGHT_WRIST]
+    u0, v0 = int(round(uv[0])), int(round(uv[1]))
+    depth = frame.depth_m.copy()
+    depth[v0 - 3:v0 + 1, u0 - 3:u0 + 4] -= 0.10
+    stream[-1] = (dataclasses.replace(frame, depth_m=depth), kp)
+    truth = throw_wrist(np.array([frame.stamp_ns - stream[0][0].stamp_ns]) * 1e-9)[0][0]
+    errs = {}
+    for gap in (0.05, 0.0):
+        cfg = dataclasses.replace(PerceptionConfig(), depth_layer_gap_m=gap)
+        papt = Papt(cfg, stream[0][0].stamp_ns)
+        out = [papt.step(f, k) for f, k in stream][-1]
+        errs[gap] = float(np.linalg.norm(out.joint(RIGHT_WRIST).p_raw - truth))
+    assert errs[0.05] < 0.005 and errs[0.0] > 0.05
+
+
 def test_default_is_eq2_as_written():
     """The default predictor is eq. 2: v0 of a candidate is the spline's wrist velocity."""
     from dodgelab.config import PAPER, describe

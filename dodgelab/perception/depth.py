@@ -9,8 +9,12 @@ window's in-image pixels survive. A centre pixel outside the image is invalid.
 At a limb edge the window holds two depth modes, the limb and what lies behind it: with
 ``near_gap_m > 0``, when the widest gap between the window's sorted valid depths exceeds
 it and the near side holds at least ``near_min_fraction`` of them, the far side is
-dropped first (a keypoint is on the body, not on the wall behind it). The reliability
-fraction is still counted against the whole window.
+dropped first (a keypoint is on the body, not on the wall behind it). A smaller gap
+(``layer_gap_m`` < gap <= ``near_gap_m``) with both sides holding ``near_min_fraction``
+is two layers of the body, e.g. a hand passing over the wrist: the median would jump to
+the hand once it covers half the window, so the side nearer the depth the joint's track
+predicts (``d_hint``) is kept. The reliability fraction is still counted against the
+whole window.
 
 Temporal rule (``DepthTemporalGate``): per joint track, a depth differing from the
 previous valid one by more than ``max_jump + max_rate * (t - t_prev)`` is discarded (the
@@ -75,11 +79,14 @@ def window_depth(
     mad_floor: float = 0.01,
     near_gap_m: float = 0.0,
     near_min_fraction: float = 0.2,
+    layer_gap_m: float = 0.0,
+    d_hint: np.ndarray | None = None,
 ) -> DepthResult:
     """Robust window depth of each keypoint ``uv`` (M, 2) pixels in ``depth_m`` (H, W).
 
     See the module docstring for the rule. Vectorised over keypoints; NaN ``uv`` is
-    reported as outside the image.
+    reported as outside the image. ``d_hint`` (M,) is the depth each keypoint's track
+    predicts (NaN where there is none), used with ``layer_gap_m > 0`` to pick a layer.
     """
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     H, W = depth_m.shape
@@ -115,6 +122,36 @@ def window_depth(
             cut = xs[np.arange(M), k]  # deepest near value
             far = good & split[:, None] & (x > cut[:, None])
             good = good & ~far
+            x = np.where(good, x, np.nan)
+            n_good = good.sum(axis=1)
+            xs = np.sort(x, axis=1)
+    if layer_gap_m > 0 and d_hint is not None:
+        # two layers (a hand or the other arm over the joint): the widest gap exceeds
+        # layer_gap_m and each side holds near_min_fraction of the valid pixels. The
+        # median jumps to whichever layer covers half the window; keep the layer whose
+        # median is nearer the track's prediction instead.
+        hint = np.asarray(d_hint, dtype=np.float64).reshape(M)
+        gaps = np.diff(xs, axis=1)
+        gaps = np.where(np.isfinite(gaps), gaps, -np.inf)
+        k = np.argmax(gaps, axis=1)
+        n_near = k + 1
+        need = np.maximum(near_min_fraction * n_good, 2)
+        two = (np.isfinite(hint) & (gaps[np.arange(M), k] > layer_gap_m)
+               & (n_near >= need) & (n_good - n_near >= need))
+        if two.any():
+            rows = np.arange(M)
+            med_near = _median_sorted(xs, n_near)
+            # the far side's median: its sorted values start at index n_near
+            lo = n_near + np.maximum(n_good - n_near - 1, 0) // 2
+            hi = n_near + np.maximum(n_good - n_near, 0) // 2
+            med_far = 0.5 * (xs[rows, np.minimum(lo, xs.shape[1] - 1)]
+                             + xs[rows, np.minimum(hi, xs.shape[1] - 1)])
+            with np.errstate(invalid="ignore"):
+                keep_far = np.abs(med_far - hint) < np.abs(med_near - hint)
+            cut = xs[rows, k]  # deepest near value
+            drop = good & two[:, None] & np.where(keep_far[:, None], x <= cut[:, None],
+                                                  x > cut[:, None])
+            good = good & ~drop
             x = np.where(good, x, np.nan)
             n_good = good.sum(axis=1)
             xs = np.sort(x, axis=1)

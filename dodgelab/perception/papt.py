@@ -103,7 +103,19 @@ class _Track:
         self.p_hist: dict[int, list[np.ndarray]] = {j: [] for j in TRACKED_JOINTS}
         self.last_seen = -math.inf
         self.last_pt: dict[int, tuple[float, np.ndarray]] = {}  # last accepted (t, p)
+        self.last_kin: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}  # spline (t, p, v)
         self.n_gated: dict[int, int] = dict.fromkeys(TRACKED_JOINTS, 0)
+
+    def predict(self, joint: int, t: float, max_age_s: float) -> np.ndarray | None:
+        """Where the joint should be at ``t``: the newest spline state moved on by its
+        velocity, else the last accepted point; None without a recent one."""
+        last = self.last_pt.get(joint)
+        if last is None or not 0.0 < t - last[0] <= max_age_s:
+            return None
+        kin = self.last_kin.get(joint)
+        if kin is not None and kin[0] == last[0]:
+            return kin[1] + kin[2] * (t - kin[0])
+        return last[1]
 
     def consistent(self, joint: int, t: float, p: np.ndarray, cfg: PerceptionConfig) -> bool:
         """3D gate, the 3D twin of the paper's temporal depth check (§III-A-1).
@@ -198,10 +210,12 @@ class Papt:
         c0 = time.perf_counter()
         uv = np.concatenate([np.asarray(p.uv, float).reshape(N_JOINTS, 2) for p in persons])
         score = np.concatenate([np.asarray(p.score, float).reshape(N_JOINTS) for p in persons])
+        hint = self._depth_hint(persons, t, frame.T_world_cam) \
+            if cfg.depth_layer_gap_m > 0 else None
         res = window_depth(frame.depth_m, uv, cfg.depth_window_px, cfg.depth_mad_k,
                            cfg.depth_min_valid_fraction, cfg.depth_min_m, cfg.depth_max_m,
                            cfg.depth_mad_floor_m, cfg.depth_near_gap_m,
-                           cfg.depth_near_min_fraction)
+                           cfg.depth_near_min_fraction, cfg.depth_layer_gap_m, hint)
         low = score < cfg.keypoint_min_score
         res.valid &= ~low
         res.reason[low] = LOW_SCORE
@@ -255,6 +269,24 @@ class Papt:
             return self._skip(out, "no_valid_wrist")
         return out
 
+    def _depth_hint(self, persons: list, t: float, T_world_cam: np.ndarray) -> np.ndarray:
+        """Optical depth (M,) at which each tracked joint's track predicts it this frame
+        (NaN elsewhere), for the window's choice between two layers."""
+        hint = np.full(len(persons) * N_JOINTS, np.nan)
+        T = np.asarray(T_world_cam, float)
+        zx, zy, zz = T[:3, 2].tolist()  # the optical axis in the world
+        c = T[:3, 3]
+        for i, p2 in enumerate(persons):
+            tr = self.tracks.get(p2.track_id)
+            if tr is None:
+                continue
+            for j in TRACKED_JOINTS:
+                p = tr.predict(j, t, self.cfg.track_max_gap_s)
+                if p is not None:
+                    dx, dy, dz = (p - c).tolist()  # plain floats: no BLAS dot
+                    hint[i * N_JOINTS + j] = zx * dx + zy * dy + zz * dz
+        return hint
+
     def _update_joints(self, out: PerceptionOutput, tr: _Track, ps: Person3D, js: list[int],
                        t: float) -> None:
         """Push this frame's points, refit the splines, emit candidates (§III-A-2, eq. 2)."""
@@ -289,6 +321,7 @@ class Papt:
             out.timings_ms["spline"] += (s2 - s1) * 1e3
             for k, j in enumerate(grp):
                 pg, vg, ag = kin[:, :, 3 * k:3 * k + 3]
+                tr.last_kin[j] = (t, pg[-1].copy(), vg[-1].copy())
                 ps.wrists[j] = JointKinematics(ps.person_id, j, t, pg[-1], vg[-1], ag[-1], n,
                                                ps.joints[j], t_mid,
                                                v_mid_all[3 * k:3 * k + 3].copy())
