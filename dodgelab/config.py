@@ -163,14 +163,21 @@ class PerceptionConfig:
 class ThreatConfig:
     """Ivory uncertainty and risk test (§III-B-1)."""
 
-    alpha: float = param(0.5, ASSUMED, "R(t) quadratic term (aerodynamics); not published")
+    alpha: float = param(
+        1.0, ASSUMED, "R(t) quadratic term, m/s^2 (not published). Tuning seeds only "
+        "(ablation30 + robustness3 seed 2: 138 throws; 15 idle, 15 feints), criterion the "
+        "most uad dodges with no idle trial at risk: alpha 0.5/1/2 (gamma 0.1) dodged "
+        "92/100/109 with 0/0/1 idle at risk; alpha 1 with gamma 0.3 dodged 104 -> 1.0")
     beta: float = param(
         1.0, ASSUMED, "R(t) linear term, m/s (not published). Calibrated on tuning seeds "
         "only, criterion the most uad dodges with no idle trial put at risk: on the "
         "calibrated world with correlated sensor errors, beta 1/1.5/2/3 (theta_a 30) put "
         "0/1/1/1 of 15 idle trials at risk, beta 1/2/3 dodged 93/106/113 of 138 throws "
         "(ablation30 + robustness3 seed 2) -> 1.0")
-    gamma: float = param(0.1, ASSUMED, "R(t) constant term (initial position error); not published")
+    gamma: float = param(
+        0.3, ASSUMED, "R(t) constant term, m (not published). Same tuning and criterion: at "
+        "alpha 1, gamma 0.1/0.2/0.3/0.4 dodged 100/101/104/105 of 138 with 0/0/0/1 idle "
+        "trials at risk -> 0.3")
     safety_radius_m: float = param(
         0.25, ASSUMED, "R_s: half the 240 mm frame diagonal plus margin (§IV-A platform)")
     risk_check_dt_s: float = param(
