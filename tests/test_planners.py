@@ -25,10 +25,10 @@ CLEARANCE_TOL_M = 0.01
 LIMIT_TOL = 0.02  # smoothed-L1 limits: μ = 1e-2 on ‖v‖² − v_max² allows < 0.1% overshoot
 
 
-# The constructed dodges below were laid out for an envelope with beta = 0.3 m/s, where a
-# full clearance of R + R_s is reachable within the UAV's limits; the default beta is
-# calibrated separately (config.py) and makes some of these envelopes unreachable.
-THREAT = ThreatConfig(beta=0.3)
+# The constructed dodges below were laid out for the envelope R = 0.5 t^2 + 0.3 t + 0.1,
+# where a full clearance of R + R_s is reachable within the UAV's limits; the default
+# alpha, beta, gamma are calibrated separately (config.py) and make some unreachable.
+THREAT = ThreatConfig(alpha=0.5, beta=0.3, gamma=0.1)
 
 
 def throw(t_l: float, target=UAV, p0=(4.5, 0.0, 1.6), tf: float = 0.75,
