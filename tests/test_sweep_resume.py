@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -149,3 +150,31 @@ def test_killed_sweep_restarts_with_only_the_missing_keys(tmp_path, jobs):
     assert len(got) == 24 and len(set(keys)) == 24, "duplicates or missing results"
     assert r.skipped == n_before and r.ran == 24 - n_before
     assert keys_before <= set(keys)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork")
+def test_a_forked_worker_does_not_keep_the_sweeps_lock(tmp_path):
+    # a killed sweep's pool worker may still be exiting when the sweep is rerun: it must
+    # hold no reference to the lock, or the rerun says "another sweep is writing there"
+    log = ResultLog(tmp_path / "results.jsonl")
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: a worker that lingers (its at-fork handlers have run)
+        os.write(w, b"x")
+        time.sleep(5)
+        os._exit(0)
+    os.close(w)
+    assert os.read(r, 1) == b"x"
+    os.close(r)
+    try:
+        lock_fd, fd = log._lock.fileno(), log._fd
+        os.close(lock_fd)  # this process "dies": its descriptors go, without an unlock
+        os.close(fd)
+        log._fd = -1
+        again = ResultLog(tmp_path / "results.jsonl")  # while the child is alive
+        again.close()
+    finally:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        with contextlib.suppress(OSError):
+            log._lock.close()

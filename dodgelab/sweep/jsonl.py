@@ -16,6 +16,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import weakref
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -77,8 +78,35 @@ def dumps_line(obj: dict[str, Any]) -> bytes:
             + "\n").encode("utf-8")
 
 
+_OPEN: weakref.WeakSet[ResultLog] = weakref.WeakSet()  # open logs of this process
+
+
+def _drop_in_child() -> None:
+    """After a fork, in the child (a pool worker): point the inherited descriptors of every
+    open log at /dev/null, so the child holds no reference to the lock file's open file
+    description. The lock is then released the moment the parent ends, even while a
+    killed worker is still exiting. (``flock(LOCK_UN)`` here would release the parent's
+    lock: it is the same description.)"""
+    logs = list(_OPEN)
+    if not logs:
+        return
+    null = os.open(os.devnull, os.O_RDWR)
+    try:
+        for log in logs:
+            for fd in (log._fd, -1 if log._lock.closed else log._lock.fileno()):
+                if fd >= 0:
+                    os.dup2(null, fd)
+    finally:
+        os.close(null)
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_in_child)
+
+
 class ResultLog:
-    """Append-only, fsync'd, exclusively locked ``results.jsonl`` with the finished keys."""
+    """Append-only, fsync'd, exclusively locked ``results.jsonl`` with the finished keys
+    (a forked child does not inherit the lock or the file: :func:`_drop_in_child`)."""
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
@@ -94,6 +122,7 @@ class ResultLog:
         self.existing = read_lines(self.path)
         self.keys: set[str] = {str(r["key"]) for r in self.existing if "key" in r}
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        _OPEN.add(self)
 
     def append(self, result: dict[str, Any]) -> bool:
         """Write ``result`` as one line (fsync'd); False (nothing written) if its key is done."""
@@ -110,6 +139,7 @@ class ResultLog:
 
     def close(self) -> None:
         """Close the file and release the lock."""
+        _OPEN.discard(self)
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
