@@ -35,6 +35,8 @@ def _assert_same_chunks(direct: list, reference: list) -> None:
     for (_, p, ra), (_, _, rb) in zip(a, b, strict=True):
         assert ra.schema.names == rb.schema.names, p
         assert ra.schema.metadata == rb.schema.metadata, p
+        for fa, fb in zip(ra.schema, rb.schema, strict=True):  # types, nullability, rerun: tags
+            assert fa.equals(fb, check_metadata=True), (p, fa, fb)
         for name in ra.schema.names:  # row ids, timelines and every component, row by row
             assert ra.column(name).equals(rb.column(name)), (p, name)
 

@@ -246,17 +246,40 @@ def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
                                                 [None, pa.py_buffer(words.tobytes())])
 
 
+#: Field metadata of a chunk's row-id column (what ``Chunk.to_record_batch`` gives).
+_ROW_ID_MD = {b"rerun:kind": b"control", b"ARROW:extension:name": b"rerun.datatypes.TUID",
+              b"ARROW:extension:metadata": b'{"namespace":"row"}', b"rerun:is_sorted": b"true"}
+#: The Sorbet schema version the 0.41 SDK stamps on a chunk's record batch.
+SORBET_VERSION = b"0.1.4"
+
+
+def _unit_lists(arr: pa.Array) -> pa.Array:
+    """``arr`` as a list array (each element its own one-long list, as ``ComponentColumn``
+    does by default) unless it is one already."""
+    if isinstance(arr, pa.ListArray):
+        return arr
+    return pa.ListArray.from_arrays(pa.array(np.arange(len(arr) + 1, dtype=np.int32)), arr)
+
+
+def _time_values(arr: pa.Array) -> np.ndarray:
+    """An Arrow time column (int64, timestamp or duration in ns) as int64 nanoseconds."""
+    return np.asarray(arr.cast(pa.int64()).to_numpy(zero_copy_only=False), np.int64)
+
+
 class ChunkLog:
     """The chunks of a recording, built directly from the logged columns.
 
     A stand-in for :class:`rerun.RecordingStream` with the three calls the loggers here
     (and a blueprint's ``_log_to_stream``) use: ``set_time``, ``log`` and
-    ``send_columns``, without the SDK's batcher, scratch file or wall clock. Ids are
-    deterministic: the n-th row logged gets the TUID ``(base, 2**40 + n)``, and the chunks,
-    numbered by their first row, ``(base, k)`` — the numbering the renumbered SDK stream
-    had. Every ``send_columns`` call is one chunk; ``log`` rows of one entity with the same
+    ``send_columns``, without the SDK's batcher, scratch file or wall clock, plus
+    :meth:`columns`, ``send_columns`` taking ready Arrow arrays. Ids are deterministic: the
+    n-th row logged gets the TUID ``(base, 2**40 + n)``, and the chunks, numbered by their
+    first row, ``(base, k)`` — the numbering the renumbered SDK stream had. Every
+    ``send_columns`` call is one chunk; ``log`` rows of one entity with the same
     components and timelines share one (as the batcher cut them). ``prefix`` goes before
-    every entity path (arms side by side).
+    every entity path (arms side by side). Each chunk is assembled as the Arrow record
+    batch the SDK's own chunk would give (row ids, timelines, component lists and their
+    ``rerun:`` metadata) and handed to the SDK once (``Chunk.from_record_batch``).
     """
 
     def __init__(self, base: int, prefix: str = "") -> None:
@@ -264,7 +287,8 @@ class ChunkLog:
         self._rows = 0
         self._time: dict[str, tuple[pa.DataType, int]] = {}
         self._groups: dict[tuple, list] = {}
-        self._chunks: list[tuple[int, Any, np.ndarray, np.ndarray | None]] = []
+        # (first row, path, [(timeline, type, int64 ns)], [(descriptor, list array)], rows)
+        self._chunks: list[tuple[int, str, list, list, np.ndarray]] = []
 
     def set_time(self, timeline: str, *, sequence: int | None = None,
                  duration: np.timedelta64 | None = None,
@@ -290,6 +314,11 @@ class ChunkLog:
             arr = b.as_arrow_array()
             if arr is not None:
                 cols.setdefault(b.component_descriptor(), arr)  # the first wins, as in rr.log
+        self.row(path, cols, static)
+
+    def row(self, path: str, cols: dict[Any, pa.Array], static: bool = False) -> None:
+        """One row of component batches ``{descriptor: array}`` at the current time (or
+        static): :meth:`log` without the archetype."""
         times = () if static else tuple(sorted(self._time.items()))
         key = (self.prefix + path, tuple(cols), tuple((n, t) for n, (t, _) in times))
         self._groups.setdefault(key, []).append(
@@ -298,23 +327,41 @@ class ChunkLog:
 
     def send_columns(self, path: str, indexes: Iterable[Any], columns: Iterable[Any]) -> None:
         """One chunk of the columns, rows in order (:func:`rerun.send_columns`)."""
-        from rerun.chunk import Chunk
+        self.columns(path, [(t.timeline_name(), t.as_arrow_array()) for t in indexes],
+                     [(c.component_descriptor(), c.as_arrow_array()) for c in columns])
 
-        chunk = Chunk.from_columns(self.prefix + path, indexes, columns)
-        if chunk.num_rows:
-            self._chunks.append((self._rows, chunk, self._rows + np.arange(
-                chunk.num_rows, dtype=np.uint64), None))
-            self._rows += chunk.num_rows
+    def columns(self, path: str, times: Sequence[tuple[str, pa.Array]],
+                comps: Sequence[tuple[Any, pa.Array]]) -> None:
+        """One chunk: ``times`` (timeline name, Arrow int64/timestamp/duration array) and
+        ``comps`` (descriptor, list array with one entry per row, or a plain array of one
+        component per row). As ``Chunk.from_columns`` does, the rows are sorted (stably)
+        by the alphabetically first timeline; no rows, no chunk."""
+        tl = [(n, a.type, _time_values(a)) for n, a in times]
+        cl = [(d, _unit_lists(a)) for d, a in comps]
+        lens = {len(v) for _, _, v in tl} | {len(a) for _, a in cl}
+        if len(lens) > 1:
+            raise ValueError(f"{path}: columns of different lengths {sorted(lens)}")
+        n = lens.pop() if lens else 0
+        if not n:
+            return
+        if tl:
+            first = min(tl, key=lambda x: x[0])[2]
+            if np.any(first[1:] < first[:-1]):
+                perm = np.argsort(first, kind="stable")
+                tl = [(nm, t, v[perm]) for nm, t, v in tl]
+                take = pa.array(perm)
+                cl = [(d, a.take(take)) for d, a in cl]
+        self._chunks.append((self._rows, self.prefix + path, tl, cl,
+                             self._rows + np.arange(n, dtype=np.uint64)))
+        self._rows += n
 
     def chunks(self) -> list[Any]:
         """Every chunk, identified and in the order of its first row."""
-        from rerun.chunk import Chunk
-        from rerun_bindings import ChunkInternal
-
         built = list(self._chunks)
         for (path, descs, tl), rows in self._groups.items():
-            times = {n: pa.array([r[1][k] for r in rows], t) for k, (n, t) in enumerate(tl)}
-            cols = {}
+            times = [(n, t, np.array([r[1][k] for r in rows], np.int64))
+                     for k, (n, t) in enumerate(tl)]
+            cols = []
             for k, d in enumerate(descs):
                 parts = [r[2][k] for r in rows]
                 if len(parts) == 1:
@@ -322,30 +369,39 @@ class ChunkLog:
                 else:
                     off = pa.array(np.concatenate([[0], np.cumsum([len(p) for p in parts])]),
                                    pa.int32())
-                cols[d] = pa.ListArray.from_arrays(
-                    off, parts[0] if len(parts) == 1 else pa.concat_arrays(parts))
-            # what Chunk.from_columns does once its columns are checked; rows of a group are
-            # numbered in logging order, but not consecutively. from_columns sorts the rows
-            # by the (alphabetically) first timeline, stably; the SDK's batcher keeps the
-            # logging order: ``back`` restores it
-            c = Chunk(ChunkInternal.from_columns(path, times, cols))
-            back = None
-            if tl and len(rows) > 1:
-                perm = np.argsort(np.array([r[1][0] for r in rows], np.int64), kind="stable")
-                if np.any(perm != np.arange(len(rows))):
-                    back = np.argsort(perm)
-            built.append((rows[0][0], c, np.array([r[0] for r in rows], np.uint64), back))
-        out = []
-        for k, (_, chunk, numbers, back) in enumerate(sorted(built, key=lambda x: x[0])):
-            rb = chunk.to_record_batch()
-            if back is not None:
-                rb = rb.take(pa.array(back))
-            md = dict(rb.schema.metadata)
-            md[b"rerun:id"] = b"chunk_" + _tuid(self.base, k).hex().upper().encode()
-            rb = rb.set_column(0, rb.schema.field(0), _tuids(self.base, (1 << 40) + numbers)
-                               ).replace_schema_metadata(md)
-            out += Chunk.from_record_batch(rb)
-        return out
+                cols.append((d, pa.ListArray.from_arrays(
+                    off, parts[0] if len(parts) == 1 else pa.concat_arrays(parts))))
+            # rows of a group keep their logging order, as the SDK's batcher does
+            built.append((rows[0][0], path, times, cols,
+                          np.array([r[0] for r in rows], np.uint64)))
+        built.sort(key=lambda x: x[0])
+        return [self._chunk(k, *b[1:]) for k, b in enumerate(built)]
+
+    def _chunk(self, k: int, path: str, times: list, cols: list, numbers: np.ndarray) -> Any:
+        """The k-th chunk as the SDK's record batch: row ids, timelines (by name), then the
+        components (by name), each with the ``rerun:`` field metadata."""
+        from rerun.chunk import Chunk
+
+        fields = [pa.field("rerun.controls.RowId", pa.binary(16), False, metadata=_ROW_ID_MD)]
+        arrays = [_tuids(self.base, (1 << 40) + numbers)]
+        for name, typ, v in sorted(times, key=lambda x: x[0]):
+            md = {b"rerun:kind": b"index", b"rerun:index_name": name.encode()}
+            if not np.any(v[1:] < v[:-1]):
+                md[b"rerun:is_sorted"] = b"true"
+            fields.append(pa.field(name, typ, True, metadata=md))
+            arrays.append(pa.array(v, pa.int64()).cast(typ))
+        for d, arr in sorted(cols, key=lambda x: x[0].component):
+            md = {b"rerun:kind": b"data", b"rerun:component": d.component.encode()}
+            if d.archetype is not None:
+                md[b"rerun:archetype"] = d.archetype.encode()
+            if d.component_type is not None:
+                md[b"rerun:component_type"] = d.component_type.encode()
+            fields.append(pa.field(d.component, arr.type, True, metadata=md))
+            arrays.append(arr)
+        schema = pa.schema(fields, metadata={
+            b"rerun:id": b"chunk_" + _tuid(self.base, k).hex().upper().encode(),
+            b"rerun:entity_path": path.encode(), b"sorbet:version": SORBET_VERSION})
+        return Chunk.from_record_batch(pa.RecordBatch.from_arrays(arrays, schema=schema))[0]
 
 
 def _series(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, y: np.ndarray,
