@@ -51,9 +51,8 @@ def test_direct_chunks_are_the_sdk_logged_ones_on_a_smoke_trial(smoke_trace, tmp
     _assert_same_chunks(direct, reference)
     # and the written files: byte for byte, whichever path built the chunks
     bp = er.default_blueprint(eye=er.side_eye(smoke_trace))
-    t0 = int(smoke_trace.t0_ns)
-    a = er.write_chunks(direct, tmp_path / "direct.rrd", bp, t0, "smoke-0000-uad")
-    b = er.write_chunks(reference, tmp_path / "ref.rrd", bp, t0, "smoke-0000-uad")
+    a = er.write_chunks(direct, tmp_path / "direct.rrd", bp, "smoke-0000-uad")
+    b = er.write_chunks(reference, tmp_path / "ref.rrd", bp, "smoke-0000-uad")
     c = er.write_rrd(smoke_trace, iter(smoke_trace.frames), tmp_path / "replay.rrd",
                      recording_id="smoke-0000-uad")
     assert a.read_bytes() == b.read_bytes() == c.read_bytes()
@@ -210,3 +209,114 @@ def test_rows_logged_out_of_time_order_keep_their_ids_as_the_sdk_logs_them(tmp_p
     ev = got[0].to_record_batch()
     assert ev.column("t").to_pylist() == [3, 1, 1, 2]
     assert ev.column("TextLog:text").to_pylist() == [["c"], ["a"], ["a2"], ["b"]]
+
+
+def test_cached_blueprint_chunks_are_the_blueprint_built_anew() -> None:
+    """The layout built once per process, with only the eye's rows rebuilt per call, gives
+    the chunks (ids, columns, metadata) of the whole blueprint built from scratch, for two
+    different eyes in turn, without an eye, and for arms side by side."""
+    eyes = [rr.blueprint.EyeControls3D(position=[1.0, 2.0, 3.0], look_target=[0.0, 0.5, 1.0],
+                                       eye_up=[0.0, 0.0, 1.0]),
+            rr.blueprint.EyeControls3D(position=[-4.0, 7.5, 1.25], look_target=[2.0, 0.0, 0.0],
+                                       eye_up=[0.0, 0.0, 1.0])]
+    for roots, eye in [(("",), eyes[0]), (("",), eyes[1]), (("",), None),
+                       (("/uad", "/hover"), eyes[1])]:
+        fresh = er._blueprint_log(er.default_blueprint(roots, eye=eye)).chunks()
+        cached = er.blueprint_chunks(roots, eye=eye)
+        _assert_same_chunks(cached, fresh)
+        pos = [c.to_record_batch().column("EyeControls3D:position").to_pylist()
+               for c in cached if c.entity_path.endswith("/EyeControls3D")]
+        assert len(pos) == (0 if eye is None else 2)
+        if eye is not None:
+            want = eye.position.as_arrow_array().to_pylist()
+            assert all(np.allclose(p[0], want) for p in pos)
+
+
+def _cols(columns) -> list[tuple[tuple, pa.Array]]:  # type: ignore[no-untyped-def]
+    out = []
+    for c in columns:
+        d = c.component_descriptor()
+        out.append(((d.archetype, d.component, d.component_type), c.as_arrow_array()))
+    return sorted(out, key=lambda x: x[0])
+
+
+def _assert_same_columns(got, want) -> None:  # type: ignore[no-untyped-def]
+    g, w = _cols(got), _cols(want)
+    assert [d for d, _ in g] == [d for d, _ in w]
+    for (d, a), (_, b) in zip(g, w, strict=True):
+        # Arrow's equals calls NaN unequal to itself: compare the values' reprs too
+        assert a.type == b.type and (a.equals(b) or repr(a.to_pylist()) == repr(b.to_pylist())), d
+
+
+def test_hand_built_columns_are_the_archetypes_columns() -> None:
+    """Every column the loggers build with pyarrow (time columns, points with keypoint
+    ids, scalars, strips, spheres, transforms, blobs, depth buffers and formats) equals
+    what the SDK's archetype classes build from the same values, NaN and empty rows
+    included."""
+    rng = np.random.default_rng(3)
+    clock = er._Clock(None, 1_700_000_000_000_000_000)  # type: ignore[arg-type]
+    t = np.sort(rng.uniform(0, 3, 9))
+    for got, want in zip(clock.columns(t), [
+            rr.TimeColumn("ros_time", timestamp=(np.round(t * 1e9).astype(np.int64)
+                                                 + clock.t0).astype("datetime64[ns]")),
+            rr.TimeColumn("trial_time", duration=np.round(t * 1e9).astype(np.int64)
+                          .astype("timedelta64[ns]"))], strict=True):
+        assert got.timeline_name() == want.timeline_name()
+        assert got.as_arrow_array().equals(want.as_arrow_array())
+    ns = clock.t0 + np.array([5, 1, 9], np.int64)
+    got = clock.columns_ns(ns)
+    assert got[0].as_arrow_array().equals(rr.TimeColumn("ros_time", timestamp=ns.astype(
+        "datetime64[ns]")).as_arrow_array())
+    assert got[1].as_arrow_array().equals(rr.TimeColumn("trial_time", duration=(
+        ns - clock.t0).astype("timedelta64[ns]")).as_arrow_array())
+
+    y = rng.normal(size=7)
+    _assert_same_columns([er._column(rr.Scalars.descriptor_scalars(), pa.array(y))],
+                         rr.Scalars.columns(scalars=y))
+    p = rng.normal(size=(6, 3))
+    p[2] = np.nan
+    d = rr.Points3D.descriptor_positions()
+    _assert_same_columns([er._column(d, er._vectors(p, d))], rr.Points3D.columns(positions=p))
+    n = [3, 0, 2, 1]
+    for kind, dim in ((rr.Points3D, 3), (rr.Points2D, 2)):
+        pos = rng.normal(size=(6, dim))
+        ids = rng.integers(0, 17, 6).astype(np.uint16)
+        d = kind.descriptor_positions()
+        _assert_same_columns(
+            [er._column(d, er._vectors(pos, d), n),
+             er._column(kind.descriptor_keypoint_ids(), pa.array(ids), n),
+             er._column(kind.descriptor_class_ids(), pa.array(np.zeros(6, np.uint16)), n)],
+            kind.columns(positions=pos, keypoint_ids=ids,
+                         class_ids=np.zeros(6, np.uint16)).partition(n))
+    strips = [rng.normal(size=(k, 3)) for k in (4, 2, 5, 3)]
+    rows = [2, 0, 2]
+    _assert_same_columns(
+        [er._column(rr.LineStrips3D.descriptor_strips(),
+                    er._strips_flat(np.concatenate(strips), np.array([4, 2, 5, 3])), rows)],
+        rr.LineStrips3D.columns(strips=strips).partition(rows))
+    _assert_same_columns([er._column(rr.LineStrips3D.descriptor_strips(),
+                                     er._strips_arrow(strips))],
+                         rr.LineStrips3D.columns(strips=strips))
+    c, r = rng.normal(size=(5, 3)), rng.uniform(0.1, 1.0, 5)
+    _assert_same_columns(er._spheres(c, r, [1, 0, 4]), rr.Ellipsoids3D.columns(
+        centers=c, half_sizes=np.repeat(r[:, None], 3, axis=1)).partition([1, 0, 4]))
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[:, :3, :3] = rng.normal(size=(3, 3, 3))  # not symmetric: the layout (column-major) shows
+    T[:, :3, 3] = rng.normal(size=(3, 3))
+    tr, mat = rr.Transform3D.descriptor_translation(), rr.Transform3D.descriptor_mat3x3()
+    _assert_same_columns(
+        [er._column(tr, er._vectors(T[:, :3, 3], tr)),
+         er._column(mat, er._vectors(T[:, :3, :3].transpose(0, 2, 1).reshape(-1, 9), mat))],
+        rr.Transform3D.columns(translation=T[:, :3, 3], mat3x3=T[:, :3, :3]))
+    blobs = er._blobs([b"\xff\xd8one", b"", b"three"])
+    _assert_same_columns([er._column(rr.EncodedImage.descriptor_blob(), blobs)],
+                         rr.EncodedImage.columns(blob=blobs))
+    depth = [rng.uniform(0, 9, (4, 6)).astype(np.float32),
+             rng.uniform(0, 9, (3, 5)).astype(np.float32),
+             rng.uniform(0, 9, (4, 6)).astype(np.float32)]
+    fmt = [rr.components.ImageFormat(width=m.shape[1], height=m.shape[0],
+                                     channel_datatype="U16") for m in depth]
+    _assert_same_columns(
+        [er._column(rr.DepthImage.descriptor_buffer(), er._depth_mm(depth)),
+         er._column(rr.DepthImage.descriptor_format(), er._u16_formats(depth))],
+        rr.DepthImage.columns(buffer=er._depth_mm(depth), format=fmt))

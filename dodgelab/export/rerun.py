@@ -226,15 +226,72 @@ class _Clock:
         self.rec.set_time("ros_time", timestamp=np.datetime64(int(stamp_ns), "ns"))
         self.rec.set_time("trial_time", duration=np.timedelta64(rel, "ns"))
 
-    def columns_ns(self, stamps_ns: Sequence[int]) -> list[rr.TimeColumn]:
+    def columns_ns(self, stamps_ns: Sequence[int]) -> list[_TimeCol]:
         ns = np.asarray(stamps_ns, np.int64)
-        return [rr.TimeColumn("ros_time", timestamp=ns.astype("datetime64[ns]")),
-                rr.TimeColumn("trial_time", duration=(ns - self.t0).astype("timedelta64[ns]"))]
+        return [_TimeCol("ros_time", _time_array(ns, pa.timestamp("ns"))),
+                _TimeCol("trial_time", _time_array(ns - self.t0, pa.duration("ns")))]
 
-    def columns(self, t_s: np.ndarray) -> list[rr.TimeColumn]:
+    def columns(self, t_s: np.ndarray) -> list[_TimeCol]:
         rel = np.round(np.asarray(t_s, float) * 1e9).astype(np.int64)
-        return [rr.TimeColumn("ros_time", timestamp=(rel + self.t0).astype("datetime64[ns]")),
-                rr.TimeColumn("trial_time", duration=rel.astype("timedelta64[ns]"))]
+        return [_TimeCol("ros_time", _time_array(rel + self.t0, pa.timestamp("ns"))),
+                _TimeCol("trial_time", _time_array(rel, pa.duration("ns")))]
+
+
+class _TimeCol:
+    """A time column for ``send_columns`` (what :class:`rerun.TimeColumn` hands over: a
+    timeline name and its Arrow array), built straight from int64 nanoseconds."""
+
+    __slots__ = ("name", "array")
+
+    def __init__(self, name: str, array: pa.Array) -> None:
+        self.name, self.array = name, array
+
+    def timeline_name(self) -> str:
+        return self.name
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class _Col:
+    """A component column for ``send_columns`` (what :class:`rerun.ComponentColumn` hands
+    over: a descriptor and a list array, one list per row), built with pyarrow directly;
+    :func:`_column` makes one."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor: Any, array: pa.Array) -> None:
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self) -> Any:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def _column(descriptor: Any, values: pa.Array, lengths: Any = None) -> _Col:
+    """``values`` cut into rows of ``lengths`` (one per row by default), as
+    ``Archetype.columns(...).partition(lengths)`` does."""
+    if lengths is None:
+        off = np.arange(len(values) + 1, dtype=np.int32)
+    else:
+        off = np.concatenate([[0], np.cumsum(np.asarray(lengths, np.int64))]).astype(np.int32)
+    return _Col(descriptor, pa.ListArray.from_arrays(pa.array(off), values))
+
+
+def _batch_type(descriptor: Any) -> pa.DataType:
+    """The Arrow datatype of the component that ``descriptor`` describes."""
+    return getattr(rr.components, descriptor.component_type.split(".")[-1]
+                   + "Batch")._ARROW_DATATYPE
+
+
+def _vectors(x: np.ndarray, descriptor: Any) -> pa.Array:
+    """Rows of float vectors (n, k) as the fixed-size float32 lists of the component
+    ``descriptor`` describes (Position3D, HalfSize3D, Translation3D, …)."""
+    dt = _batch_type(descriptor)
+    flat = np.ascontiguousarray(x, np.float32).reshape(-1)
+    return pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), type=dt)
 
 
 def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
@@ -263,7 +320,37 @@ def _unit_lists(arr: pa.Array) -> pa.Array:
 
 def _time_values(arr: pa.Array) -> np.ndarray:
     """An Arrow time column (int64, timestamp or duration in ns) as int64 nanoseconds."""
+    if arr.null_count == 0:  # the usual case: the same 8-byte values, not copied
+        return arr.view(pa.int64()).to_numpy()
     return np.asarray(arr.cast(pa.int64()).to_numpy(zero_copy_only=False), np.int64)
+
+
+def _time_array(v: np.ndarray, typ: pa.DataType) -> pa.Array:
+    """int64 nanoseconds ``v`` as an Arrow array of ``typ`` (int64, timestamp or duration)."""
+    v = np.ascontiguousarray(v, np.int64)
+    return pa.Array.from_buffers(typ, len(v), [None, pa.py_buffer(v)])
+
+
+@functools.lru_cache(maxsize=1024)
+def _index_field(name: str, typ: pa.DataType, is_sorted: bool) -> pa.Field:
+    md = {b"rerun:kind": b"index", b"rerun:index_name": name.encode()}
+    if is_sorted:
+        md[b"rerun:is_sorted"] = b"true"
+    return pa.field(name, typ, True, metadata=md)
+
+
+@functools.lru_cache(maxsize=4096)
+def _component_field(component: str, archetype: str | None, component_type: str | None,
+                     typ: pa.DataType) -> pa.Field:
+    md = {b"rerun:kind": b"data", b"rerun:component": component.encode()}
+    if archetype is not None:
+        md[b"rerun:archetype"] = archetype.encode()
+    if component_type is not None:
+        md[b"rerun:component_type"] = component_type.encode()
+    return pa.field(component, typ, True, metadata=md)
+
+
+_ROW_ID_FIELD = pa.field("rerun.controls.RowId", pa.binary(16), False, metadata=_ROW_ID_MD)
 
 
 class ChunkLog:
@@ -357,6 +444,11 @@ class ChunkLog:
 
     def chunks(self) -> list[Any]:
         """Every chunk, identified and in the order of its first row."""
+        return [self._chunk(k, *b[1:]) for k, b in enumerate(self._built())]
+
+    def _built(self) -> list[tuple[int, str, list, list, np.ndarray]]:
+        """Every chunk's parts (first row, path, timelines, components, row numbers), in
+        the order of the first row: chunk k of :meth:`chunks` is ``_chunk(k, *parts[1:])``."""
         built = list(self._chunks)
         for (path, descs, tl), rows in self._groups.items():
             times = [(n, t, np.array([r[1][k] for r in rows], np.int64))
@@ -375,28 +467,21 @@ class ChunkLog:
             built.append((rows[0][0], path, times, cols,
                           np.array([r[0] for r in rows], np.uint64)))
         built.sort(key=lambda x: x[0])
-        return [self._chunk(k, *b[1:]) for k, b in enumerate(built)]
+        return built
 
     def _chunk(self, k: int, path: str, times: list, cols: list, numbers: np.ndarray) -> Any:
         """The k-th chunk as the SDK's record batch: row ids, timelines (by name), then the
         components (by name), each with the ``rerun:`` field metadata."""
         from rerun.chunk import Chunk
 
-        fields = [pa.field("rerun.controls.RowId", pa.binary(16), False, metadata=_ROW_ID_MD)]
+        fields = [_ROW_ID_FIELD]
         arrays = [_tuids(self.base, (1 << 40) + numbers)]
         for name, typ, v in sorted(times, key=lambda x: x[0]):
-            md = {b"rerun:kind": b"index", b"rerun:index_name": name.encode()}
-            if not np.any(v[1:] < v[:-1]):
-                md[b"rerun:is_sorted"] = b"true"
-            fields.append(pa.field(name, typ, True, metadata=md))
-            arrays.append(pa.array(v, pa.int64()).cast(typ))
+            fields.append(_index_field(name, typ, not bool(np.any(v[1:] < v[:-1]))))
+            arrays.append(_time_array(v, typ))
         for d, arr in sorted(cols, key=lambda x: x[0].component):
-            md = {b"rerun:kind": b"data", b"rerun:component": d.component.encode()}
-            if d.archetype is not None:
-                md[b"rerun:archetype"] = d.archetype.encode()
-            if d.component_type is not None:
-                md[b"rerun:component_type"] = d.component_type.encode()
-            fields.append(pa.field(d.component, arr.type, True, metadata=md))
+            fields.append(_component_field(d.component, d.archetype, d.component_type,
+                                           arr.type))
             arrays.append(arr)
         schema = pa.schema(fields, metadata={
             b"rerun:id": b"chunk_" + _tuid(self.base, k).hex().upper().encode(),
@@ -411,8 +496,8 @@ def _series(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, y:
     ok = np.isfinite(t) & np.isfinite(y)
     t, y = t[ok], y[ok]
     if len(t):
-        rec.send_columns(path, indexes=clock.columns(t),
-                         columns=rr.Scalars.columns(scalars=np.asarray(y, float)))
+        rec.send_columns(path, indexes=clock.columns(t), columns=[_column(
+            rr.Scalars.descriptor_scalars(), pa.array(np.asarray(y, np.float64)))])
 
 
 def _track(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, p: np.ndarray,
@@ -422,7 +507,8 @@ def _track(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, p: 
     if not len(t):
         return
     rec.log(path, rr.Points3D.from_fields(colors=[list(color)], radii=[radius]), static=True)
-    rec.send_columns(path, indexes=clock.columns(t), columns=rr.Points3D.columns(positions=p))
+    d = rr.Points3D.descriptor_positions()
+    rec.send_columns(path, indexes=clock.columns(t), columns=[_column(d, _vectors(p, d))])
     ok = np.all(np.isfinite(p), axis=1)
     rec.log(path + "_path", rr.LineStrips3D([p[ok]], colors=[list(color)], radii=[0.01]),
             static=True)
@@ -463,10 +549,12 @@ def _points_columns(rec: rr.RecordingStream, clock: _Clock, path: str, kind: Any
         return
     pos = np.concatenate([r[1] for r in rows]).reshape(-1, dim)
     ids = np.concatenate([r[2] for r in rows]).astype(np.uint16)
-    rec.send_columns(path, indexes=clock.columns(np.array([r[0] for r in rows])),
-                     columns=kind.columns(positions=pos, keypoint_ids=ids,
-                                          class_ids=np.zeros(len(ids), np.uint16))
-                     .partition([len(r[2]) for r in rows]))
+    n = [len(r[2]) for r in rows]
+    d = kind.descriptor_positions()
+    rec.send_columns(path, indexes=clock.columns(np.array([r[0] for r in rows])), columns=[
+        _column(d, _vectors(pos, d), n),
+        _column(kind.descriptor_keypoint_ids(), pa.array(ids), n),
+        _column(kind.descriptor_class_ids(), pa.array(np.zeros(len(ids), np.uint16)), n)])
 
 
 def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -565,29 +653,34 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
             rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.0025]), static=True)
     rec.log(CAND + "/envelopes",
             rr.Ellipsoids3D.from_fields(colors=[_C_ENV], line_radii=[0.003]), static=True)
+    strips = rr.LineStrips3D.descriptor_strips()
     for leaf, sel in (("surviving", alive), ("pruned", faded)):
-        rec.send_columns(f"{CAND}/{leaf}", indexes=tc,
-                         columns=rr.LineStrips3D.columns(strips=_strips_flat(
-                             *_gather(lines, line_off, sel))).partition(
-                             (live if leaf == "surviving" else pending).sum(axis=1)))
+        rec.send_columns(f"{CAND}/{leaf}", indexes=tc, columns=[_column(
+            strips, _strips_flat(*_gather(lines, line_off, sel)),
+            (live if leaf == "surviving" else pending).sum(axis=1))])
     sph, _ = _segments(sph_off, alive)
-    rec.send_columns(CAND + "/envelopes", indexes=tc,
-                     columns=rr.Ellipsoids3D.columns(centers=centers[sph], half_sizes=np.repeat(
-                         radii[sph][:, None], 3, axis=1)).partition(n_env))
+    rec.send_columns(CAND + "/envelopes", indexes=tc, columns=_spheres(centers[sph], radii[sph],
+                                                                       n_env))
     if len(near):  # the tube that sets the risk margin: the one the planner must dodge
         nc = clock.columns(rows[near])
         rec.log(NEAREST + "/tube", rr.Ellipsoids3D.from_fields(
             colors=[_C_NEAR], line_radii=[0.004],
             fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
         sph, n_near = _segments(sph_off, k)
-        rec.send_columns(NEAREST + "/tube", indexes=nc, columns=rr.Ellipsoids3D.columns(
-            centers=centers[sph], half_sizes=np.repeat(
-                radii[sph][:, None], 3, axis=1)).partition(n_near))
+        rec.send_columns(NEAREST + "/tube", indexes=nc,
+                         columns=_spheres(centers[sph], radii[sph], n_near))
         rec.log(NEAREST + "/trajectory",
                 rr.LineStrips3D.from_fields(colors=[_C_NEAR], radii=[0.02]), static=True)
-        rec.send_columns(NEAREST + "/trajectory", indexes=nc,
-                         columns=rr.LineStrips3D.columns(
-                             strips=_strips_flat(*_gather(lines, line_off, k))))
+        rec.send_columns(NEAREST + "/trajectory", indexes=nc, columns=[
+            _column(strips, _strips_flat(*_gather(lines, line_off, k)))])
+
+
+def _spheres(centers: np.ndarray, radii: np.ndarray, lengths: np.ndarray) -> list[_Col]:
+    """Spheres (centres (n, 3), radii (n,)) as the Ellipsoids3D columns ``centers`` and
+    ``half_sizes`` (the radius on every axis), cut into rows of ``lengths``."""
+    c, h = rr.Ellipsoids3D.descriptor_centers(), rr.Ellipsoids3D.descriptor_half_sizes()
+    return [_column(c, _vectors(centers, c), lengths),
+            _column(h, _vectors(np.repeat(np.asarray(radii)[:, None], 3, axis=1), h), lengths)]
 
 
 def _segments(offsets: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -729,8 +822,8 @@ def _log_plans(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> No
     rec.log("/world/plan", rr.LineStrips3D.from_fields(colors=[_C_PLAN], radii=[0.02]),
             static=True)
     rec.send_columns("/world/plan", indexes=clock.columns(np.array([p.t_active_s for p in plans])),
-                     columns=rr.LineStrips3D.columns(
-                         strips=_strips_arrow([np.asarray(p.positions, float) for p in plans])))
+                     columns=[_column(rr.LineStrips3D.descriptor_strips(), _strips_arrow(
+                         [np.asarray(p.positions, float) for p in plans]))])
 
 
 def _ball_rows(trace: ReplayTrace) -> list[tuple[float, list]]:
@@ -803,9 +896,10 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
             depth.append(vf.depth_sub)
     if pose_t:
         T = np.stack(pose_T)
-        rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t),
-                         columns=rr.Transform3D.columns(translation=T[:, :3, 3],
-                                                        mat3x3=T[:, :3, :3]))
+        tr, mat = rr.Transform3D.descriptor_translation(), rr.Transform3D.descriptor_mat3x3()
+        rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t), columns=[
+            _column(tr, _vectors(T[:, :3, 3], tr)),
+            _column(mat, _vectors(T[:, :3, :3].transpose(0, 2, 1).reshape(-1, 9), mat))])
     if rgb_t:
         one = len(set(media)) == 1  # one media type (the usual case): logged once, static
         if one:
@@ -813,15 +907,24 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
                     static=True)
         blobs = _blobs(rgb)
         rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
-                         columns=rr.EncodedImage.columns(blob=blobs) if one else
+                         columns=[_column(rr.EncodedImage.descriptor_blob(), blobs)] if one else
                          rr.EncodedImage.columns(blob=blobs, media_type=media))
     if depth_t:
         rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
                 static=True)
-        fmt = [rr.components.ImageFormat(width=m.shape[1], height=m.shape[0],
-                                         channel_datatype="U16") for m in depth]
-        rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t),
-                         columns=rr.DepthImage.columns(buffer=_depth_mm(depth), format=fmt))
+        rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t), columns=[
+            _column(rr.DepthImage.descriptor_buffer(), _depth_mm(depth)),
+            _column(rr.DepthImage.descriptor_format(), _u16_formats(depth))])
+
+
+def _u16_formats(images: Sequence[np.ndarray]) -> pa.Array:
+    """The ImageFormat (width, height, U16) of each image, one conversion per distinct
+    shape."""
+    shapes = [m.shape[:2] for m in images]
+    uniq = sorted(set(shapes))
+    fmt = rr.components.ImageFormatBatch([rr.components.ImageFormat(
+        width=w, height=h, channel_datatype="U16") for h, w in uniq]).as_arrow_array()
+    return fmt.take(pa.array([uniq.index(sh) for sh in shapes], pa.int64()))
 
 
 def _blobs(parts: Sequence[bytes]) -> pa.Array:
@@ -833,19 +936,31 @@ def _blobs(parts: Sequence[bytes]) -> pa.Array:
                                     type=rr.components.BlobBatch._ARROW_DATATYPE)
 
 
+@njit(cache=True)
+def _mm_kernel(m: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    k1000, half, top = np.float32(1000.0), np.float32(0.5), np.float32(65535.0)
+    for i in range(m.shape[0]):
+        v = m[i] * k1000 + half  # float32 throughout, no fast-math: numpy's rounding
+        if not np.isfinite(v) or v <= 0:
+            out[i] = 0
+        elif v >= top:
+            out[i] = 65535
+        else:
+            out[i] = np.uint16(v)  # truncated, as astype
+
+
 def _depth_mm(depth: Sequence[np.ndarray]) -> pa.Array:
     """Depth images (m, float32) as uint16 mm images, one Blob each: round half up
-    (+ 0.5, truncated), NaN/±inf → 0, clipped to [0, 65535]; all in one float32 buffer."""
+    (+ 0.5, truncated), NaN/±inf → 0, clipped to [0, 65535]; one pass of a compiled
+    kernel over all of them."""
     n = [m.size for m in depth]
     off = np.concatenate([[0], np.cumsum(n)])
-    buf = np.empty(int(off[-1]), np.float32)
-    for k, m in enumerate(depth):
-        np.multiply(m, np.float32(1000.0), out=buf[off[k]:off[k + 1]].reshape(m.shape))
-    buf += np.float32(0.5)
-    buf[~np.isfinite(buf)] = 0.0
-    np.clip(buf, 0, 65535, out=buf)
-    mm = buf.astype(np.uint16).view(np.uint8)
-    return pa.ListArray.from_arrays(pa.array((2 * off).astype(np.int32)), pa.array(mm),
+    flat = (np.concatenate([np.asarray(m, np.float32).reshape(-1) for m in depth])
+            if depth else np.zeros(0, np.float32))
+    mm = np.empty(int(off[-1]), np.uint16)
+    _mm_kernel(flat, mm)
+    return pa.ListArray.from_arrays(pa.array((2 * off).astype(np.int32)),
+                                    pa.array(mm.view(np.uint8)),
                                     type=rr.components.ImageBufferBatch._ARROW_DATATYPE)
 
 
@@ -986,16 +1101,71 @@ def _renumbered(chunks: Sequence[Any], base: int) -> list[Any]:
     return sorted(out, key=lambda c: c.id)  # the SDK writes chunks in no fixed order
 
 
-def _blueprint_storage(bp: rrb.Blueprint, base: int) -> Any:
-    """The blueprint as an in-memory blueprint store with deterministic ids: its rows are
-    built by a :class:`ChunkLog` (at ``blueprint`` = 0) and sent one chunk at a time."""
-    log = ChunkLog(base)
+#: The blueprint's rows and chunks are numbered from this fixed TUID base, not from the
+#: trial's t0 (they are another store's ids): the default layout is then the same chunks
+#: for every trial but the 3D eye's, built once per process (:func:`blueprint_chunks`).
+BLUEPRINT_BASE = 0x0D0D6E1AB0000000
+
+
+def _blueprint_log(bp: rrb.Blueprint) -> ChunkLog:
+    """``bp``'s rows (at ``blueprint`` = 0) in a :class:`ChunkLog` from
+    :data:`BLUEPRINT_BASE`."""
+    log = ChunkLog(BLUEPRINT_BASE)
     log.set_time("blueprint", sequence=0)
     bp._log_to_stream(log)  # type: ignore[arg-type]
+    return log
+
+
+#: The eye the cached layout is built with; every call replaces its rows (see below).
+_PLACEHOLDER_EYE = dict(position=[0.0, -5.0, 1.0], look_target=[0.0, 0.0, 0.0],
+                        eye_up=[0.0, 0.0, 1.0])
+
+
+@functools.lru_cache(maxsize=16)
+def _blueprint_template(roots: tuple[str, ...], timeline: str, with_eye: bool
+                        ) -> tuple[list, list]:
+    """The parts and chunks of :func:`default_blueprint` (with a placeholder eye when
+    ``with_eye``), built once per process and layout."""
+    eye = rrb.EyeControls3D(**_PLACEHOLDER_EYE) if with_eye else None
+    log = _blueprint_log(default_blueprint(roots, timeline, eye))
+    built = log._built()
+    return built, [log._chunk(k, *b[1:]) for k, b in enumerate(built)]
+
+
+def blueprint_chunks(roots: Sequence[str] = ("",), timeline: str = "trial_time",
+                     eye: rrb.EyeControls3D | None = None) -> list[Any]:
+    """The chunks of ``default_blueprint(roots, timeline, eye)``, ids from
+    :data:`BLUEPRINT_BASE`: the layout's chunks are built once per process and only the
+    rows of the eye (one per 3D view that has it) are built per call, with the ids the
+    placeholder eye's rows had (the same chunks as building the whole blueprint anew)."""
+    built, chunks = _blueprint_template(tuple(roots), timeline, eye is not None)
+    out = list(chunks)
+    if eye is None:
+        return out
+    cols: dict[Any, pa.Array] = {}
+    for b in eye.as_component_batches():
+        arr = b.as_arrow_array()
+        if arr is not None:
+            cols.setdefault(b.component_descriptor(), arr)
+    log = ChunkLog(BLUEPRINT_BASE)
+    for k, (_, path, times, _, numbers) in enumerate(built):
+        if path.endswith("/EyeControls3D"):
+            out[k] = log._chunk(k, path, times, [
+                (d, pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a))
+                for d, a in cols.items()], numbers)
+    return out
+
+
+def _blueprint_storage(blueprint: rrb.Blueprint | Sequence[Any]) -> Any:
+    """The blueprint (a :class:`rerun.blueprint.Blueprint`, or its chunks from
+    :func:`blueprint_chunks`) as an in-memory blueprint store with deterministic ids (from
+    :data:`BLUEPRINT_BASE`), sent one chunk at a time."""
+    chunks = (_blueprint_log(blueprint).chunks() if isinstance(blueprint, rrb.Blueprint)
+              else blueprint)
     stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
         application_id=APPLICATION_ID, make_default=False, make_thread_default=False,
         default_enabled=True))
-    for c in log.chunks():  # one at a time: the batcher forwards single chunks in order
+    for c in chunks:  # one at a time: the batcher forwards single chunks in order
         stream.send_chunks(c)
     stream.flush()
     return stream.memory_recording().storage
@@ -1267,23 +1437,22 @@ def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path
         tmp.unlink(missing_ok=True)
 
 
-def write_chunks(chunks: Sequence[Any], path: Path, blueprint: rrb.Blueprint, base_ns: int,
+def write_chunks(chunks: Sequence[Any], path: Path, blueprint: rrb.Blueprint | Sequence[Any],
                  recording_id: str | None = None) -> Path:
-    """Write ``chunks`` (in order, ids as given) as one recording with ``blueprint`` to
-    ``path`` (via ``.part``).
+    """Write ``chunks`` (in order, ids as given) as one recording with ``blueprint`` (a
+    Blueprint, or its chunks from :func:`blueprint_chunks`) to ``path`` (via ``.part``).
 
     With a ``recording_id`` the stream is reproducible (module doc): the chunks come with
-    deterministic ids (a :class:`ChunkLog` from ``base_ns``), the blueprint's are built
-    from ``base_ns``, and the store-info stamps, the blueprint's store id and the
+    deterministic ids (a :class:`ChunkLog`), the blueprint's are numbered from
+    :data:`BLUEPRINT_BASE`, and the store-info stamps, the blueprint's store id and the
     footer's order are fixed in place.
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
     deterministic = recording_id is not None
     rid = recording_id if deterministic else str(uuid.uuid4())
-    base = int(base_ns) if deterministic else time.time_ns()
     try:
-        storage = _blueprint_storage(blueprint, base)
+        storage = _blueprint_storage(blueprint)
         out = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False,
                                  batcher_config=_batcher())
         rr.bindings.save(path=str(tmp), default_blueprint=storage,  # type: ignore[attr-defined]
@@ -1317,5 +1486,5 @@ def write_rrd(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, path: Path
     base = int(trace.t0_ns) if recording_id is not None else time.time_ns()
     log = ChunkLog(base)
     log_trace(log, trace, frames)
-    return write_chunks(log.chunks(), path, default_blueprint(eye=side_eye(trace)), base,
+    return write_chunks(log.chunks(), path, blueprint_chunks(eye=side_eye(trace)),
                         recording_id)

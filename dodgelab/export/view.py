@@ -287,6 +287,6 @@ def write_side_by_side(arms: Sequence[Arm], out: Path) -> Path:
         h.update((a.folder / TRACE_FILE).read_bytes())
     d = h.hexdigest()
     rid = f"{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}"
-    bp = er.default_blueprint(roots=[f"/{a.label}" for a in arms], eye=er.side_eye(traces[0]))
-    return er.write_chunks(log.chunks(), out, bp, int(traces[0].t0_ns), rid)
+    bp = er.blueprint_chunks(roots=[f"/{a.label}" for a in arms], eye=er.side_eye(traces[0]))
+    return er.write_chunks(log.chunks(), out, bp, rid)
 
