@@ -320,3 +320,26 @@ def test_hand_built_columns_are_the_archetypes_columns() -> None:
         [er._column(rr.DepthImage.descriptor_buffer(), er._depth_mm(depth)),
          er._column(rr.DepthImage.descriptor_format(), er._u16_formats(depth))],
         rr.DepthImage.columns(buffer=er._depth_mm(depth), format=fmt))
+
+
+def test_cached_style_rows_are_the_archetypes_rows() -> None:
+    """A style row converted once (_style) has the archetype's component batches, and a
+    second call with other fields is not served the first one's."""
+    cases = [(rr.Points3D, dict(colors=[[1, 2, 3]], radii=[0.12])),
+             (rr.Points3D, dict(colors=[[1, 2, 4]], radii=[0.12])),
+             (rr.Points2D, dict(colors=[(255, 220, 0)], radii=[3.0], show_labels=False)),
+             (rr.Ellipsoids3D, dict(colors=[(255, 60, 160, 90)], line_radii=[0.004],
+                                    fill_mode=rr.components.FillMode.TransparentFillMajorWireframe)),
+             (rr.EncodedImage, dict(media_type="image/jpeg")),
+             (rr.DepthImage, dict(meter=1000.0, colormap="turbo"))]
+    for kind, fields in cases + cases:
+        want = [(b.component_descriptor(), b.as_arrow_array())
+                for b in kind.from_fields(**fields).as_component_batches()]
+        _assert_same_columns(er._style(kind, **fields).as_component_batches(),
+                             [er._Col(d, a) for d, a in want if a is not None])
+    series = rr.SeriesLines(colors=[[9, 8, 7]], names=["arm: distance"])
+    _assert_same_columns(
+        er._style(rr.SeriesLines, colors=[[9, 8, 7]], names=["arm: distance"])
+        .as_component_batches(),
+        [er._Col(b.component_descriptor(), b.as_arrow_array())
+         for b in series.as_component_batches()])

@@ -473,6 +473,7 @@ class ChunkLog:
         """The k-th chunk as the SDK's record batch: row ids, timelines (by name), then the
         components (by name), each with the ``rerun:`` field metadata."""
         from rerun.chunk import Chunk
+        from rerun_bindings import ChunkInternal
 
         fields = [_ROW_ID_FIELD]
         arrays = [_tuids(self.base, (1 << 40) + numbers)]
@@ -486,12 +487,46 @@ class ChunkLog:
         schema = pa.schema(fields, metadata={
             b"rerun:id": b"chunk_" + _tuid(self.base, k).hex().upper().encode(),
             b"rerun:entity_path": path.encode(), b"sorbet:version": SORBET_VERSION})
-        return Chunk.from_record_batch(pa.RecordBatch.from_arrays(arrays, schema=schema))[0]
+        rb = pa.RecordBatch.from_arrays(arrays, schema=schema)
+        # what Chunk.from_record_batch(rb) does for one identified chunk, without its
+        # reader wrapping
+        return Chunk(ChunkInternal.from_record_batch(rb, "auto", [], None)[0])
+
+
+class _Row:
+    """The component batches of one archetype row, converted once (:func:`_style`)."""
+
+    __slots__ = ("batches",)
+
+    def __init__(self, batches: list[_Col]) -> None:
+        self.batches = batches
+
+    def as_component_batches(self) -> list[_Col]:
+        return self.batches
+
+
+_STYLES: dict[str, _Row] = {}
+
+
+def _style(kind: Any, **fields: Any) -> _Row:
+    """``kind.from_fields(**fields)`` (``kind(**fields)`` for SeriesLines) as its component
+    batches, converted once per process for the same fields: the static style rows (colours,
+    radii, names) are the same for every recording."""
+    key = f"{kind.__name__}{sorted(fields.items())!r}"
+    row = _STYLES.get(key)
+    if row is None:
+        arch = kind.from_fields(**fields) if hasattr(kind, "from_fields") else kind(**fields)
+        row = _Row([_Col(b.component_descriptor(), b.as_arrow_array())
+                    for b in arch.as_component_batches() if b.as_arrow_array() is not None])
+        if len(_STYLES) > 4096:
+            _STYLES.clear()
+        _STYLES[key] = row
+    return row
 
 
 def _series(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, y: np.ndarray,
             name: str, color: Sequence[int]) -> None:
-    rec.log(path, rr.SeriesLines(colors=[list(color)], names=[name]), static=True)
+    rec.log(path, _style(rr.SeriesLines, colors=[list(color)], names=[name]), static=True)
     t, y = np.asarray(t, float), np.asarray(y, float)
     ok = np.isfinite(t) & np.isfinite(y)
     t, y = t[ok], y[ok]
@@ -506,7 +541,7 @@ def _track(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, p: 
     p = np.asarray(p, float).reshape(-1, 3)
     if not len(t):
         return
-    rec.log(path, rr.Points3D.from_fields(colors=[list(color)], radii=[radius]), static=True)
+    rec.log(path, _style(rr.Points3D, colors=[list(color)], radii=[radius]), static=True)
     d = rr.Points3D.descriptor_positions()
     rec.send_columns(path, indexes=clock.columns(t), columns=[_column(d, _vectors(p, d))])
     ok = np.all(np.isfinite(p), axis=1)
@@ -578,7 +613,7 @@ def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> N
         shown = now
     for pid in sorted(rows):
         path = f"/world/people/{pid}/joints"
-        rec.log(path, rr.Points3D.from_fields(radii=[0.025], colors=[_C_SKEL],
+        rec.log(path, _style(rr.Points3D, radii=[0.025], colors=[_C_SKEL],
                                               show_labels=False), static=True)
         _points_columns(rec, clock, path, rr.Points3D, rows[pid], 3)
 
@@ -600,7 +635,7 @@ def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -
             rows.setdefault(i, []).append((float(prec.t_s), uv[idx], idx))
     for i in sorted(rows):
         path = f"{IMAGE}/keypoints/{i}"
-        rec.log(path, rr.Points2D.from_fields(colors=[_C_SKEL], radii=[3.0],
+        rec.log(path, _style(rr.Points2D, colors=[_C_SKEL], radii=[3.0],
                                               show_labels=False), static=True)
         _points_columns(rec, clock, path, rr.Points2D, rows[i], 2)
 
@@ -631,6 +666,9 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     tab = _Candidates(trace, cands, start)
     lines, line_off, _ = tab.samples(RRD_TRAJ_STEP_S)
     centers, sph_off, radii = tab.samples(SPHERE_STEP_S)
+    # logged as float32: converted once here, then gathered (the same values, half the bytes)
+    lines, centers, radii = (lines.astype(np.float32), centers.astype(np.float32),
+                             radii.astype(np.float32))
     t_on, t_l, t_off = tab.t_vis, tab.t_l, tab.t_l + tab.Ts
     grid = np.concatenate([t_l, t_off, t_off + FADE_S])
     grid = np.ceil(grid / CANDIDATE_DT_S - 1e-9) * CANDIDATE_DT_S
@@ -648,11 +686,11 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     k = np.array([int(np.nanargmin(m[r])) for r in near], np.int64)
     tc = clock.columns(rows)
     rec.log(CAND + "/surviving",
-            rr.LineStrips3D.from_fields(colors=[_C_CAND], radii=[0.006]), static=True)
+            _style(rr.LineStrips3D, colors=[_C_CAND], radii=[0.006]), static=True)
     rec.log(CAND + "/pruned",
-            rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.0025]), static=True)
+            _style(rr.LineStrips3D, colors=[_C_FADED], radii=[0.0025]), static=True)
     rec.log(CAND + "/envelopes",
-            rr.Ellipsoids3D.from_fields(colors=[_C_ENV], line_radii=[0.003]), static=True)
+            _style(rr.Ellipsoids3D, colors=[_C_ENV], line_radii=[0.003]), static=True)
     strips = rr.LineStrips3D.descriptor_strips()
     for leaf, sel in (("surviving", alive), ("pruned", faded)):
         rec.send_columns(f"{CAND}/{leaf}", indexes=tc, columns=[_column(
@@ -663,14 +701,14 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
                                                                        n_env))
     if len(near):  # the tube that sets the risk margin: the one the planner must dodge
         nc = clock.columns(rows[near])
-        rec.log(NEAREST + "/tube", rr.Ellipsoids3D.from_fields(
+        rec.log(NEAREST + "/tube", _style(rr.Ellipsoids3D,
             colors=[_C_NEAR], line_radii=[0.004],
             fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
         sph, n_near = _segments(sph_off, k)
         rec.send_columns(NEAREST + "/tube", indexes=nc,
                          columns=_spheres(centers[sph], radii[sph], n_near))
         rec.log(NEAREST + "/trajectory",
-                rr.LineStrips3D.from_fields(colors=[_C_NEAR], radii=[0.02]), static=True)
+                _style(rr.LineStrips3D, colors=[_C_NEAR], radii=[0.02]), static=True)
         rec.send_columns(NEAREST + "/trajectory", indexes=nc, columns=[
             _column(strips, _strips_flat(*_gather(lines, line_off, k)))])
 
@@ -819,7 +857,7 @@ def _log_plans(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> No
     plans = [p for p in trace.plans if p.accepted and len(p.positions)]
     if not plans:
         return
-    rec.log("/world/plan", rr.LineStrips3D.from_fields(colors=[_C_PLAN], radii=[0.02]),
+    rec.log("/world/plan", _style(rr.LineStrips3D, colors=[_C_PLAN], radii=[0.02]),
             static=True)
     rec.send_columns("/world/plan", indexes=clock.columns(np.array([p.t_active_s for p in plans])),
                      columns=[_column(rr.LineStrips3D.descriptor_strips(), _strips_arrow(
@@ -843,17 +881,17 @@ def _log_ball(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> Non
     n = [len(r) for _, r in rows]
     ths = [th for _, r in rows for th in r]
     pos = np.array([np.asarray(th.track_p, float) for th in ths]).reshape(-1, 3)
-    rec.log("/world/baseline/tracks", rr.Points3D.from_fields(colors=[_C_BALL], radii=[0.06]),
+    rec.log("/world/baseline/tracks", _style(rr.Points3D, colors=[_C_BALL], radii=[0.06]),
             static=True)
     rec.send_columns("/world/baseline/tracks", indexes=tc, columns=rr.Points3D.columns(
         positions=pos, labels=[f"track {th.track_id}" for th in ths]).partition(n))
     rec.log("/world/baseline/predictions",
-            rr.LineStrips3D.from_fields(colors=[_C_BALL], radii=[0.01]), static=True)
+            _style(rr.LineStrips3D, colors=[_C_BALL], radii=[0.01]), static=True)
     rec.send_columns("/world/baseline/predictions", indexes=tc, columns=rr.LineStrips3D.columns(
         strips=_strips_arrow([np.asarray(th.p, float) for th in ths])).partition(n))
     boxed = [[th for th in r if th.box is not None] for _, r in rows]
     b = np.array([th.box for r in boxed for th in r], float).reshape(-1, 4)
-    rec.log(IMAGE + "/baseline_boxes", rr.Boxes2D.from_fields(colors=[_C_BALL]), static=True)
+    rec.log(IMAGE + "/baseline_boxes", _style(rr.Boxes2D, colors=[_C_BALL]), static=True)
     rec.send_columns(IMAGE + "/baseline_boxes", indexes=tc, columns=rr.Boxes2D.columns(
         centers=0.5 * (b[:, :2] + b[:, 2:]), half_sizes=0.5 * (b[:, 2:] - b[:, :2]))
         .partition([len(r) for r in boxed]))
@@ -903,14 +941,14 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
     if rgb_t:
         one = len(set(media)) == 1  # one media type (the usual case): logged once, static
         if one:
-            rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type=media[0]),
+            rec.log(IMAGE + "/rgb", _style(rr.EncodedImage, media_type=media[0]),
                     static=True)
         blobs = _blobs(rgb)
         rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
                          columns=[_column(rr.EncodedImage.descriptor_blob(), blobs)] if one else
                          rr.EncodedImage.columns(blob=blobs, media_type=media))
     if depth_t:
-        rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
+        rec.log(DEPTH + "/image", _style(rr.DepthImage, meter=1000.0, colormap="turbo"),
                 static=True)
         rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t), columns=[
             _column(rr.DepthImage.descriptor_buffer(), _depth_mm(depth)),
@@ -952,13 +990,12 @@ def _mm_kernel(m: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - co
 def _depth_mm(depth: Sequence[np.ndarray]) -> pa.Array:
     """Depth images (m, float32) as uint16 mm images, one Blob each: round half up
     (+ 0.5, truncated), NaN/±inf → 0, clipped to [0, 65535]; one pass of a compiled
-    kernel over all of them."""
+    kernel over each, into one buffer."""
     n = [m.size for m in depth]
-    off = np.concatenate([[0], np.cumsum(n)])
-    flat = (np.concatenate([np.asarray(m, np.float32).reshape(-1) for m in depth])
-            if depth else np.zeros(0, np.float32))
+    off = np.concatenate([[0], np.cumsum(n)]).astype(np.int64)
     mm = np.empty(int(off[-1]), np.uint16)
-    _mm_kernel(flat, mm)
+    for k, m in enumerate(depth):  # each image straight into its slice (no float copy)
+        _mm_kernel(np.ascontiguousarray(m, np.float32).reshape(-1), mm[off[k]:off[k + 1]])
     return pa.ListArray.from_arrays(pa.array((2 * off).astype(np.int32)),
                                     pa.array(mm.view(np.uint8)),
                                     type=rr.components.ImageBufferBatch._ARROW_DATATYPE)
