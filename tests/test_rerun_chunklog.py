@@ -343,3 +343,24 @@ def test_cached_style_rows_are_the_archetypes_rows() -> None:
         .as_component_batches(),
         [er._Col(b.component_descriptor(), b.as_arrow_array())
          for b in series.as_component_batches()])
+
+
+def test_valid_points_all_rows_at_once_and_ragged() -> None:
+    """The finite, valid points of every row and their indices, as a row-by-row loop finds
+    them: rows of one length at once, ragged rows one by one, NaN and ±inf dropped."""
+    rng = np.random.default_rng(5)
+    for lengths in ([17, 17, 17, 17], [17, 5, 0, 17]):
+        arrays = [rng.normal(size=(m, 3)) for m in lengths]
+        valid = [rng.random(m) < 0.7 for m in lengths]
+        for a in arrays:
+            if len(a) > 3:
+                a[1, 2], a[3, 0] = np.nan, np.inf
+        pos, ids, n = er._valid_points(arrays, valid, 3)
+        ref = [np.flatnonzero(v & np.all(np.isfinite(a), axis=1))
+               for a, v in zip(arrays, valid, strict=True)]
+        assert list(n) == [len(r) for r in ref]
+        assert np.array_equal(ids, np.concatenate(ref))
+        assert np.array_equal(pos, np.concatenate([a[r] for a, r in zip(arrays, ref,
+                                                                       strict=True)]))
+        flat = [a.reshape(-1) for a in arrays]  # flat vectors are reshaped to (m, 3)
+        assert np.array_equal(er._valid_points(flat, valid, 3)[0], pos)

@@ -128,10 +128,16 @@ def side_eye(trace: ReplayTrace) -> rrb.EyeControls3D | None:
     thrower's first seen joints (else the projectile's first position) and the UAV's
     start, from 2× their distance (at least 5 m) along the horizontal perpendicular, 1 m
     above; None without both."""
-    joints = [np.asarray(J, float).reshape(-1, 3)[np.asarray(v, bool).reshape(-1)]
-              for p in trace.perception for _, J, v in p.joints]
-    joints = [j[np.all(np.isfinite(j), axis=1)] for j in joints]
-    joints = [j for j in joints if len(j)]
+    joints = []  # the first person's valid, finite joints seen (the first non-empty set)
+    for p in trace.perception:
+        for _, J, v in p.joints:
+            j = np.asarray(J, float).reshape(-1, 3)[np.asarray(v, bool).reshape(-1)]
+            j = j[np.all(np.isfinite(j), axis=1)]
+            if len(j):
+                joints = [j]
+                break
+        if joints:
+            break
     sim = np.asarray(trace.sim_p, float).reshape(-1, 3)
     sim = sim[np.all(np.isfinite(sim), axis=1)]
     ball = np.asarray(trace.projectile_p, float).reshape(-1, 3)
@@ -576,17 +582,44 @@ def _strips_flat(points: np.ndarray, lengths: np.ndarray) -> pa.Array:
     return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dt)
 
 
+def _valid_points(arrays: Sequence[Any], valid: Sequence[np.ndarray], dim: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row k's points: the finite rows of ``arrays[k]`` (reshaped to (m, dim)) where
+    ``valid[k]`` (bool, one per point) holds, with their indices as keypoint ids. Returns
+    the points concatenated (n, dim), their ids (n,) and each row's count; all rows at
+    once when they have the same number of points, else row by row."""
+    try:
+        P = np.asarray(arrays, float).reshape(len(arrays), -1, dim)
+        V = np.asarray(valid, bool).reshape(len(valid), -1)
+        if V.shape != P.shape[:2]:
+            raise ValueError("ragged")
+    except ValueError:
+        pos, ids, n = [], [], []
+        for J, v in zip(arrays, valid, strict=True):
+            J = np.asarray(J, float).reshape(-1, dim)
+            idx = np.flatnonzero(np.asarray(v, bool).reshape(-1) & np.all(np.isfinite(J), axis=1))
+            pos.append(J[idx])
+            ids.append(idx)
+            n.append(len(idx))
+        return (np.concatenate(pos).reshape(-1, dim), np.concatenate(ids),
+                np.array(n, np.int64))
+    ok = V & np.all(np.isfinite(P), axis=2)
+    r, c = np.nonzero(ok)  # row by row, points in order
+    return P[r, c], c, ok.sum(axis=1)
+
+
 def _points_columns(rec: rr.RecordingStream, clock: _Clock, path: str, kind: Any,
-                    rows: Sequence[tuple[float, np.ndarray, np.ndarray]], dim: int) -> None:
-    """Rows (t, positions (n, dim), keypoint ids (n,)) of one entity in one send_columns
-    call, as points of class 0 (the annotation context names and connects them)."""
-    if not rows:
+                    t: Sequence[float], arrays: Sequence[Any], valid: Sequence[np.ndarray],
+                    dim: int) -> None:
+    """Rows at ``t`` of one entity (:func:`_valid_points` of ``arrays``, ``valid``) in one
+    send_columns call, as points of class 0 (the annotation context names and connects
+    them)."""
+    if not len(t):
         return
-    pos = np.concatenate([r[1] for r in rows]).reshape(-1, dim)
-    ids = np.concatenate([r[2] for r in rows]).astype(np.uint16)
-    n = [len(r[2]) for r in rows]
+    pos, ids, n = _valid_points(arrays, valid, dim)
+    ids = ids.astype(np.uint16)
     d = kind.descriptor_positions()
-    rec.send_columns(path, indexes=clock.columns(np.array([r[0] for r in rows])), columns=[
+    rec.send_columns(path, indexes=clock.columns(np.asarray(t, float)), columns=[
         _column(d, _vectors(pos, d), n),
         _column(kind.descriptor_keypoint_ids(), pa.array(ids), n),
         _column(kind.descriptor_class_ids(), pa.array(np.zeros(len(ids), np.uint16)), n)])
@@ -598,14 +631,14 @@ def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> N
     One column per person (at the image stamps ``t_s``); a person who leaves the view is
     cleared at the first output without them."""
     shown: set[int] = set()
-    rows: dict[int, list] = {}
+    rows: dict[int, tuple[list, list, list]] = {}
     for prec in trace.perception:
         now: set[int] = set()
         for pid, J, valid in prec.joints:
-            J = np.asarray(J, float).reshape(-1, 3)
-            v = np.asarray(valid, bool).reshape(-1) & np.all(np.isfinite(J), axis=1)
-            idx = np.flatnonzero(v)
-            rows.setdefault(int(pid), []).append((float(prec.t_s), J[idx], idx))
+            t, Js, vs = rows.setdefault(int(pid), ([], [], []))
+            t.append(float(prec.t_s))
+            Js.append(J)
+            vs.append(valid)
             now.add(int(pid))
         for pid in sorted(shown - now):
             clock.set(prec.t_s)
@@ -614,14 +647,14 @@ def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> N
     for pid in sorted(rows):
         path = f"/world/people/{pid}/joints"
         rec.log(path, _style(rr.Points3D, radii=[0.025], colors=[_C_SKEL],
-                                              show_labels=False), static=True)
-        _points_columns(rec, clock, path, rr.Points3D, rows[pid], 3)
+                             show_labels=False), static=True)
+        _points_columns(rec, clock, path, rr.Points3D, *rows[pid], 3)
 
 
 def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
     """The pipeline's 2D keypoints at their image stamps: one column per person slot;
     the whole ``…/keypoints`` subtree is cleared at an output without a person."""
-    rows: dict[int, list] = {}
+    rows: dict[int, tuple[list, list, list]] = {}
     for prec in trace.perception:
         kp = prec.keypoints
         if kp is None or not kp.persons:
@@ -629,18 +662,24 @@ def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -
             rec.log(IMAGE + "/keypoints", rr.Clear(recursive=True))
             continue
         for i, p in enumerate(kp.persons):
-            uv = np.asarray(p.uv, float).reshape(-1, 2)
-            v = (np.asarray(p.score, float).reshape(-1) > 0.0) & np.all(np.isfinite(uv), axis=1)
-            idx = np.flatnonzero(v)
-            rows.setdefault(i, []).append((float(prec.t_s), uv[idx], idx))
+            t, uvs, scores = rows.setdefault(i, ([], [], []))
+            t.append(float(prec.t_s))
+            uvs.append(p.uv)
+            scores.append(p.score)
     for i in sorted(rows):
         path = f"{IMAGE}/keypoints/{i}"
         rec.log(path, _style(rr.Points2D, colors=[_C_SKEL], radii=[3.0],
-                                              show_labels=False), static=True)
-        _points_columns(rec, clock, path, rr.Points2D, rows[i], 2)
+                             show_labels=False), static=True)
+        t, uvs, scores = rows[i]
+        try:  # a keypoint counts where its score is > 0
+            valid: Any = np.asarray(scores, float).reshape(len(t), -1) > 0.0
+        except ValueError:  # ragged
+            valid = [np.asarray(sc, float).reshape(-1) > 0.0 for sc in scores]
+        _points_columns(rec, clock, path, rr.Points2D, t, uvs, valid, 2)
 
 
-def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
+def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
+                    every: _Candidates | None = None) -> None:
     """Every candidate from t_visible until t_release + survival + :data:`FADE_S`.
 
     At each row time t a shown candidate is *surviving* (eq. 7: t_l < t < t_l + T_s),
@@ -651,19 +690,13 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     :data:`CANDIDATE_DT_S` grid, so the row count stays near the frame count however many
     candidates there are (each row holds every shown candidate). Rows × candidates are
     one boolean table, and the strips and spheres of each row are gathered from every
-    candidate's samples, sampled once.
+    candidate's samples, sampled once. ``every`` is the trace's :class:`_Candidates`, if
+    already built.
     """
-    start, cands = [], []
-    for prec in trace.perception:
-        for c in prec.new_candidates:
-            until = float(c.t_release_s) + float(c.survival_s)
-            if not is_finite_candidate(c) or until + FADE_S <= prec.t_visible_s:
-                continue
-            start.append(float(prec.t_visible_s))
-            cands.append(c)
-    if not start:
+    every = _Candidates(trace) if every is None else every
+    tab = every.subset(every.t_l + every.Ts + FADE_S > every.t_vis)  # not expired on arrival
+    if not len(tab.t_vis):
         return
-    tab = _Candidates(trace, cands, start)
     lines, line_off, _ = tab.samples(RRD_TRAJ_STEP_S)
     centers, sph_off, radii = tab.samples(SPHERE_STEP_S)
     # logged as float32: converted once here, then gathered (the same values, half the bytes)
@@ -683,7 +716,8 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
                         minlength=len(rows)).astype(np.int64)
     m = tab.margin_table(rows, live)
     near = np.flatnonzero(np.isfinite(m).any(axis=1))
-    k = np.array([int(np.nanargmin(m[r])) for r in near], np.int64)
+    # nanargmin row by row (NaN counts as +inf; every row of ``near`` has a finite value)
+    k = np.where(np.isnan(m[near]), np.inf, m[near]).argmin(axis=1).astype(np.int64)
     tc = clock.columns(rows)
     rec.log(CAND + "/surviving",
             _style(rr.LineStrips3D, colors=[_C_CAND], radii=[0.006]), static=True)
@@ -766,6 +800,14 @@ class _Candidates:
                            float).reshape(n, 3)
         self.v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in cands],
                            float).reshape(n, 3)
+
+    def subset(self, keep: np.ndarray) -> _Candidates:
+        """The candidates where ``keep`` holds, in order."""
+        out = object.__new__(_Candidates)
+        out.trace = self.trace
+        for name in ("t_vis", "t_l", "Ts", "p0", "v0"):
+            setattr(out, name, getattr(self, name)[keep])
+        return out
 
     def samples(self, step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every candidate's flight sampled as :func:`sample_candidate` does (θ ∈ [0, T_s]
@@ -1064,7 +1106,8 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     tv = np.array([p.t_visible_s for p in pr], float)
     _series(rec, clock, "/metrics/surviving", tv,
             np.array([p.surviving for p in pr], float), *style("surviving candidates", _C_CAND))
-    margin = _Candidates(trace).risk_margins(tv)
+    every = _Candidates(trace)
+    margin = every.risk_margins(tv)
     ok = np.isfinite(margin)
     _series(rec, clock, "/metrics/risk_margin", tv[ok], margin[ok],
             *style("risk margin (m)", _C_CLOSEST))
@@ -1072,7 +1115,7 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     _series(rec, clock, "/metrics/solve_ms", np.array([p.t_s for p in pl]),
             np.array([p.solve_ms for p in pl], float), *style("solve time (ms)", _C_PLAN))
     _log_people(rec, clock, trace)
-    _log_candidates(rec, clock, trace)
+    _log_candidates(rec, clock, trace, every)
     _log_plans(rec, clock, trace)
     _log_ball(rec, clock, trace)
     _log_keypoints(rec, clock, trace)
