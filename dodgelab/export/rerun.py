@@ -300,13 +300,16 @@ def _vectors(x: np.ndarray, descriptor: Any) -> pa.Array:
     return pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), type=dt)
 
 
+_TUID_TYPE = pa.binary(16)
+
+
 def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
     """The 16-byte TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers``, as one Arrow array."""
     words = np.empty((len(numbers), 2), ">u8")
     words[:, 0] = int(base) & (2**64 - 1)
     words[:, 1] = np.asarray(numbers, np.uint64)
-    return pa.FixedSizeBinaryArray.from_buffers(pa.binary(16), len(numbers),
-                                                [None, pa.py_buffer(words.tobytes())])
+    return pa.FixedSizeBinaryArray.from_buffers(_TUID_TYPE, len(numbers),
+                                                [None, pa.py_buffer(words)])
 
 
 #: Field metadata of a chunk's row-id column (what ``Chunk.to_record_batch`` gives).
@@ -337,23 +340,34 @@ def _time_array(v: np.ndarray, typ: pa.DataType) -> pa.Array:
     return pa.Array.from_buffers(typ, len(v), [None, pa.py_buffer(v)])
 
 
-@functools.lru_cache(maxsize=1024)
+#: Chunk fields built once per process (an Arrow DataType hashes slowly: keyed by name
+#: or descriptor, the type compared on use).
+_FIELDS: dict[Any, pa.Field] = {}
+
+
 def _index_field(name: str, typ: pa.DataType, is_sorted: bool) -> pa.Field:
-    md = {b"rerun:kind": b"index", b"rerun:index_name": name.encode()}
-    if is_sorted:
-        md[b"rerun:is_sorted"] = b"true"
-    return pa.field(name, typ, True, metadata=md)
+    """The field of the timeline ``name`` (``rerun:`` index metadata)."""
+    f = _FIELDS.get((name, is_sorted))
+    if f is None or f.type != typ:
+        md = {b"rerun:kind": b"index", b"rerun:index_name": name.encode()}
+        if is_sorted:
+            md[b"rerun:is_sorted"] = b"true"
+        f = _FIELDS[(name, is_sorted)] = pa.field(name, typ, True, metadata=md)
+    return f
 
 
-@functools.lru_cache(maxsize=4096)
-def _component_field(component: str, archetype: str | None, component_type: str | None,
-                     typ: pa.DataType) -> pa.Field:
-    md = {b"rerun:kind": b"data", b"rerun:component": component.encode()}
-    if archetype is not None:
-        md[b"rerun:archetype"] = archetype.encode()
-    if component_type is not None:
-        md[b"rerun:component_type"] = component_type.encode()
-    return pa.field(component, typ, True, metadata=md)
+def _component_field(d: Any, typ: pa.DataType) -> pa.Field:
+    """The field of the component ``d`` (a descriptor) of type ``typ`` (``rerun:`` data
+    metadata: component, archetype and component type)."""
+    f = _FIELDS.get(d)
+    if f is None or f.type != typ:
+        md = {b"rerun:kind": b"data", b"rerun:component": d.component.encode()}
+        if d.archetype is not None:
+            md[b"rerun:archetype"] = d.archetype.encode()
+        if d.component_type is not None:
+            md[b"rerun:component_type"] = d.component_type.encode()
+        f = _FIELDS[d] = pa.field(d.component, typ, True, metadata=md)
+    return f
 
 
 _ROW_ID_FIELD = pa.field("rerun.controls.RowId", pa.binary(16), False, metadata=_ROW_ID_MD)
@@ -484,11 +498,10 @@ class ChunkLog:
         fields = [_ROW_ID_FIELD]
         arrays = [_tuids(self.base, (1 << 40) + numbers)]
         for name, typ, v in sorted(times, key=lambda x: x[0]):
-            fields.append(_index_field(name, typ, not bool(np.any(v[1:] < v[:-1]))))
+            fields.append(_index_field(name, typ, len(v) < 2 or not bool(np.any(v[1:] < v[:-1]))))
             arrays.append(_time_array(v, typ))
         for d, arr in sorted(cols, key=lambda x: x[0].component):
-            fields.append(_component_field(d.component, d.archetype, d.component_type,
-                                           arr.type))
+            fields.append(_component_field(d, arr.type))
             arrays.append(arr)
         schema = pa.schema(fields, metadata={
             b"rerun:id": b"chunk_" + _tuid(self.base, k).hex().upper().encode(),
@@ -1245,8 +1258,7 @@ def _blueprint_storage(blueprint: rrb.Blueprint | Sequence[Any]) -> Any:
     stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
         application_id=APPLICATION_ID, make_default=False, make_thread_default=False,
         default_enabled=True))
-    for c in chunks:  # one at a time: the batcher forwards single chunks in order
-        stream.send_chunks(c)
+    stream.send_chunks(list(chunks))  # one call, pushed to the batcher in order
     stream.flush()
     return stream.memory_recording().storage
 
@@ -1537,8 +1549,7 @@ def write_chunks(chunks: Sequence[Any], path: Path, blueprint: rrb.Blueprint | S
                                  batcher_config=_batcher())
         rr.bindings.save(path=str(tmp), default_blueprint=storage,  # type: ignore[attr-defined]
                          recording=out.to_native(), write_footer=True)
-        for c in chunks:  # one at a time: the batcher forwards single chunks in order
-            out.send_chunks(c)
+        out.send_chunks(list(chunks))  # one call, pushed to the batcher in order
         out.flush()
         out.disconnect()
         if deterministic:
