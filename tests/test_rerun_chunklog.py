@@ -364,3 +364,16 @@ def test_valid_points_all_rows_at_once_and_ragged() -> None:
                                                                        strict=True)]))
         flat = [a.reshape(-1) for a in arrays]  # flat vectors are reshaped to (m, 3)
         assert np.array_equal(er._valid_points(flat, valid, 3)[0], pos)
+
+
+def test_gather_copies_the_selected_segments_in_order() -> None:
+    """Segments picked in any order, repeated or empty, equal slicing and concatenating."""
+    rng = np.random.default_rng(7)
+    lens = np.array([3, 0, 5, 1, 4])
+    off = np.concatenate([[0], np.cumsum(lens)])
+    for flat in (rng.normal(size=(13, 3)).astype(np.float32), rng.normal(size=13)):
+        for sel in ([4, 0, 0, 2, 1, 3], [], [1, 1]):
+            got, n = er._gather(flat, off, np.array(sel, np.int64))
+            want = [flat[off[s]:off[s + 1]] for s in sel]
+            assert list(n) == [lens[s] for s in sel] and got.dtype == flat.dtype
+            assert np.array_equal(got, np.concatenate(want) if want else flat[:0])

@@ -743,17 +743,16 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
         rec.send_columns(f"{CAND}/{leaf}", indexes=tc, columns=[_column(
             strips, _strips_flat(*_gather(lines, line_off, sel)),
             (live if leaf == "surviving" else pending).sum(axis=1))])
-    sph, _ = _segments(sph_off, alive)
-    rec.send_columns(CAND + "/envelopes", indexes=tc, columns=_spheres(centers[sph], radii[sph],
-                                                                       n_env))
+    rec.send_columns(CAND + "/envelopes", indexes=tc, columns=_spheres(
+        _gather(centers, sph_off, alive)[0], _gather(radii, sph_off, alive)[0], n_env))
     if len(near):  # the tube that sets the risk margin: the one the planner must dodge
         nc = clock.columns(rows[near])
         rec.log(NEAREST + "/tube", _style(rr.Ellipsoids3D,
             colors=[_C_NEAR], line_radii=[0.004],
             fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
-        sph, n_near = _segments(sph_off, k)
+        c_near, n_near = _gather(centers, sph_off, k)
         rec.send_columns(NEAREST + "/tube", indexes=nc,
-                         columns=_spheres(centers[sph], radii[sph], n_near))
+                         columns=_spheres(c_near, _gather(radii, sph_off, k)[0], n_near))
         rec.log(NEAREST + "/trajectory",
                 _style(rr.LineStrips3D, colors=[_C_NEAR], radii=[0.02]), static=True)
         rec.send_columns(NEAREST + "/trajectory", indexes=nc, columns=[
@@ -768,23 +767,30 @@ def _spheres(centers: np.ndarray, radii: np.ndarray, lengths: np.ndarray) -> lis
             _column(h, _vectors(np.repeat(np.asarray(radii)[:, None], 3, axis=1), h), lengths)]
 
 
-def _segments(offsets: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The row indices of the segments ``sel`` (in that order) of an array cut at
-    ``offsets``, and their lengths."""
-    sel = np.asarray(sel, np.int64)
-    lens = (offsets[1:] - offsets[:-1])[sel]
-    if not len(sel):
-        return np.zeros(0, np.int64), lens
-    starts = np.repeat(offsets[:-1][sel] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
-    return np.arange(int(lens.sum())) + starts, lens
+@njit(cache=True)
+def _gather_kernel(flat: np.ndarray, offsets: np.ndarray, sel: np.ndarray,
+                   out: np.ndarray) -> None:  # pragma: no cover - compiled
+    j, m = 0, flat.shape[1]
+    for s in sel:
+        for i in range(offsets[s], offsets[s + 1]):
+            for c in range(m):
+                out[j, c] = flat[i, c]
+            j += 1
 
 
 def _gather(flat: np.ndarray, offsets: np.ndarray, sel: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]:
     """The segments ``sel`` (in that order) of ``flat``, cut at ``offsets``: their rows
-    concatenated and their lengths."""
-    idx, lens = _segments(offsets, sel)
-    return flat[idx], lens
+    concatenated and their lengths (copied segment by segment, compiled: no index
+    array)."""
+    sel = np.asarray(sel, np.int64)
+    offsets = np.asarray(offsets, np.int64)
+    lens = (offsets[1:] - offsets[:-1])[sel]
+    rows = np.ascontiguousarray(flat).reshape(len(flat), -1)
+    out = np.empty((int(lens.sum()), rows.shape[1]), rows.dtype)
+    if len(sel):
+        _gather_kernel(rows, offsets, sel, out)
+    return out.reshape((-1,) + flat.shape[1:]), lens
 
 
 def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
