@@ -377,3 +377,29 @@ def test_gather_copies_the_selected_segments_in_order() -> None:
             want = [flat[off[s]:off[s + 1]] for s in sel]
             assert list(n) == [lens[s] for s in sel] and got.dtype == flat.dtype
             assert np.array_equal(got, np.concatenate(want) if want else flat[:0])
+
+
+def test_finite_candidates_at_once_are_is_finite_candidate() -> None:
+    """The all-at-once finiteness test agrees with is_finite_candidate one by one: NaN and
+    ±inf anywhere, T_s ≤ 0, and (one by one then) a malformed release state."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(9)
+    cands = []
+    for i in range(60):
+        p0, v0 = rng.normal(size=3), rng.normal(size=3)
+        t = [rng.uniform(0, 2), rng.uniform(-0.1, 0.8), rng.uniform(0, 2)]
+        if i % 7 == 1:
+            p0[i % 3] = np.nan
+        if i % 11 == 2:
+            v0[0] = np.inf
+        if i % 13 == 3:
+            t[i % 3] = -np.inf
+        cands.append(SimpleNamespace(p0=p0, v0=v0, t_release_s=t[0], survival_s=t[1],
+                                     created_s=t[2]))
+    want = [er.is_finite_candidate(c) for c in cands]
+    assert 0 < sum(want) < len(want)
+    assert er._finite_candidates(cands) == want
+    cands[5].p0 = np.zeros(4)  # malformed: every candidate is then tested on its own
+    want = [er.is_finite_candidate(c) for c in cands]
+    assert er._finite_candidates(cands) == want and not want[5]

@@ -43,7 +43,11 @@ columns by a :class:`ChunkLog` (no scratch recording; the SDK's own logging path
 :func:`raw_chunks`, stays as the tests' reference) and written by one
 :class:`rerun.RecordingStream`. The recording is named ``trial / system / planner``
 (:func:`recording_name`), its start time is the trial's t0 and the default timeline is
-``trial_time``. With a ``recording_id`` the file is reproducible byte for byte: every
+``trial_time``. The bulk columns are built with pyarrow (:func:`_column`; each checked in
+the tests against the archetype classes' own), the static style rows converted once per
+process (:func:`_style`), and the default blueprint's chunks built once per process
+with only the 3D eye's rows per recording (:func:`blueprint_chunks`). With a
+``recording_id`` the file is reproducible byte for byte: every
 message of the stream is (:func:`write_rrd`), and the footer, which the SDK lays out in
 hash-map order, is rewritten in a canonical order (:func:`canonical_footer`). The
 recording is written under a ``.part`` name and renamed once flushed.
@@ -564,8 +568,9 @@ def _track(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, p: 
     d = rr.Points3D.descriptor_positions()
     rec.send_columns(path, indexes=clock.columns(t), columns=[_column(d, _vectors(p, d))])
     ok = np.all(np.isfinite(p), axis=1)
-    rec.log(path + "_path", rr.LineStrips3D([p[ok]], colors=[list(color)], radii=[0.01]),
-            static=True)
+    rec.log(path + "_path", _Row([  # LineStrips3D([p[ok]], colors, radii), built directly
+        _Col(rr.LineStrips3D.descriptor_strips(), _strips_arrow([p[ok]])),
+        *_style(rr.LineStrips3D, colors=[list(color)], radii=[0.01]).batches]), static=True)
 
 
 def _strips_arrow(strips: Sequence[np.ndarray]) -> pa.Array:
@@ -799,6 +804,22 @@ def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
     return np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
 
 
+def _finite_candidates(cands: Sequence[Any]) -> list[bool]:
+    """:func:`is_finite_candidate` of each of ``cands``, all at once when every release
+    state is a 3-vector of numbers (else one by one)."""
+    try:
+        n = len(cands)
+        p0 = np.array([c.p0 for c in cands], float).reshape(n, 3)
+        v0 = np.array([c.v0 for c in cands], float).reshape(n, 3)
+        sc = np.array([(c.t_release_s, c.survival_s, c.created_s) for c in cands],
+                      float).reshape(n, 3)
+    except (TypeError, ValueError):
+        return [is_finite_candidate(c) for c in cands]
+    ok = (np.isfinite(p0).all(axis=1) & np.isfinite(v0).all(axis=1)
+          & np.isfinite(sc).all(axis=1) & (sc[:, 1] > 0.0))
+    return ok.tolist()
+
+
 class _Candidates:
     """Every finite candidate of a trace as arrays (release time, state, survival, when it
     became visible), for margins at many times without rebuilding Python lists."""
@@ -807,9 +828,10 @@ class _Candidates:
                  visible: Sequence[float] | None = None) -> None:
         if cands is None:
             pairs = [(float(p.t_visible_s), c) for p in trace.perception
-                     for c in p.new_candidates if is_finite_candidate(c)]
-            visible = [v for v, _ in pairs]
-            cands = [c for _, c in pairs]
+                     for c in p.new_candidates]
+            keep = _finite_candidates([c for _, c in pairs])
+            visible = [v for (v, _), k in zip(pairs, keep, strict=True) if k]
+            cands = [c for (_, c), k in zip(pairs, keep, strict=True) if k]
         n = len(cands)
         self.trace = trace
         self.t_vis = np.asarray(visible if visible is not None else np.zeros(n), float)
@@ -1258,7 +1280,7 @@ def blueprint_chunks(roots: Sequence[str] = ("",), timeline: str = "trial_time",
 def _blueprint_storage(blueprint: rrb.Blueprint | Sequence[Any]) -> Any:
     """The blueprint (a :class:`rerun.blueprint.Blueprint`, or its chunks from
     :func:`blueprint_chunks`) as an in-memory blueprint store with deterministic ids (from
-    :data:`BLUEPRINT_BASE`), sent one chunk at a time."""
+    :data:`BLUEPRINT_BASE`), sent in order."""
     chunks = (_blueprint_log(blueprint).chunks() if isinstance(blueprint, rrb.Blueprint)
               else blueprint)
     stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
@@ -1429,8 +1451,11 @@ def _pb_encode(fields: Sequence[tuple[int, int, bytes]]) -> bytes:
 def _sorted_schema_ipc(ipc: bytes) -> bytes:
     """An Arrow IPC schema (stream without batches) with its fields sorted by name."""
     schema = pa.ipc.open_stream(ipc).schema
-    fields = sorted(schema, key=lambda f: (f.name, str(f.type),
-                                           sorted((f.metadata or {}).items())))
+    if len(set(schema.names)) == len(schema.names):  # unique names: they alone order
+        fields = sorted(schema, key=lambda f: f.name)
+    else:
+        fields = sorted(schema, key=lambda f: (f.name, str(f.type),
+                                               sorted((f.metadata or {}).items())))
     sink = pa.BufferOutputStream()
     pa.ipc.new_stream(sink, pa.schema(fields, metadata=schema.metadata)).close()
     return sink.getvalue().to_pybytes()
