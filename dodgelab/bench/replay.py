@@ -38,8 +38,10 @@ def bench_replay_trial(ctx: BenchContext) -> dict[str, Any]:
 
 
 def _rrd_write(ctx: BenchContext) -> dict[str, float]:
-    """CPU of the process (the SDK's encoder threads included) and wall time of writing
-    replay.rrd alone from a replayed trace, median and minimum over the repeats."""
+    """CPU of the process (the SDK's encoder threads included), CPU of the calling thread
+    alone (building the content and chunks; the rest is the SDK's encoding, LZ4 and
+    footer) and wall time of writing replay.rrd alone from a replayed trace, median and
+    minimum over the repeats."""
     import time
 
     from dodgelab.export.rerun import write_rrd
@@ -50,14 +52,16 @@ def _rrd_write(ctx: BenchContext) -> dict[str, float]:
     frames = list(trace.frames)
     out = ctx.scratch / "rrd_only.rrd"
     write_rrd(trace, iter(frames), out, recording_id="bench")  # warm-up
-    cpu, wall = [], []
+    cpu, own, wall = [], [], []
     for _ in range(3 if ctx.quick else 7):
-        c0, t0 = time.process_time(), time.perf_counter()
+        c0, h0, t0 = time.process_time(), time.thread_time(), time.perf_counter()
         write_rrd(trace, iter(frames), out, recording_id="bench")
         cpu.append((time.process_time() - c0) * 1e3)
+        own.append((time.thread_time() - h0) * 1e3)
         wall.append((time.perf_counter() - t0) * 1e3)
     return {"rrd_cpu_p50_ms": round(float(np.median(cpu)), 1),
             "rrd_cpu_min_ms": round(min(cpu), 1),
+            "rrd_thread_cpu_p50_ms": round(float(np.median(own)), 1),
             "rrd_wall_p50_ms": round(float(np.median(wall)), 1)}
 
 
