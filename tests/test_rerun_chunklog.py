@@ -56,6 +56,9 @@ def test_direct_chunks_are_the_sdk_logged_ones_on_a_smoke_trial(smoke_trace, tmp
     c = er.write_rrd(smoke_trace, iter(smoke_trace.frames), tmp_path / "replay.rrd",
                      recording_id="smoke-0000-uad")
     assert a.read_bytes() == b.read_bytes() == c.read_bytes()
+    # decoded from the file: every entity's component and timeline columns, row ids and
+    # chunk ids are the SDK-logged ones
+    _assert_same_chunks(sorted(RrdReader(c).stream(), key=lambda ch: ch.id), reference)
 
 
 def test_direct_chunks_of_a_hand_built_trace_and_arms(tmp_path: Path) -> None:
