@@ -1054,5 +1054,35 @@ def main() -> None:
         sys.exit(rc)
 
 
+def script() -> None:
+    """The ``dodgelab`` console script: :func:`main`, then the process ends without the
+    interpreter's teardown when that is safe.
+
+    Tearing down the replay stack (~600 modules, numba's LLVM modules and execution
+    engine) costs ~0.2 CPU-s after the command is done. So once ``main`` has finished
+    with an exit code, ``atexit`` handlers run and both output streams are flushed as at
+    a normal exit, and the process ends with :func:`os._exit`. Anything unusual — a
+    thread other than the main one still running, a non-integer exit status, a stream
+    that cannot be flushed — takes the normal exit instead. Library callers and the
+    tests call :func:`main`, which never ends the process this way."""
+    try:
+        main()
+        code: object = 0
+    except SystemExit as exc:
+        code = 0 if exc.code is None else exc.code
+    if not isinstance(code, int) or isinstance(code, bool) or not 0 <= code <= 255 \
+            or threading.active_count() > 1:
+        sys.exit(code)
+    import atexit
+
+    atexit._run_exitfuncs()  # logging.shutdown, weakref finalizers, ... as at exit
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (AttributeError, OSError, ValueError):  # no stream, a closed pipe: exit as usual
+        sys.exit(code)
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    main()
+    script()
