@@ -5,6 +5,20 @@ __version__ = "0.1.0"
 _probe_hooks_set = False  # skip_numba_blas_probe ran in this process
 
 
+def console_script() -> None:
+    """The ``dodgelab`` command: :func:`dodgelab.cli.script`, with Python's cyclic garbage
+    collector held from before the command line's own modules (typer, rich) are imported
+    until the command's stack is loaded (:func:`dodgelab.cli.resume_gc`)."""
+    import gc
+
+    held = gc.isenabled()
+    gc.disable()
+    from dodgelab import cli
+
+    cli._gc_held = held
+    cli.script()
+
+
 def skip_numba_blas_probe() -> None:
     """Let numba skip its BLAS probe in this process (the ``dodgelab`` command and its
     workers call this; importing dodgelab as a library does not).

@@ -535,6 +535,7 @@ def replay(
     for sp in specs:  # a suite's trial ids name output folders: they stay inside --out
         check_trial_id(sp.trial, str(sp.log.parent))
     check_planner(planner, system, cfg)
+    resume_gc()  # the planner's stack is loaded: what follows is the replay's own
     if len(specs) == 1 and len(logs) == 1 and logs[0].suffix != ".json" and (
             not logs[0].is_dir() or (logs[0] / "metadata.yaml").is_file()):  # one log
         with Progress(f"replay {planner}" if planner else "replay", 1) as prog:
@@ -1015,12 +1016,33 @@ ONE_THREAD_COMMANDS = ("info", "replay", "sweep", "report", "config", "view")
 ONE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+#: The console script holds the cyclic garbage collector while the command's stack is
+#: imported (``script``); ``resume_gc`` turns it back on.
+_gc_held = False
+
+
+def resume_gc() -> None:
+    """Turn the garbage collector back on if the console script held it during start-up,
+    moving everything allocated so far (modules, classes, loaded kernels: they live as
+    long as the process) out of its reach (``gc.freeze``), so later collections do not
+    rescan them. A no-op otherwise (library callers, tests, a second call)."""
+    global _gc_held
+    if _gc_held:
+        import gc
+
+        _gc_held = False
+        gc.freeze()
+        gc.enable()
+
+
 def main() -> None:
     """Console-script entry point: run the app, turning user errors into one line."""
     from dodgelab import defer_numba_registries, skip_numba_blas_probe
 
     skip_numba_blas_probe()
     defer_numba_registries()
+    if sys.argv[1:2] != ["replay"]:  # a replay resumes it once its stack is loaded
+        resume_gc()
     if len(sys.argv) > 1 and sys.argv[1] in ONE_THREAD_COMMANDS and "numpy" not in sys.modules:
         for k in ONE_THREAD_ENV:
             os.environ.setdefault(k, "1")
@@ -1064,7 +1086,18 @@ def script() -> None:
     a normal exit, and the process ends with :func:`os._exit`. Anything unusual — a
     thread other than the main one still running, a non-integer exit status, a stream
     that cannot be flushed — takes the normal exit instead. Library callers and the
-    tests call :func:`main`, which never ends the process this way."""
+    tests call :func:`main`, which never ends the process this way.
+
+    The cyclic garbage collector is held during start-up (:func:`resume_gc`): importing
+    the replay stack allocates ~10^6 long-lived objects, and collecting while they pile
+    up (~200 collections, one full) cost ~0.06 CPU-s of a smoke replay, for nothing."""
+    global _gc_held
+    if not _gc_held:
+        import gc
+
+        if gc.isenabled():
+            gc.disable()
+            _gc_held = True
     try:
         main()
         code: object = 0
