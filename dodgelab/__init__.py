@@ -97,6 +97,87 @@ def defer_numba_registries() -> None:
         patch(sys.modules["numba.core.caching"])
     else:
         _after_import("numba.core.caching", patch)
+    if "numba.core.codegen" in sys.modules:
+        _defer_linking_modules(sys.modules["numba.core.codegen"])
+    else:
+        _after_import("numba.core.codegen", _defer_linking_modules)
+
+
+def _defer_linking_modules(codegen) -> None:  # type: ignore[no-untyped-def]
+    """A cached kernel's *linking module* is parsed only when a compile asks for it.
+
+    numba caches a kernel as its object code plus the LLVM bitcode of its module, kept so
+    that a later compile of a caller can link and inline it. Loading parses that bitcode
+    (~40 % of a load: uad_lbfgs's is 0.7 MB) just to list the symbols it defines, which
+    the execution engine's lookups check. Here the list comes from the object code's own
+    ELF symbol table (the same names: every symbol with a name and a section, other than
+    section and file symbols; ``tests/test_cli_startup.py`` compares the two on every
+    cached kernel), and the bitcode is parsed the first time the library's linking module
+    is asked for (``_get_module_for_linking``, the only reader). Object code that is not
+    ELF-64 little-endian (macOS, Windows) loads as before. Does nothing if numba's code
+    library does not have the expected shape."""
+    lib = getattr(codegen, "CPUCodeLibrary", None)
+    if lib is None or getattr(lib._unserialize, "_dodgelab_deferred", False) or not all(
+            hasattr(lib, a) for a in ("_get_module_for_linking", "enable_object_caching",
+                                      "_set_compiled_object", "_finalize_final_module")):
+        return
+    unserialize = lib._unserialize.__func__
+    for_linking = lib._get_module_for_linking
+
+    def _unserialize(cls, codegen_, state):  # type: ignore[no-untyped-def]
+        name, kind, data = state
+        names = elf_defined_symbols(data[0]) if kind == "object" and hasattr(
+            getattr(codegen_, "_engine", None), "_defined_symbols") else None
+        if not names:
+            return unserialize(cls, codegen_, state)
+        self = codegen_.create_library(name)
+        self.enable_object_caching()
+        self._set_compiled_object(data[0])
+        self._dodgelab_linking_bitcode = data[1]
+        self._finalize_final_module()
+        self._codegen._engine._defined_symbols |= names  # what _load_defined_symbols adds
+        return self
+
+    def _get_module_for_linking(self):  # type: ignore[no-untyped-def]
+        bitcode = self.__dict__.pop("_dodgelab_linking_bitcode", None)
+        if bitcode is not None:
+            import llvmlite.binding as ll
+
+            self._shared_module = ll.parse_bitcode(bitcode)
+        return for_linking(self)
+
+    _unserialize._dodgelab_deferred = True  # type: ignore[attr-defined]
+    lib._unserialize = classmethod(_unserialize)
+    lib._get_module_for_linking = _get_module_for_linking
+
+
+def elf_defined_symbols(obj: bytes) -> frozenset[str] | None:
+    """The names of the symbols an ELF-64 little-endian relocatable object defines (a
+    name, a section other than undefined; not a section or file symbol), or None when
+    ``obj`` is not such an object or its tables do not parse."""
+    import struct
+
+    try:
+        b = memoryview(obj).cast("B")
+        if bytes(b[:6]) != b"\x7fELF\x02\x01":
+            return None
+        shoff, = struct.unpack_from("<Q", b, 0x28)
+        shentsize, shnum = struct.unpack_from("<HH", b, 0x3A)
+        # (type, offset, size, link, entsize) of each section header (Elf64_Shdr)
+        secs = [struct.unpack_from("<4xI16xQQI12xQ", b, shoff + i * shentsize)
+                for i in range(shnum)]
+        names: set[str] = set()
+        for typ, off, size, link, ent in secs:
+            if typ != 2 or ent < 24:  # SHT_SYMTAB of Elf64_Sym entries
+                continue
+            strtab = bytes(b[secs[link][1]:secs[link][1] + secs[link][2]])
+            for i in range(size // ent):
+                st_name, info, _, shndx = struct.unpack_from("<IBBH", b, off + i * ent)
+                if st_name and shndx and (info & 0xF) not in (3, 4):  # STT_SECTION/FILE
+                    names.add(strtab[st_name:strtab.index(b"\0", st_name)].decode())
+        return frozenset(names) or None
+    except (ValueError, IndexError, struct.error, UnicodeDecodeError):
+        return None
 
 
 def _after_import(name: str, then) -> None:  # type: ignore[no-untyped-def]

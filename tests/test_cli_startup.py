@@ -102,6 +102,18 @@ def f(a):
 
 assert f(np.arange(4.0)) == np.sqrt(6.0) + 1.5 + 1
 print('compiled')
+# a new function calling a loaded kernel links the kernel's module, parsed only now
+from dodgelab.planning import kernels
+lib = kernels.tau_to_T.overloads[kernels.tau_to_T.signatures[0]].library
+print('pending' if '_dodgelab_linking_bitcode' in lib.__dict__ else 'parsed')
+
+@numba.njit(cache=False)
+def twice(a):
+    return kernels.tau_to_T(a) * 2.0
+
+x = np.linspace(-3.0, 3.0, 13)
+assert np.array_equal(twice(x), kernels.tau_to_T(x) * 2.0)
+print('pending' if '_dodgelab_linking_bitcode' in lib.__dict__ else 'linked')
 """
 
 
@@ -118,7 +130,44 @@ def test_cached_kernels_load_without_numba_registries(tmp_path: Path) -> None:
             log=log, out=str(tmp_path / f"cli{i}"))], cwd=ROOT, capture_output=True,
             text=True, timeout=600)
         assert r.returncode == 0, r.stderr
-    assert r.stdout.split()[-2:] == ["deferred", "compiled"], r.stdout
+    assert r.stdout.split()[-4:] == ["deferred", "compiled", "pending", "linked"], r.stdout
     replay_to_dir(Path(log), tmp_path / "ref", rerun=False)
     for name in ("result.json", "outputs.mcap", "trace.npz"):
         assert (tmp_path / "cli1" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes()
+
+
+def test_elf_symbols_are_the_linking_modules_symbols(tmp_path: Path) -> None:
+    """The names the command's cache loads take from a kernel's object code (its ELF
+    symbol table) are the names its cached LLVM module defines — what numba's own load
+    reads from that module — for every cached kernel of a replay; anything that is not
+    an ELF object gives None (the load then goes numba's way)."""
+    import llvmlite.binding as ll
+    from numba.core.registry import CPUDispatcher
+
+    from dodgelab import detlinalg, elf_defined_symbols
+    from dodgelab.log import pngdecode
+    from dodgelab.planning import kernels
+    from dodgelab.sim.batch import replay_to_dir
+    from dodgelab.threat import ivory
+
+    replay_to_dir(ROOT / "sample_logs" / "smoke" / "smoke-0000.mcap", tmp_path, rerun=False)
+    seen = set()
+    for mod in (kernels, detlinalg, pngdecode, ivory):
+        for name, d in vars(mod).items():
+            if not isinstance(d, CPUDispatcher) or d._cache is None:
+                continue
+            cf = d._cache._cache_file
+            for data_name in cf._load_index().values():
+                lib_name, kind, (obj, bitcode) = cf._load_data(data_name)[0]
+                assert kind == "object", (name, kind)
+                m = ll.parse_bitcode(bitcode)
+                want = {g.name for gs in (m.functions, m.global_variables) for g in gs
+                        if not g.is_declaration}
+                assert elf_defined_symbols(obj) == want, name
+                assert elf_defined_symbols(obj[:len(obj) // 3]) in (None, want), name
+                seen.add(name)
+    # the replay's kernels, each from its own cache
+    assert {"uad_lbfgs", "uad_eval", "escape_choice", "minco_set", "_svd_wide", "_inv",
+            "_unfilter2", "_min_margin"} <= seen, seen
+    for junk in (b"", b"\x7fELF", b"\x7fELF\x01\x01" + bytes(60), b"\xcf\xfa\xed\xfe" + bytes(60)):
+        assert elf_defined_symbols(junk) is None
