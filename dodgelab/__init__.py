@@ -121,6 +121,9 @@ def _defer_linking_modules(codegen) -> None:  # type: ignore[no-untyped-def]
             hasattr(lib, a) for a in ("_get_module_for_linking", "enable_object_caching",
                                       "_set_compiled_object", "_finalize_final_module")):
         return
+    parse_bitcode = getattr(getattr(codegen, "ll", None), "parse_bitcode", None)  # llvmlite's
+    if parse_bitcode is None:
+        return
     unserialize = lib._unserialize.__func__
     for_linking = lib._get_module_for_linking
 
@@ -141,9 +144,7 @@ def _defer_linking_modules(codegen) -> None:  # type: ignore[no-untyped-def]
     def _get_module_for_linking(self):  # type: ignore[no-untyped-def]
         bitcode = self.__dict__.pop("_dodgelab_linking_bitcode", None)
         if bitcode is not None:
-            import llvmlite.binding as ll
-
-            self._shared_module = ll.parse_bitcode(bitcode)
+            self._shared_module = parse_bitcode(bitcode)
         return for_linking(self)
 
     _unserialize._dodgelab_deferred = True  # type: ignore[attr-defined]
