@@ -164,6 +164,8 @@ def elf_defined_symbols(obj: bytes) -> frozenset[str] | None:
             return None
         shoff, = struct.unpack_from("<Q", b, 0x28)
         shentsize, shnum = struct.unpack_from("<HH", b, 0x3A)
+        if shentsize < 64:  # not Elf64_Shdr entries
+            return None
         # (type, offset, size, link, entsize) of each section header (Elf64_Shdr)
         secs = [struct.unpack_from("<4xI16xQQI12xQ", b, shoff + i * shentsize)
                 for i in range(shnum)]

@@ -1025,7 +1025,8 @@ def resume_gc() -> None:
     """Turn the garbage collector back on if the console script held it during start-up,
     moving everything allocated so far (modules, classes, loaded kernels: they live as
     long as the process) out of its reach (``gc.freeze``), so later collections do not
-    rescan them. A no-op otherwise (library callers, tests, a second call)."""
+    rescan them (nor finalise them at exit). A no-op otherwise (library callers, tests,
+    a second call)."""
     global _gc_held
     if _gc_held:
         import gc
