@@ -1077,6 +1077,31 @@ def main() -> None:
         sys.exit(rc)
 
 
+#: commands that may end by the fast exit: short ones whose files are all closed by the
+#: time ``main`` returns (a replay's result.json, outputs.mcap, trace.npz, replay.rrd).
+#: The long ones (synth, sweep, report, export, metrics, bench) keep the normal exit:
+#: 0.2 s is nothing to them, and a library's writer left to a finaliser stays safe.
+FAST_EXIT_COMMANDS = ("replay", "info", "config")
+
+
+def _fast_exit_ok(args: list[str]) -> bool:
+    """Whether the command line ``args`` may end by :func:`os._exit` (see ``script``)."""
+    return not args or args[0] in FAST_EXIT_COMMANDS or args[0].startswith("-") \
+        or "--help" in args
+
+
+def _others_finished(timeout_s: float = 1.0) -> bool:
+    """Whether every thread but the main one has ended, waiting up to ``timeout_s`` for
+    those already stopping (a progress display's thread is told to stop, not joined)."""
+    import time
+
+    end = time.monotonic() + timeout_s
+    for t in threading.enumerate():
+        if t is not threading.main_thread():
+            t.join(max(end - time.monotonic(), 0.0))
+    return threading.active_count() == 1
+
+
 def script() -> None:
     """The ``dodgelab`` console script: :func:`main`, then the process ends without the
     interpreter's teardown when that is safe.
@@ -1084,10 +1109,12 @@ def script() -> None:
     Tearing down the replay stack (~600 modules, numba's LLVM modules and execution
     engine) costs ~0.2 CPU-s after the command is done. So once ``main`` has finished
     with an exit code, ``atexit`` handlers run and both output streams are flushed as at
-    a normal exit, and the process ends with :func:`os._exit`. Anything unusual — a
-    thread other than the main one still running, a non-integer exit status, a stream
-    that cannot be flushed — takes the normal exit instead. Library callers and the
-    tests call :func:`main`, which never ends the process this way.
+    a normal exit, and the process ends with :func:`os._exit`. Only ``FAST_EXIT_COMMANDS``
+    (and ``--help``, ``--version``, usage errors before a command) do so; anything
+    unusual — a thread other than the main one still running after a 1 s wait, a
+    non-integer exit status, a stream that cannot be flushed — takes the normal exit
+    instead. Library callers and the tests call :func:`main`, which never ends the
+    process this way.
 
     The cyclic garbage collector is held during start-up (:func:`resume_gc`): importing
     the replay stack allocates ~10^6 long-lived objects, and collecting while they pile
@@ -1105,7 +1132,7 @@ def script() -> None:
     except SystemExit as exc:
         code = 0 if exc.code is None else exc.code
     if not isinstance(code, int) or isinstance(code, bool) or not 0 <= code <= 255 \
-            or threading.active_count() > 1:
+            or not _fast_exit_ok(sys.argv[1:]) or not _others_finished():
         sys.exit(code)
     import atexit
 

@@ -71,8 +71,32 @@ def test_normal_exit_while_another_thread_runs() -> None:
     """With a second (non-daemon) thread alive the script exits the normal way: the
     thread is joined and Python's exit sequence runs."""
     code = (_EXIT_PROBE + "import time\n"
-            "threading.Thread(target=lambda: (time.sleep(0.3), print('thread done'))).start()\n"
+            "threading.Thread(target=lambda: (time.sleep(2.0), print('thread done'))).start()\n"
             ) + _SCRIPT
     r = _script("--version", code=code)
     assert r.returncode == 0, r.stderr
     assert sorted(r.stdout.splitlines()[-2:]) == ["normal exit", "thread done"]
+
+
+def test_a_thread_that_is_stopping_is_waited_for() -> None:
+    """A thread that ends within the wait (a progress display told to stop) is joined
+    first: its output is kept and the fast exit is still taken."""
+    code = (_EXIT_PROBE + "import time\n"
+            "threading.Thread(target=lambda: (time.sleep(0.2), print('thread done', flush=True)"
+            ")).start()\n") + _SCRIPT
+    r = _script("--version", code=code)
+    assert r.returncode == 0, r.stderr
+    assert "thread done" in r.stdout and "normal exit" not in r.stdout
+
+
+def test_long_commands_keep_the_normal_exit() -> None:
+    """Commands outside FAST_EXIT_COMMANDS (here a usage error of synth) run Python's
+    exit sequence; a replay's usage error, --version and --help take the fast one."""
+    from dodgelab.cli import _fast_exit_ok
+
+    r = _script("synth", "--bogus", code=_EXIT_PROBE + _SCRIPT)
+    assert r.returncode == 2 and "normal exit" in r.stdout
+    r = _script("--version", code=_EXIT_PROBE + _SCRIPT)
+    assert r.returncode == 0 and "normal exit" not in r.stdout
+    assert _fast_exit_ok(["replay", "x.mcap"]) and _fast_exit_ok(["sweep", "--help"])
+    assert not _fast_exit_ok(["report", "ablation", "x"]) and not _fast_exit_ok(["synth"])
