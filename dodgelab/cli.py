@@ -535,6 +535,7 @@ def replay(
     for sp in specs:  # a suite's trial ids name output folders: they stay inside --out
         check_trial_id(sp.trial, str(sp.log.parent))
     check_planner(planner, system, cfg)
+    resume_gc()  # the planner's stack is loaded: what follows is the replay's own
     if len(specs) == 1 and len(logs) == 1 and logs[0].suffix != ".json" and (
             not logs[0].is_dir() or (logs[0] / "metadata.yaml").is_file()):  # one log
         with Progress(f"replay {planner}" if planner else "replay", 1) as prog:
@@ -1015,12 +1016,34 @@ ONE_THREAD_COMMANDS = ("info", "replay", "sweep", "report", "config", "view")
 ONE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+#: The console script holds the cyclic garbage collector while the command's stack is
+#: imported (``script``); ``resume_gc`` turns it back on.
+_gc_held = False
+
+
+def resume_gc() -> None:
+    """Turn the garbage collector back on if the console script held it during start-up,
+    moving everything allocated so far (modules, classes, loaded kernels: they live as
+    long as the process) out of its reach (``gc.freeze``), so later collections do not
+    rescan them (nor finalise them at exit). A no-op otherwise (library callers, tests,
+    a second call)."""
+    global _gc_held
+    if _gc_held:
+        import gc
+
+        _gc_held = False
+        gc.freeze()
+        gc.enable()
+
+
 def main() -> None:
     """Console-script entry point: run the app, turning user errors into one line."""
     from dodgelab import defer_numba_registries, skip_numba_blas_probe
 
     skip_numba_blas_probe()
     defer_numba_registries()
+    if sys.argv[1:2] != ["replay"]:  # a replay resumes it once its stack is loaded
+        resume_gc()
     if len(sys.argv) > 1 and sys.argv[1] in ONE_THREAD_COMMANDS and "numpy" not in sys.modules:
         for k in ONE_THREAD_ENV:
             os.environ.setdefault(k, "1")
@@ -1054,5 +1077,73 @@ def main() -> None:
         sys.exit(rc)
 
 
+#: commands that may end by the fast exit: short ones whose files are all closed by the
+#: time ``main`` returns (a replay's result.json, outputs.mcap, trace.npz, replay.rrd).
+#: The long ones (synth, sweep, report, export, metrics, bench) keep the normal exit:
+#: 0.2 s is nothing to them, and a library's writer left to a finaliser stays safe.
+FAST_EXIT_COMMANDS = ("replay", "info", "config")
+
+
+def _fast_exit_ok(args: list[str]) -> bool:
+    """Whether the command line ``args`` may end by :func:`os._exit` (see ``script``)."""
+    return not args or args[0] in FAST_EXIT_COMMANDS or args[0].startswith("-") \
+        or "--help" in args
+
+
+def _others_finished(timeout_s: float = 1.0) -> bool:
+    """Whether every thread but the main one has ended, waiting up to ``timeout_s`` for
+    those already stopping (a progress display's thread is told to stop, not joined)."""
+    import time
+
+    end = time.monotonic() + timeout_s
+    for t in threading.enumerate():
+        if t is not threading.main_thread():
+            t.join(max(end - time.monotonic(), 0.0))
+    return threading.active_count() == 1
+
+
+def script() -> None:
+    """The ``dodgelab`` console script: :func:`main`, then the process ends without the
+    interpreter's teardown when that is safe.
+
+    Tearing down the replay stack (~600 modules, numba's LLVM modules and execution
+    engine) costs ~0.2 CPU-s after the command is done. So once ``main`` has finished
+    with an exit code, ``atexit`` handlers run and both output streams are flushed as at
+    a normal exit, and the process ends with :func:`os._exit`. Only ``FAST_EXIT_COMMANDS``
+    (and ``--help``, ``--version``, usage errors before a command) do so; anything
+    unusual — a thread other than the main one still running after a 1 s wait, a
+    non-integer exit status, a stream that cannot be flushed — takes the normal exit
+    instead. Library callers and the tests call :func:`main`, which never ends the
+    process this way.
+
+    The cyclic garbage collector is held during start-up (:func:`resume_gc`): importing
+    the replay stack allocates ~10^6 long-lived objects, and collecting while they pile
+    up (~200 collections, one full) cost ~0.06 CPU-s of a smoke replay, for nothing."""
+    global _gc_held
+    if not _gc_held:
+        import gc
+
+        if gc.isenabled():
+            gc.disable()
+            _gc_held = True
+    try:
+        main()
+        code: object = 0
+    except SystemExit as exc:
+        code = 0 if exc.code is None else exc.code
+    if not isinstance(code, int) or isinstance(code, bool) or not 0 <= code <= 255 \
+            or not _fast_exit_ok(sys.argv[1:]) or not _others_finished():
+        sys.exit(code)
+    import atexit
+
+    atexit._run_exitfuncs()  # logging.shutdown, weakref finalizers, ... as at exit
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (AttributeError, OSError, ValueError):  # no stream, a closed pipe: exit as usual
+        sys.exit(code)
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    main()
+    script()

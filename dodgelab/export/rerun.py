@@ -43,7 +43,11 @@ columns by a :class:`ChunkLog` (no scratch recording; the SDK's own logging path
 :func:`raw_chunks`, stays as the tests' reference) and written by one
 :class:`rerun.RecordingStream`. The recording is named ``trial / system / planner``
 (:func:`recording_name`), its start time is the trial's t0 and the default timeline is
-``trial_time``. With a ``recording_id`` the file is reproducible byte for byte: every
+``trial_time``. The bulk columns are built with pyarrow (:func:`_column`; each checked in
+the tests against the archetype classes' own), the static style rows converted once per
+process (:func:`_style`), and the default blueprint's chunks built once per process
+with only the 3D eye's rows per recording (:func:`blueprint_chunks`). With a
+``recording_id`` the file is reproducible byte for byte: every
 message of the stream is (:func:`write_rrd`), and the footer, which the SDK lays out in
 hash-map order, is rewritten in a canonical order (:func:`canonical_footer`). The
 recording is written under a ``.part`` name and renamed once flushed.
@@ -128,10 +132,16 @@ def side_eye(trace: ReplayTrace) -> rrb.EyeControls3D | None:
     thrower's first seen joints (else the projectile's first position) and the UAV's
     start, from 2× their distance (at least 5 m) along the horizontal perpendicular, 1 m
     above; None without both."""
-    joints = [np.asarray(J, float).reshape(-1, 3)[np.asarray(v, bool).reshape(-1)]
-              for p in trace.perception for _, J, v in p.joints]
-    joints = [j[np.all(np.isfinite(j), axis=1)] for j in joints]
-    joints = [j for j in joints if len(j)]
+    joints = []  # the first person's valid, finite joints seen (the first non-empty set)
+    for p in trace.perception:
+        for _, J, v in p.joints:
+            j = np.asarray(J, float).reshape(-1, 3)[np.asarray(v, bool).reshape(-1)]
+            j = j[np.all(np.isfinite(j), axis=1)]
+            if len(j):
+                joints = [j]
+                break
+        if joints:
+            break
     sim = np.asarray(trace.sim_p, float).reshape(-1, 3)
     sim = sim[np.all(np.isfinite(sim), axis=1)]
     ball = np.asarray(trace.projectile_p, float).reshape(-1, 3)
@@ -226,15 +236,75 @@ class _Clock:
         self.rec.set_time("ros_time", timestamp=np.datetime64(int(stamp_ns), "ns"))
         self.rec.set_time("trial_time", duration=np.timedelta64(rel, "ns"))
 
-    def columns_ns(self, stamps_ns: Sequence[int]) -> list[rr.TimeColumn]:
+    def columns_ns(self, stamps_ns: Sequence[int]) -> list[_TimeCol]:
         ns = np.asarray(stamps_ns, np.int64)
-        return [rr.TimeColumn("ros_time", timestamp=ns.astype("datetime64[ns]")),
-                rr.TimeColumn("trial_time", duration=(ns - self.t0).astype("timedelta64[ns]"))]
+        return [_TimeCol("ros_time", _time_array(ns, pa.timestamp("ns"))),
+                _TimeCol("trial_time", _time_array(ns - self.t0, pa.duration("ns")))]
 
-    def columns(self, t_s: np.ndarray) -> list[rr.TimeColumn]:
+    def columns(self, t_s: np.ndarray) -> list[_TimeCol]:
         rel = np.round(np.asarray(t_s, float) * 1e9).astype(np.int64)
-        return [rr.TimeColumn("ros_time", timestamp=(rel + self.t0).astype("datetime64[ns]")),
-                rr.TimeColumn("trial_time", duration=rel.astype("timedelta64[ns]"))]
+        return [_TimeCol("ros_time", _time_array(rel + self.t0, pa.timestamp("ns"))),
+                _TimeCol("trial_time", _time_array(rel, pa.duration("ns")))]
+
+
+class _TimeCol:
+    """A time column for ``send_columns`` (what :class:`rerun.TimeColumn` hands over: a
+    timeline name and its Arrow array), built straight from int64 nanoseconds."""
+
+    __slots__ = ("name", "array")
+
+    def __init__(self, name: str, array: pa.Array) -> None:
+        self.name, self.array = name, array
+
+    def timeline_name(self) -> str:
+        return self.name
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class _Col:
+    """A component column for ``send_columns`` (what :class:`rerun.ComponentColumn` hands
+    over: a descriptor and a list array, one list per row), built with pyarrow directly;
+    :func:`_column` makes one."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor: Any, array: pa.Array) -> None:
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self) -> Any:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def _column(descriptor: Any, values: pa.Array, lengths: Any = None) -> _Col:
+    """``values`` cut into rows of ``lengths`` (one per row by default), as
+    ``Archetype.columns(...).partition(lengths)`` does."""
+    if lengths is None:
+        off = np.arange(len(values) + 1, dtype=np.int32)
+    else:
+        off = np.concatenate([[0], np.cumsum(np.asarray(lengths, np.int64))]).astype(np.int32)
+    return _Col(descriptor, pa.ListArray.from_arrays(pa.array(off), values))
+
+
+def _batch_type(descriptor: Any) -> pa.DataType:
+    """The Arrow datatype of the component that ``descriptor`` describes."""
+    return getattr(rr.components, descriptor.component_type.split(".")[-1]
+                   + "Batch")._ARROW_DATATYPE
+
+
+def _vectors(x: np.ndarray, descriptor: Any) -> pa.Array:
+    """Rows of float vectors (n, k) as the fixed-size float32 lists of the component
+    ``descriptor`` describes (Position3D, HalfSize3D, Translation3D, …)."""
+    dt = _batch_type(descriptor)
+    flat = np.ascontiguousarray(x, np.float32).reshape(-1)
+    return pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), type=dt)
+
+
+_TUID_TYPE = pa.binary(16)
 
 
 def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
@@ -242,8 +312,69 @@ def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
     words = np.empty((len(numbers), 2), ">u8")
     words[:, 0] = int(base) & (2**64 - 1)
     words[:, 1] = np.asarray(numbers, np.uint64)
-    return pa.FixedSizeBinaryArray.from_buffers(pa.binary(16), len(numbers),
-                                                [None, pa.py_buffer(words.tobytes())])
+    return pa.FixedSizeBinaryArray.from_buffers(_TUID_TYPE, len(numbers),
+                                                [None, pa.py_buffer(words)])
+
+
+#: Field metadata of a chunk's row-id column (what ``Chunk.to_record_batch`` gives).
+_ROW_ID_MD = {b"rerun:kind": b"control", b"ARROW:extension:name": b"rerun.datatypes.TUID",
+              b"ARROW:extension:metadata": b'{"namespace":"row"}', b"rerun:is_sorted": b"true"}
+#: The Sorbet schema version the 0.41 SDK stamps on a chunk's record batch.
+SORBET_VERSION = b"0.1.4"
+
+
+def _unit_lists(arr: pa.Array) -> pa.Array:
+    """``arr`` as a list array (each element its own one-long list, as ``ComponentColumn``
+    does by default) unless it is one already."""
+    if isinstance(arr, pa.ListArray):
+        return arr
+    return pa.ListArray.from_arrays(pa.array(np.arange(len(arr) + 1, dtype=np.int32)), arr)
+
+
+def _time_values(arr: pa.Array) -> np.ndarray:
+    """An Arrow time column (int64, timestamp or duration in ns) as int64 nanoseconds."""
+    if arr.null_count == 0:  # the usual case: the same 8-byte values, not copied
+        return arr.view(pa.int64()).to_numpy()
+    return np.asarray(arr.cast(pa.int64()).to_numpy(zero_copy_only=False), np.int64)
+
+
+def _time_array(v: np.ndarray, typ: pa.DataType) -> pa.Array:
+    """int64 nanoseconds ``v`` as an Arrow array of ``typ`` (int64, timestamp or duration)."""
+    v = np.ascontiguousarray(v, np.int64)
+    return pa.Array.from_buffers(typ, len(v), [None, pa.py_buffer(v)])
+
+
+#: Chunk fields built once per process (an Arrow DataType hashes slowly: keyed by name
+#: or descriptor, the type compared on use).
+_FIELDS: dict[Any, pa.Field] = {}
+
+
+def _index_field(name: str, typ: pa.DataType, is_sorted: bool) -> pa.Field:
+    """The field of the timeline ``name`` (``rerun:`` index metadata)."""
+    f = _FIELDS.get((name, is_sorted))
+    if f is None or f.type != typ:
+        md = {b"rerun:kind": b"index", b"rerun:index_name": name.encode()}
+        if is_sorted:
+            md[b"rerun:is_sorted"] = b"true"
+        f = _FIELDS[(name, is_sorted)] = pa.field(name, typ, True, metadata=md)
+    return f
+
+
+def _component_field(d: Any, typ: pa.DataType) -> pa.Field:
+    """The field of the component ``d`` (a descriptor) of type ``typ`` (``rerun:`` data
+    metadata: component, archetype and component type)."""
+    f = _FIELDS.get(d)
+    if f is None or f.type != typ:
+        md = {b"rerun:kind": b"data", b"rerun:component": d.component.encode()}
+        if d.archetype is not None:
+            md[b"rerun:archetype"] = d.archetype.encode()
+        if d.component_type is not None:
+            md[b"rerun:component_type"] = d.component_type.encode()
+        f = _FIELDS[d] = pa.field(d.component, typ, True, metadata=md)
+    return f
+
+
+_ROW_ID_FIELD = pa.field("rerun.controls.RowId", pa.binary(16), False, metadata=_ROW_ID_MD)
 
 
 class ChunkLog:
@@ -251,12 +382,15 @@ class ChunkLog:
 
     A stand-in for :class:`rerun.RecordingStream` with the three calls the loggers here
     (and a blueprint's ``_log_to_stream``) use: ``set_time``, ``log`` and
-    ``send_columns``, without the SDK's batcher, scratch file or wall clock. Ids are
-    deterministic: the n-th row logged gets the TUID ``(base, 2**40 + n)``, and the chunks,
-    numbered by their first row, ``(base, k)`` — the numbering the renumbered SDK stream
-    had. Every ``send_columns`` call is one chunk; ``log`` rows of one entity with the same
+    ``send_columns``, without the SDK's batcher, scratch file or wall clock, plus
+    :meth:`columns`, ``send_columns`` taking ready Arrow arrays. Ids are deterministic: the
+    n-th row logged gets the TUID ``(base, 2**40 + n)``, and the chunks, numbered by their
+    first row, ``(base, k)`` — the numbering the renumbered SDK stream had. Every
+    ``send_columns`` call is one chunk; ``log`` rows of one entity with the same
     components and timelines share one (as the batcher cut them). ``prefix`` goes before
-    every entity path (arms side by side).
+    every entity path (arms side by side). Each chunk is assembled as the Arrow record
+    batch the SDK's own chunk would give (row ids, timelines, component lists and their
+    ``rerun:`` metadata) and handed to the SDK once (``Chunk.from_record_batch``).
     """
 
     def __init__(self, base: int, prefix: str = "") -> None:
@@ -264,7 +398,8 @@ class ChunkLog:
         self._rows = 0
         self._time: dict[str, tuple[pa.DataType, int]] = {}
         self._groups: dict[tuple, list] = {}
-        self._chunks: list[tuple[int, Any, np.ndarray, np.ndarray | None]] = []
+        # (first row, path, [(timeline, type, int64 ns)], [(descriptor, list array)], rows)
+        self._chunks: list[tuple[int, str, list, list, np.ndarray]] = []
 
     def set_time(self, timeline: str, *, sequence: int | None = None,
                  duration: np.timedelta64 | None = None,
@@ -290,6 +425,11 @@ class ChunkLog:
             arr = b.as_arrow_array()
             if arr is not None:
                 cols.setdefault(b.component_descriptor(), arr)  # the first wins, as in rr.log
+        self.row(path, cols, static)
+
+    def row(self, path: str, cols: dict[Any, pa.Array], static: bool = False) -> None:
+        """One row of component batches ``{descriptor: array}`` at the current time (or
+        static): :meth:`log` without the archetype."""
         times = () if static else tuple(sorted(self._time.items()))
         key = (self.prefix + path, tuple(cols), tuple((n, t) for n, (t, _) in times))
         self._groups.setdefault(key, []).append(
@@ -298,23 +438,46 @@ class ChunkLog:
 
     def send_columns(self, path: str, indexes: Iterable[Any], columns: Iterable[Any]) -> None:
         """One chunk of the columns, rows in order (:func:`rerun.send_columns`)."""
-        from rerun.chunk import Chunk
+        self.columns(path, [(t.timeline_name(), t.as_arrow_array()) for t in indexes],
+                     [(c.component_descriptor(), c.as_arrow_array()) for c in columns])
 
-        chunk = Chunk.from_columns(self.prefix + path, indexes, columns)
-        if chunk.num_rows:
-            self._chunks.append((self._rows, chunk, self._rows + np.arange(
-                chunk.num_rows, dtype=np.uint64), None))
-            self._rows += chunk.num_rows
+    def columns(self, path: str, times: Sequence[tuple[str, pa.Array]],
+                comps: Sequence[tuple[Any, pa.Array]]) -> None:
+        """One chunk: ``times`` (timeline name, Arrow int64/timestamp/duration array) and
+        ``comps`` (descriptor, list array with one entry per row, or a plain array of one
+        component per row). As ``Chunk.from_columns`` does, the rows are sorted (stably)
+        by the alphabetically first timeline; no rows, no chunk."""
+        tl = [(n, a.type, _time_values(a)) for n, a in times]
+        cl = [(d, _unit_lists(a)) for d, a in comps]
+        lens = {len(v) for _, _, v in tl} | {len(a) for _, a in cl}
+        if len(lens) > 1:
+            raise ValueError(f"{path}: columns of different lengths {sorted(lens)}")
+        n = lens.pop() if lens else 0
+        if not n:
+            return
+        if tl:
+            first = min(tl, key=lambda x: x[0])[2]
+            if np.any(first[1:] < first[:-1]):
+                perm = np.argsort(first, kind="stable")
+                tl = [(nm, t, v[perm]) for nm, t, v in tl]
+                take = pa.array(perm)
+                cl = [(d, a.take(take)) for d, a in cl]
+        self._chunks.append((self._rows, self.prefix + path, tl, cl,
+                             self._rows + np.arange(n, dtype=np.uint64)))
+        self._rows += n
 
     def chunks(self) -> list[Any]:
         """Every chunk, identified and in the order of its first row."""
-        from rerun.chunk import Chunk
-        from rerun_bindings import ChunkInternal
+        return [self._chunk(k, *b[1:]) for k, b in enumerate(self._built())]
 
+    def _built(self) -> list[tuple[int, str, list, list, np.ndarray]]:
+        """Every chunk's parts (first row, path, timelines, components, row numbers), in
+        the order of the first row: chunk k of :meth:`chunks` is ``_chunk(k, *parts[1:])``."""
         built = list(self._chunks)
         for (path, descs, tl), rows in self._groups.items():
-            times = {n: pa.array([r[1][k] for r in rows], t) for k, (n, t) in enumerate(tl)}
-            cols = {}
+            times = [(n, t, np.array([r[1][k] for r in rows], np.int64))
+                     for k, (n, t) in enumerate(tl)]
+            cols = []
             for k, d in enumerate(descs):
                 parts = [r[2][k] for r in rows]
                 if len(parts) == 1:
@@ -322,41 +485,77 @@ class ChunkLog:
                 else:
                     off = pa.array(np.concatenate([[0], np.cumsum([len(p) for p in parts])]),
                                    pa.int32())
-                cols[d] = pa.ListArray.from_arrays(
-                    off, parts[0] if len(parts) == 1 else pa.concat_arrays(parts))
-            # what Chunk.from_columns does once its columns are checked; rows of a group are
-            # numbered in logging order, but not consecutively. from_columns sorts the rows
-            # by the (alphabetically) first timeline, stably; the SDK's batcher keeps the
-            # logging order: ``back`` restores it
-            c = Chunk(ChunkInternal.from_columns(path, times, cols))
-            back = None
-            if tl and len(rows) > 1:
-                perm = np.argsort(np.array([r[1][0] for r in rows], np.int64), kind="stable")
-                if np.any(perm != np.arange(len(rows))):
-                    back = np.argsort(perm)
-            built.append((rows[0][0], c, np.array([r[0] for r in rows], np.uint64), back))
-        out = []
-        for k, (_, chunk, numbers, back) in enumerate(sorted(built, key=lambda x: x[0])):
-            rb = chunk.to_record_batch()
-            if back is not None:
-                rb = rb.take(pa.array(back))
-            md = dict(rb.schema.metadata)
-            md[b"rerun:id"] = b"chunk_" + _tuid(self.base, k).hex().upper().encode()
-            rb = rb.set_column(0, rb.schema.field(0), _tuids(self.base, (1 << 40) + numbers)
-                               ).replace_schema_metadata(md)
-            out += Chunk.from_record_batch(rb)
-        return out
+                cols.append((d, pa.ListArray.from_arrays(
+                    off, parts[0] if len(parts) == 1 else pa.concat_arrays(parts))))
+            # rows of a group keep their logging order, as the SDK's batcher does
+            built.append((rows[0][0], path, times, cols,
+                          np.array([r[0] for r in rows], np.uint64)))
+        built.sort(key=lambda x: x[0])
+        return built
+
+    def _chunk(self, k: int, path: str, times: list, cols: list, numbers: np.ndarray) -> Any:
+        """The k-th chunk as the SDK's record batch: row ids, timelines (by name), then the
+        components (by name), each with the ``rerun:`` field metadata."""
+        from rerun.chunk import Chunk
+        from rerun_bindings import ChunkInternal
+
+        fields = [_ROW_ID_FIELD]
+        arrays = [_tuids(self.base, (1 << 40) + numbers)]
+        for name, typ, v in sorted(times, key=lambda x: x[0]):
+            fields.append(_index_field(name, typ, len(v) < 2 or not bool(np.any(v[1:] < v[:-1]))))
+            arrays.append(_time_array(v, typ))
+        for d, arr in sorted(cols, key=lambda x: x[0].component):
+            fields.append(_component_field(d, arr.type))
+            arrays.append(arr)
+        schema = pa.schema(fields, metadata={
+            b"rerun:id": b"chunk_" + _tuid(self.base, k).hex().upper().encode(),
+            b"rerun:entity_path": path.encode(), b"sorbet:version": SORBET_VERSION})
+        rb = pa.RecordBatch.from_arrays(arrays, schema=schema)
+        # what Chunk.from_record_batch(rb) does for one identified chunk, without its
+        # reader wrapping
+        return Chunk(ChunkInternal.from_record_batch(rb, "auto", [], None)[0])
+
+
+class _Row:
+    """The component batches of one archetype row, converted once (:func:`_style`)."""
+
+    __slots__ = ("batches",)
+
+    def __init__(self, batches: list[_Col]) -> None:
+        self.batches = batches
+
+    def as_component_batches(self) -> list[_Col]:
+        return self.batches
+
+
+_STYLES: dict[str, _Row] = {}
+
+
+def _style(kind: Any, **fields: Any) -> _Row:
+    """``kind.from_fields(**fields)`` (``kind(**fields)`` for SeriesLines) as its component
+    batches, converted once per process for the same fields: the static style rows (colours,
+    radii, names) are the same for every recording."""
+    key = f"{kind.__name__}{sorted(fields.items())!r}"
+    row = _STYLES.get(key)
+    if row is None:
+        arch = kind.from_fields(**fields) if hasattr(kind, "from_fields") else kind(**fields)
+        row = _Row([_Col(b.component_descriptor(), b.as_arrow_array())
+                    for b in arch.as_component_batches() if b.as_arrow_array() is not None])
+        if len(_STYLES) > 4096:
+            _STYLES.clear()
+        _STYLES[key] = row
+    return row
 
 
 def _series(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, y: np.ndarray,
             name: str, color: Sequence[int]) -> None:
-    rec.log(path, rr.SeriesLines(colors=[list(color)], names=[name]), static=True)
+    rec.log(path, _style(rr.SeriesLines, colors=[list(color)], names=[name]), static=True)
     t, y = np.asarray(t, float), np.asarray(y, float)
     ok = np.isfinite(t) & np.isfinite(y)
     t, y = t[ok], y[ok]
     if len(t):
-        rec.send_columns(path, indexes=clock.columns(t),
-                         columns=rr.Scalars.columns(scalars=np.asarray(y, float)))
+        rec.send_columns(path, indexes=clock.columns(t), columns=[_column(
+            rr.Scalars.descriptor_scalars(), pa.array(np.asarray(y, np.float64)))])
 
 
 def _track(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, p: np.ndarray,
@@ -365,11 +564,13 @@ def _track(rec: rr.RecordingStream, clock: _Clock, path: str, t: np.ndarray, p: 
     p = np.asarray(p, float).reshape(-1, 3)
     if not len(t):
         return
-    rec.log(path, rr.Points3D.from_fields(colors=[list(color)], radii=[radius]), static=True)
-    rec.send_columns(path, indexes=clock.columns(t), columns=rr.Points3D.columns(positions=p))
+    rec.log(path, _style(rr.Points3D, colors=[list(color)], radii=[radius]), static=True)
+    d = rr.Points3D.descriptor_positions()
+    rec.send_columns(path, indexes=clock.columns(t), columns=[_column(d, _vectors(p, d))])
     ok = np.all(np.isfinite(p), axis=1)
-    rec.log(path + "_path", rr.LineStrips3D([p[ok]], colors=[list(color)], radii=[0.01]),
-            static=True)
+    rec.log(path + "_path", _Row([  # LineStrips3D([p[ok]], colors, radii), built directly
+        _Col(rr.LineStrips3D.descriptor_strips(), _strips_arrow([p[ok]])),
+        *_style(rr.LineStrips3D, colors=[list(color)], radii=[0.01]).batches]), static=True)
 
 
 def _strips_arrow(strips: Sequence[np.ndarray]) -> pa.Array:
@@ -399,18 +600,47 @@ def _strips_flat(points: np.ndarray, lengths: np.ndarray) -> pa.Array:
     return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dt)
 
 
+def _valid_points(arrays: Sequence[Any], valid: Sequence[np.ndarray], dim: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row k's points: the finite rows of ``arrays[k]`` (reshaped to (m, dim)) where
+    ``valid[k]`` (bool, one per point) holds, with their indices as keypoint ids. Returns
+    the points concatenated (n, dim), their ids (n,) and each row's count; all rows at
+    once when they have the same number of points, else row by row."""
+    try:
+        P = np.asarray(arrays, float).reshape(len(arrays), -1, dim)
+        V = np.asarray(valid, bool).reshape(len(valid), -1)
+        if V.shape != P.shape[:2]:
+            raise ValueError("ragged")
+    except ValueError:
+        pos, ids, n = [], [], []
+        for J, v in zip(arrays, valid, strict=True):
+            J = np.asarray(J, float).reshape(-1, dim)
+            idx = np.flatnonzero(np.asarray(v, bool).reshape(-1) & np.all(np.isfinite(J), axis=1))
+            pos.append(J[idx])
+            ids.append(idx)
+            n.append(len(idx))
+        return (np.concatenate(pos).reshape(-1, dim), np.concatenate(ids),
+                np.array(n, np.int64))
+    ok = V & np.all(np.isfinite(P), axis=2)
+    r, c = np.nonzero(ok)  # row by row, points in order
+    return P[r, c], c, ok.sum(axis=1)
+
+
 def _points_columns(rec: rr.RecordingStream, clock: _Clock, path: str, kind: Any,
-                    rows: Sequence[tuple[float, np.ndarray, np.ndarray]], dim: int) -> None:
-    """Rows (t, positions (n, dim), keypoint ids (n,)) of one entity in one send_columns
-    call, as points of class 0 (the annotation context names and connects them)."""
-    if not rows:
+                    t: Sequence[float], arrays: Sequence[Any], valid: Sequence[np.ndarray],
+                    dim: int) -> None:
+    """Rows at ``t`` of one entity (:func:`_valid_points` of ``arrays``, ``valid``) in one
+    send_columns call, as points of class 0 (the annotation context names and connects
+    them)."""
+    if not len(t):
         return
-    pos = np.concatenate([r[1] for r in rows]).reshape(-1, dim)
-    ids = np.concatenate([r[2] for r in rows]).astype(np.uint16)
-    rec.send_columns(path, indexes=clock.columns(np.array([r[0] for r in rows])),
-                     columns=kind.columns(positions=pos, keypoint_ids=ids,
-                                          class_ids=np.zeros(len(ids), np.uint16))
-                     .partition([len(r[2]) for r in rows]))
+    pos, ids, n = _valid_points(arrays, valid, dim)
+    ids = ids.astype(np.uint16)
+    d = kind.descriptor_positions()
+    rec.send_columns(path, indexes=clock.columns(np.asarray(t, float)), columns=[
+        _column(d, _vectors(pos, d), n),
+        _column(kind.descriptor_keypoint_ids(), pa.array(ids), n),
+        _column(kind.descriptor_class_ids(), pa.array(np.zeros(len(ids), np.uint16)), n)])
 
 
 def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
@@ -419,14 +649,14 @@ def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> N
     One column per person (at the image stamps ``t_s``); a person who leaves the view is
     cleared at the first output without them."""
     shown: set[int] = set()
-    rows: dict[int, list] = {}
+    rows: dict[int, tuple[list, list, list]] = {}
     for prec in trace.perception:
         now: set[int] = set()
         for pid, J, valid in prec.joints:
-            J = np.asarray(J, float).reshape(-1, 3)
-            v = np.asarray(valid, bool).reshape(-1) & np.all(np.isfinite(J), axis=1)
-            idx = np.flatnonzero(v)
-            rows.setdefault(int(pid), []).append((float(prec.t_s), J[idx], idx))
+            t, Js, vs = rows.setdefault(int(pid), ([], [], []))
+            t.append(float(prec.t_s))
+            Js.append(J)
+            vs.append(valid)
             now.add(int(pid))
         for pid in sorted(shown - now):
             clock.set(prec.t_s)
@@ -434,15 +664,15 @@ def _log_people(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> N
         shown = now
     for pid in sorted(rows):
         path = f"/world/people/{pid}/joints"
-        rec.log(path, rr.Points3D.from_fields(radii=[0.025], colors=[_C_SKEL],
-                                              show_labels=False), static=True)
-        _points_columns(rec, clock, path, rr.Points3D, rows[pid], 3)
+        rec.log(path, _style(rr.Points3D, radii=[0.025], colors=[_C_SKEL],
+                             show_labels=False), static=True)
+        _points_columns(rec, clock, path, rr.Points3D, *rows[pid], 3)
 
 
 def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
     """The pipeline's 2D keypoints at their image stamps: one column per person slot;
     the whole ``…/keypoints`` subtree is cleared at an output without a person."""
-    rows: dict[int, list] = {}
+    rows: dict[int, tuple[list, list, list]] = {}
     for prec in trace.perception:
         kp = prec.keypoints
         if kp is None or not kp.persons:
@@ -450,18 +680,24 @@ def _log_keypoints(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -
             rec.log(IMAGE + "/keypoints", rr.Clear(recursive=True))
             continue
         for i, p in enumerate(kp.persons):
-            uv = np.asarray(p.uv, float).reshape(-1, 2)
-            v = (np.asarray(p.score, float).reshape(-1) > 0.0) & np.all(np.isfinite(uv), axis=1)
-            idx = np.flatnonzero(v)
-            rows.setdefault(i, []).append((float(prec.t_s), uv[idx], idx))
+            t, uvs, scores = rows.setdefault(i, ([], [], []))
+            t.append(float(prec.t_s))
+            uvs.append(p.uv)
+            scores.append(p.score)
     for i in sorted(rows):
         path = f"{IMAGE}/keypoints/{i}"
-        rec.log(path, rr.Points2D.from_fields(colors=[_C_SKEL], radii=[3.0],
-                                              show_labels=False), static=True)
-        _points_columns(rec, clock, path, rr.Points2D, rows[i], 2)
+        rec.log(path, _style(rr.Points2D, colors=[_C_SKEL], radii=[3.0],
+                             show_labels=False), static=True)
+        t, uvs, scores = rows[i]
+        try:  # a keypoint counts where its score is > 0
+            valid: Any = np.asarray(scores, float).reshape(len(t), -1) > 0.0
+        except ValueError:  # ragged
+            valid = [np.asarray(sc, float).reshape(-1) > 0.0 for sc in scores]
+        _points_columns(rec, clock, path, rr.Points2D, t, uvs, valid, 2)
 
 
-def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> None:
+def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
+                    every: _Candidates | None = None) -> None:
     """Every candidate from t_visible until t_release + survival + :data:`FADE_S`.
 
     At each row time t a shown candidate is *surviving* (eq. 7: t_l < t < t_l + T_s),
@@ -472,21 +708,18 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
     :data:`CANDIDATE_DT_S` grid, so the row count stays near the frame count however many
     candidates there are (each row holds every shown candidate). Rows × candidates are
     one boolean table, and the strips and spheres of each row are gathered from every
-    candidate's samples, sampled once.
+    candidate's samples, sampled once. ``every`` is the trace's :class:`_Candidates`, if
+    already built.
     """
-    start, cands = [], []
-    for prec in trace.perception:
-        for c in prec.new_candidates:
-            until = float(c.t_release_s) + float(c.survival_s)
-            if not is_finite_candidate(c) or until + FADE_S <= prec.t_visible_s:
-                continue
-            start.append(float(prec.t_visible_s))
-            cands.append(c)
-    if not start:
+    every = _Candidates(trace) if every is None else every
+    tab = every.subset(every.t_l + every.Ts + FADE_S > every.t_vis)  # not expired on arrival
+    if not len(tab.t_vis):
         return
-    tab = _Candidates(trace, cands, start)
     lines, line_off, _ = tab.samples(RRD_TRAJ_STEP_S)
     centers, sph_off, radii = tab.samples(SPHERE_STEP_S)
+    # logged as float32: converted once here, then gathered (the same values, half the bytes)
+    lines, centers, radii = (lines.astype(np.float32), centers.astype(np.float32),
+                             radii.astype(np.float32))
     t_on, t_l, t_off = tab.t_vis, tab.t_l, tab.t_l + tab.Ts
     grid = np.concatenate([t_l, t_off, t_off + FADE_S])
     grid = np.ceil(grid / CANDIDATE_DT_S - 1e-9) * CANDIDATE_DT_S
@@ -501,62 +734,90 @@ def _log_candidates(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) 
                         minlength=len(rows)).astype(np.int64)
     m = tab.margin_table(rows, live)
     near = np.flatnonzero(np.isfinite(m).any(axis=1))
-    k = np.array([int(np.nanargmin(m[r])) for r in near], np.int64)
+    # nanargmin row by row (NaN counts as +inf; every row of ``near`` has a finite value)
+    k = np.where(np.isnan(m[near]), np.inf, m[near]).argmin(axis=1).astype(np.int64)
     tc = clock.columns(rows)
     rec.log(CAND + "/surviving",
-            rr.LineStrips3D.from_fields(colors=[_C_CAND], radii=[0.006]), static=True)
+            _style(rr.LineStrips3D, colors=[_C_CAND], radii=[0.006]), static=True)
     rec.log(CAND + "/pruned",
-            rr.LineStrips3D.from_fields(colors=[_C_FADED], radii=[0.0025]), static=True)
+            _style(rr.LineStrips3D, colors=[_C_FADED], radii=[0.0025]), static=True)
     rec.log(CAND + "/envelopes",
-            rr.Ellipsoids3D.from_fields(colors=[_C_ENV], line_radii=[0.003]), static=True)
+            _style(rr.Ellipsoids3D, colors=[_C_ENV], line_radii=[0.003]), static=True)
+    strips = rr.LineStrips3D.descriptor_strips()
     for leaf, sel in (("surviving", alive), ("pruned", faded)):
-        rec.send_columns(f"{CAND}/{leaf}", indexes=tc,
-                         columns=rr.LineStrips3D.columns(strips=_strips_flat(
-                             *_gather(lines, line_off, sel))).partition(
-                             (live if leaf == "surviving" else pending).sum(axis=1)))
-    sph, _ = _segments(sph_off, alive)
-    rec.send_columns(CAND + "/envelopes", indexes=tc,
-                     columns=rr.Ellipsoids3D.columns(centers=centers[sph], half_sizes=np.repeat(
-                         radii[sph][:, None], 3, axis=1)).partition(n_env))
+        rec.send_columns(f"{CAND}/{leaf}", indexes=tc, columns=[_column(
+            strips, _strips_flat(*_gather(lines, line_off, sel)),
+            (live if leaf == "surviving" else pending).sum(axis=1))])
+    rec.send_columns(CAND + "/envelopes", indexes=tc, columns=_spheres(
+        _gather(centers, sph_off, alive)[0], _gather(radii, sph_off, alive)[0], n_env))
     if len(near):  # the tube that sets the risk margin: the one the planner must dodge
         nc = clock.columns(rows[near])
-        rec.log(NEAREST + "/tube", rr.Ellipsoids3D.from_fields(
+        rec.log(NEAREST + "/tube", _style(rr.Ellipsoids3D,
             colors=[_C_NEAR], line_radii=[0.004],
             fill_mode=rr.components.FillMode.TransparentFillMajorWireframe), static=True)
-        sph, n_near = _segments(sph_off, k)
-        rec.send_columns(NEAREST + "/tube", indexes=nc, columns=rr.Ellipsoids3D.columns(
-            centers=centers[sph], half_sizes=np.repeat(
-                radii[sph][:, None], 3, axis=1)).partition(n_near))
+        c_near, n_near = _gather(centers, sph_off, k)
+        rec.send_columns(NEAREST + "/tube", indexes=nc,
+                         columns=_spheres(c_near, _gather(radii, sph_off, k)[0], n_near))
         rec.log(NEAREST + "/trajectory",
-                rr.LineStrips3D.from_fields(colors=[_C_NEAR], radii=[0.02]), static=True)
-        rec.send_columns(NEAREST + "/trajectory", indexes=nc,
-                         columns=rr.LineStrips3D.columns(
-                             strips=_strips_flat(*_gather(lines, line_off, k))))
+                _style(rr.LineStrips3D, colors=[_C_NEAR], radii=[0.02]), static=True)
+        rec.send_columns(NEAREST + "/trajectory", indexes=nc, columns=[
+            _column(strips, _strips_flat(*_gather(lines, line_off, k)))])
 
 
-def _segments(offsets: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The row indices of the segments ``sel`` (in that order) of an array cut at
-    ``offsets``, and their lengths."""
-    sel = np.asarray(sel, np.int64)
-    lens = (offsets[1:] - offsets[:-1])[sel]
-    if not len(sel):
-        return np.zeros(0, np.int64), lens
-    starts = np.repeat(offsets[:-1][sel] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
-    return np.arange(int(lens.sum())) + starts, lens
+def _spheres(centers: np.ndarray, radii: np.ndarray, lengths: np.ndarray) -> list[_Col]:
+    """Spheres (centres (n, 3), radii (n,)) as the Ellipsoids3D columns ``centers`` and
+    ``half_sizes`` (the radius on every axis), cut into rows of ``lengths``."""
+    c, h = rr.Ellipsoids3D.descriptor_centers(), rr.Ellipsoids3D.descriptor_half_sizes()
+    return [_column(c, _vectors(centers, c), lengths),
+            _column(h, _vectors(np.repeat(np.asarray(radii)[:, None], 3, axis=1), h), lengths)]
+
+
+@njit(cache=True)
+def _gather_kernel(flat: np.ndarray, offsets: np.ndarray, sel: np.ndarray,
+                   out: np.ndarray) -> None:  # pragma: no cover - compiled
+    j, m = 0, flat.shape[1]
+    for s in sel:
+        for i in range(offsets[s], offsets[s + 1]):
+            for c in range(m):
+                out[j, c] = flat[i, c]
+            j += 1
 
 
 def _gather(flat: np.ndarray, offsets: np.ndarray, sel: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]:
     """The segments ``sel`` (in that order) of ``flat``, cut at ``offsets``: their rows
-    concatenated and their lengths."""
-    idx, lens = _segments(offsets, sel)
-    return flat[idx], lens
+    concatenated and their lengths (copied segment by segment, compiled: no index
+    array)."""
+    sel = np.asarray(sel, np.int64)
+    offsets = np.asarray(offsets, np.int64)
+    lens = (offsets[1:] - offsets[:-1])[sel]
+    rows = np.ascontiguousarray(flat).reshape(len(flat), -1)
+    out = np.empty((int(lens.sum()), rows.shape[1]), rows.dtype)
+    if len(sel):
+        _gather_kernel(rows, offsets, sel, out)
+    return out.reshape((-1,) + flat.shape[1:]), lens
 
 
 def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
     if not len(trace.sim_t) or not trace.sim_t[0] <= t <= trace.sim_t[-1]:
         return None
     return np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
+
+
+def _finite_candidates(cands: Sequence[Any]) -> list[bool]:
+    """:func:`is_finite_candidate` of each of ``cands``, all at once when every release
+    state is a 3-vector of numbers (else one by one)."""
+    try:
+        n = len(cands)
+        p0 = np.array([c.p0 for c in cands], float).reshape(n, 3)
+        v0 = np.array([c.v0 for c in cands], float).reshape(n, 3)
+        sc = np.array([(c.t_release_s, c.survival_s, c.created_s) for c in cands],
+                      float).reshape(n, 3)
+    except (TypeError, ValueError):
+        return [is_finite_candidate(c) for c in cands]
+    ok = (np.isfinite(p0).all(axis=1) & np.isfinite(v0).all(axis=1)
+          & np.isfinite(sc).all(axis=1) & (sc[:, 1] > 0.0))
+    return ok.tolist()
 
 
 class _Candidates:
@@ -567,9 +828,10 @@ class _Candidates:
                  visible: Sequence[float] | None = None) -> None:
         if cands is None:
             pairs = [(float(p.t_visible_s), c) for p in trace.perception
-                     for c in p.new_candidates if is_finite_candidate(c)]
-            visible = [v for v, _ in pairs]
-            cands = [c for _, c in pairs]
+                     for c in p.new_candidates]
+            keep = _finite_candidates([c for _, c in pairs])
+            visible = [v for (v, _), k in zip(pairs, keep, strict=True) if k]
+            cands = [c for (_, c), k in zip(pairs, keep, strict=True) if k]
         n = len(cands)
         self.trace = trace
         self.t_vis = np.asarray(visible if visible is not None else np.zeros(n), float)
@@ -579,6 +841,14 @@ class _Candidates:
                            float).reshape(n, 3)
         self.v0 = np.array([np.asarray(c.v0, float).reshape(3) for c in cands],
                            float).reshape(n, 3)
+
+    def subset(self, keep: np.ndarray) -> _Candidates:
+        """The candidates where ``keep`` holds, in order."""
+        out = object.__new__(_Candidates)
+        out.trace = self.trace
+        for name in ("t_vis", "t_l", "Ts", "p0", "v0"):
+            setattr(out, name, getattr(self, name)[keep])
+        return out
 
     def samples(self, step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every candidate's flight sampled as :func:`sample_candidate` does (θ ∈ [0, T_s]
@@ -670,11 +940,11 @@ def _log_plans(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> No
     plans = [p for p in trace.plans if p.accepted and len(p.positions)]
     if not plans:
         return
-    rec.log("/world/plan", rr.LineStrips3D.from_fields(colors=[_C_PLAN], radii=[0.02]),
+    rec.log("/world/plan", _style(rr.LineStrips3D, colors=[_C_PLAN], radii=[0.02]),
             static=True)
     rec.send_columns("/world/plan", indexes=clock.columns(np.array([p.t_active_s for p in plans])),
-                     columns=rr.LineStrips3D.columns(
-                         strips=_strips_arrow([np.asarray(p.positions, float) for p in plans])))
+                     columns=[_column(rr.LineStrips3D.descriptor_strips(), _strips_arrow(
+                         [np.asarray(p.positions, float) for p in plans]))])
 
 
 def _ball_rows(trace: ReplayTrace) -> list[tuple[float, list]]:
@@ -694,17 +964,17 @@ def _log_ball(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> Non
     n = [len(r) for _, r in rows]
     ths = [th for _, r in rows for th in r]
     pos = np.array([np.asarray(th.track_p, float) for th in ths]).reshape(-1, 3)
-    rec.log("/world/baseline/tracks", rr.Points3D.from_fields(colors=[_C_BALL], radii=[0.06]),
+    rec.log("/world/baseline/tracks", _style(rr.Points3D, colors=[_C_BALL], radii=[0.06]),
             static=True)
     rec.send_columns("/world/baseline/tracks", indexes=tc, columns=rr.Points3D.columns(
         positions=pos, labels=[f"track {th.track_id}" for th in ths]).partition(n))
     rec.log("/world/baseline/predictions",
-            rr.LineStrips3D.from_fields(colors=[_C_BALL], radii=[0.01]), static=True)
+            _style(rr.LineStrips3D, colors=[_C_BALL], radii=[0.01]), static=True)
     rec.send_columns("/world/baseline/predictions", indexes=tc, columns=rr.LineStrips3D.columns(
         strips=_strips_arrow([np.asarray(th.p, float) for th in ths])).partition(n))
     boxed = [[th for th in r if th.box is not None] for _, r in rows]
     b = np.array([th.box for r in boxed for th in r], float).reshape(-1, 4)
-    rec.log(IMAGE + "/baseline_boxes", rr.Boxes2D.from_fields(colors=[_C_BALL]), static=True)
+    rec.log(IMAGE + "/baseline_boxes", _style(rr.Boxes2D, colors=[_C_BALL]), static=True)
     rec.send_columns(IMAGE + "/baseline_boxes", indexes=tc, columns=rr.Boxes2D.columns(
         centers=0.5 * (b[:, :2] + b[:, 2:]), half_sizes=0.5 * (b[:, 2:] - b[:, :2]))
         .partition([len(r) for r in boxed]))
@@ -747,25 +1017,35 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
             depth.append(vf.depth_sub)
     if pose_t:
         T = np.stack(pose_T)
-        rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t),
-                         columns=rr.Transform3D.columns(translation=T[:, :3, 3],
-                                                        mat3x3=T[:, :3, :3]))
+        tr, mat = rr.Transform3D.descriptor_translation(), rr.Transform3D.descriptor_mat3x3()
+        rec.send_columns("/world/camera", indexes=clock.columns_ns(pose_t), columns=[
+            _column(tr, _vectors(T[:, :3, 3], tr)),
+            _column(mat, _vectors(T[:, :3, :3].transpose(0, 2, 1).reshape(-1, 9), mat))])
     if rgb_t:
         one = len(set(media)) == 1  # one media type (the usual case): logged once, static
         if one:
-            rec.log(IMAGE + "/rgb", rr.EncodedImage.from_fields(media_type=media[0]),
+            rec.log(IMAGE + "/rgb", _style(rr.EncodedImage, media_type=media[0]),
                     static=True)
         blobs = _blobs(rgb)
         rec.send_columns(IMAGE + "/rgb", indexes=clock.columns_ns(rgb_t),
-                         columns=rr.EncodedImage.columns(blob=blobs) if one else
+                         columns=[_column(rr.EncodedImage.descriptor_blob(), blobs)] if one else
                          rr.EncodedImage.columns(blob=blobs, media_type=media))
     if depth_t:
-        rec.log(DEPTH + "/image", rr.DepthImage.from_fields(meter=1000.0, colormap="turbo"),
+        rec.log(DEPTH + "/image", _style(rr.DepthImage, meter=1000.0, colormap="turbo"),
                 static=True)
-        fmt = [rr.components.ImageFormat(width=m.shape[1], height=m.shape[0],
-                                         channel_datatype="U16") for m in depth]
-        rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t),
-                         columns=rr.DepthImage.columns(buffer=_depth_mm(depth), format=fmt))
+        rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t), columns=[
+            _column(rr.DepthImage.descriptor_buffer(), _depth_mm(depth)),
+            _column(rr.DepthImage.descriptor_format(), _u16_formats(depth))])
+
+
+def _u16_formats(images: Sequence[np.ndarray]) -> pa.Array:
+    """The ImageFormat (width, height, U16) of each image, one conversion per distinct
+    shape."""
+    shapes = [m.shape[:2] for m in images]
+    uniq = sorted(set(shapes))
+    fmt = rr.components.ImageFormatBatch([rr.components.ImageFormat(
+        width=w, height=h, channel_datatype="U16") for h, w in uniq]).as_arrow_array()
+    return fmt.take(pa.array([uniq.index(sh) for sh in shapes], pa.int64()))
 
 
 def _blobs(parts: Sequence[bytes]) -> pa.Array:
@@ -777,19 +1057,30 @@ def _blobs(parts: Sequence[bytes]) -> pa.Array:
                                     type=rr.components.BlobBatch._ARROW_DATATYPE)
 
 
+@njit(cache=True)
+def _mm_kernel(m: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    k1000, half, top = np.float32(1000.0), np.float32(0.5), np.float32(65535.0)
+    for i in range(m.shape[0]):
+        v = m[i] * k1000 + half  # float32 throughout, no fast-math: numpy's rounding
+        if not np.isfinite(v) or v <= 0:
+            out[i] = 0
+        elif v >= top:
+            out[i] = 65535
+        else:
+            out[i] = np.uint16(v)  # truncated, as astype
+
+
 def _depth_mm(depth: Sequence[np.ndarray]) -> pa.Array:
     """Depth images (m, float32) as uint16 mm images, one Blob each: round half up
-    (+ 0.5, truncated), NaN/±inf → 0, clipped to [0, 65535]; all in one float32 buffer."""
+    (+ 0.5, truncated), NaN/±inf → 0, clipped to [0, 65535]; one pass of a compiled
+    kernel over each, into one buffer."""
     n = [m.size for m in depth]
-    off = np.concatenate([[0], np.cumsum(n)])
-    buf = np.empty(int(off[-1]), np.float32)
-    for k, m in enumerate(depth):
-        np.multiply(m, np.float32(1000.0), out=buf[off[k]:off[k + 1]].reshape(m.shape))
-    buf += np.float32(0.5)
-    buf[~np.isfinite(buf)] = 0.0
-    np.clip(buf, 0, 65535, out=buf)
-    mm = buf.astype(np.uint16).view(np.uint8)
-    return pa.ListArray.from_arrays(pa.array((2 * off).astype(np.int32)), pa.array(mm),
+    off = np.concatenate([[0], np.cumsum(n)]).astype(np.int64)
+    mm = np.empty(int(off[-1]), np.uint16)
+    for k, m in enumerate(depth):  # each image straight into its slice (no float copy)
+        _mm_kernel(np.ascontiguousarray(m, np.float32).reshape(-1), mm[off[k]:off[k + 1]])
+    return pa.ListArray.from_arrays(pa.array((2 * off).astype(np.int32)),
+                                    pa.array(mm.view(np.uint8)),
                                     type=rr.components.ImageBufferBatch._ARROW_DATATYPE)
 
 
@@ -856,7 +1147,8 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     tv = np.array([p.t_visible_s for p in pr], float)
     _series(rec, clock, "/metrics/surviving", tv,
             np.array([p.surviving for p in pr], float), *style("surviving candidates", _C_CAND))
-    margin = _Candidates(trace).risk_margins(tv)
+    every = _Candidates(trace)
+    margin = every.risk_margins(tv)
     ok = np.isfinite(margin)
     _series(rec, clock, "/metrics/risk_margin", tv[ok], margin[ok],
             *style("risk margin (m)", _C_CLOSEST))
@@ -864,7 +1156,7 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     _series(rec, clock, "/metrics/solve_ms", np.array([p.t_s for p in pl]),
             np.array([p.solve_ms for p in pl], float), *style("solve time (ms)", _C_PLAN))
     _log_people(rec, clock, trace)
-    _log_candidates(rec, clock, trace)
+    _log_candidates(rec, clock, trace, every)
     _log_plans(rec, clock, trace)
     _log_ball(rec, clock, trace)
     _log_keypoints(rec, clock, trace)
@@ -930,17 +1222,71 @@ def _renumbered(chunks: Sequence[Any], base: int) -> list[Any]:
     return sorted(out, key=lambda c: c.id)  # the SDK writes chunks in no fixed order
 
 
-def _blueprint_storage(bp: rrb.Blueprint, base: int) -> Any:
-    """The blueprint as an in-memory blueprint store with deterministic ids: its rows are
-    built by a :class:`ChunkLog` (at ``blueprint`` = 0) and sent one chunk at a time."""
-    log = ChunkLog(base)
+#: The blueprint's rows and chunks are numbered from this fixed TUID base, not from the
+#: trial's t0 (they are another store's ids): the default layout is then the same chunks
+#: for every trial but the 3D eye's, built once per process (:func:`blueprint_chunks`).
+BLUEPRINT_BASE = 0x0D0D6E1AB0000000
+
+
+def _blueprint_log(bp: rrb.Blueprint) -> ChunkLog:
+    """``bp``'s rows (at ``blueprint`` = 0) in a :class:`ChunkLog` from
+    :data:`BLUEPRINT_BASE`."""
+    log = ChunkLog(BLUEPRINT_BASE)
     log.set_time("blueprint", sequence=0)
     bp._log_to_stream(log)  # type: ignore[arg-type]
+    return log
+
+
+#: The eye the cached layout is built with; every call replaces its rows (see below).
+_PLACEHOLDER_EYE = dict(position=[0.0, -5.0, 1.0], look_target=[0.0, 0.0, 0.0],
+                        eye_up=[0.0, 0.0, 1.0])
+
+
+@functools.lru_cache(maxsize=16)
+def _blueprint_template(roots: tuple[str, ...], timeline: str, with_eye: bool
+                        ) -> tuple[list, list]:
+    """The parts and chunks of :func:`default_blueprint` (with a placeholder eye when
+    ``with_eye``), built once per process and layout."""
+    eye = rrb.EyeControls3D(**_PLACEHOLDER_EYE) if with_eye else None
+    log = _blueprint_log(default_blueprint(roots, timeline, eye))
+    built = log._built()
+    return built, [log._chunk(k, *b[1:]) for k, b in enumerate(built)]
+
+
+def blueprint_chunks(roots: Sequence[str] = ("",), timeline: str = "trial_time",
+                     eye: rrb.EyeControls3D | None = None) -> list[Any]:
+    """The chunks of ``default_blueprint(roots, timeline, eye)``, ids from
+    :data:`BLUEPRINT_BASE`: the layout's chunks are built once per process and only the
+    rows of the eye (one per 3D view that has it) are built per call, with the ids the
+    placeholder eye's rows had (the same chunks as building the whole blueprint anew)."""
+    built, chunks = _blueprint_template(tuple(roots), timeline, eye is not None)
+    out = list(chunks)
+    if eye is None:
+        return out
+    cols: dict[Any, pa.Array] = {}
+    for b in eye.as_component_batches():
+        arr = b.as_arrow_array()
+        if arr is not None:
+            cols.setdefault(b.component_descriptor(), arr)
+    log = ChunkLog(BLUEPRINT_BASE)
+    for k, (_, path, times, _, numbers) in enumerate(built):
+        if path.endswith("/EyeControls3D"):
+            out[k] = log._chunk(k, path, times, [
+                (d, pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a))
+                for d, a in cols.items()], numbers)
+    return out
+
+
+def _blueprint_storage(blueprint: rrb.Blueprint | Sequence[Any]) -> Any:
+    """The blueprint (a :class:`rerun.blueprint.Blueprint`, or its chunks from
+    :func:`blueprint_chunks`) as an in-memory blueprint store with deterministic ids (from
+    :data:`BLUEPRINT_BASE`), sent in order."""
+    chunks = (_blueprint_log(blueprint).chunks() if isinstance(blueprint, rrb.Blueprint)
+              else blueprint)
     stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(  # type: ignore[attr-defined]
         application_id=APPLICATION_ID, make_default=False, make_thread_default=False,
         default_enabled=True))
-    for c in log.chunks():  # one at a time: the batcher forwards single chunks in order
-        stream.send_chunks(c)
+    stream.send_chunks(list(chunks))  # one call, pushed to the batcher in order
     stream.flush()
     return stream.memory_recording().storage
 
@@ -1105,8 +1451,11 @@ def _pb_encode(fields: Sequence[tuple[int, int, bytes]]) -> bytes:
 def _sorted_schema_ipc(ipc: bytes) -> bytes:
     """An Arrow IPC schema (stream without batches) with its fields sorted by name."""
     schema = pa.ipc.open_stream(ipc).schema
-    fields = sorted(schema, key=lambda f: (f.name, str(f.type),
-                                           sorted((f.metadata or {}).items())))
+    if len(set(schema.names)) == len(schema.names):  # unique names: they alone order
+        fields = sorted(schema, key=lambda f: f.name)
+    else:
+        fields = sorted(schema, key=lambda f: (f.name, str(f.type),
+                                               sorted((f.metadata or {}).items())))
     sink = pa.BufferOutputStream()
     pa.ipc.new_stream(sink, pa.schema(fields, metadata=schema.metadata)).close()
     return sink.getvalue().to_pybytes()
@@ -1211,29 +1560,27 @@ def raw_chunks(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, tmp: Path
         tmp.unlink(missing_ok=True)
 
 
-def write_chunks(chunks: Sequence[Any], path: Path, blueprint: rrb.Blueprint, base_ns: int,
+def write_chunks(chunks: Sequence[Any], path: Path, blueprint: rrb.Blueprint | Sequence[Any],
                  recording_id: str | None = None) -> Path:
-    """Write ``chunks`` (in order, ids as given) as one recording with ``blueprint`` to
-    ``path`` (via ``.part``).
+    """Write ``chunks`` (in order, ids as given) as one recording with ``blueprint`` (a
+    Blueprint, or its chunks from :func:`blueprint_chunks`) to ``path`` (via ``.part``).
 
     With a ``recording_id`` the stream is reproducible (module doc): the chunks come with
-    deterministic ids (a :class:`ChunkLog` from ``base_ns``), the blueprint's are built
-    from ``base_ns``, and the store-info stamps, the blueprint's store id and the
+    deterministic ids (a :class:`ChunkLog`), the blueprint's are numbered from
+    :data:`BLUEPRINT_BASE`, and the store-info stamps, the blueprint's store id and the
     footer's order are fixed in place.
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
     deterministic = recording_id is not None
     rid = recording_id if deterministic else str(uuid.uuid4())
-    base = int(base_ns) if deterministic else time.time_ns()
     try:
-        storage = _blueprint_storage(blueprint, base)
+        storage = _blueprint_storage(blueprint)
         out = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False,
                                  batcher_config=_batcher())
         rr.bindings.save(path=str(tmp), default_blueprint=storage,  # type: ignore[attr-defined]
                          recording=out.to_native(), write_footer=True)
-        for c in chunks:  # one at a time: the batcher forwards single chunks in order
-            out.send_chunks(c)
+        out.send_chunks(list(chunks))  # one call, pushed to the batcher in order
         out.flush()
         out.disconnect()
         if deterministic:
@@ -1261,5 +1608,5 @@ def write_rrd(trace: ReplayTrace, frames: Iterable[RgbdFrame] | None, path: Path
     base = int(trace.t0_ns) if recording_id is not None else time.time_ns()
     log = ChunkLog(base)
     log_trace(log, trace, frames)
-    return write_chunks(log.chunks(), path, default_blueprint(eye=side_eye(trace)), base,
+    return write_chunks(log.chunks(), path, blueprint_chunks(eye=side_eye(trace)),
                         recording_id)
