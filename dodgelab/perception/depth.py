@@ -60,12 +60,34 @@ class DepthResult:
     reason: np.ndarray
 
 
-def _median_sorted(x_sorted: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Row medians of NaN-padded rows already sorted ascending (NaNs last), ``n`` valid each."""
+def _median_sorted(x_sorted: np.ndarray, n: np.ndarray, start: np.ndarray | int = 0
+                   ) -> np.ndarray:
+    """Row medians of NaN-padded rows already sorted ascending (NaNs last), of the ``n``
+    valid values from index ``start`` on in each row (a row with none gives its last
+    column)."""
     rows = np.arange(x_sorted.shape[0])
-    lo = np.maximum((n - 1) // 2, 0)
-    hi = np.maximum(n // 2, 0)
+    last = x_sorted.shape[1] - 1
+    lo = np.minimum(start + np.maximum((n - 1) // 2, 0), last)
+    hi = np.minimum(start + np.maximum(n // 2, 0), last)
     return 0.5 * (x_sorted[rows, lo] + x_sorted[rows, hi])
+
+
+def _widest_gap(x_sorted: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each row's widest gap between consecutive sorted valid depths (NaNs last):
+    ``(gap, n_near, cut)``, ``n_near`` the values below it and ``cut`` the deepest of them."""
+    gaps = np.diff(x_sorted, axis=1)  # NaN past the valid ones
+    gaps = np.where(np.isfinite(gaps), gaps, -np.inf)
+    k = np.argmax(gaps, axis=1)  # last near index
+    rows = np.arange(x_sorted.shape[0])
+    return gaps[rows, k], k + 1, x_sorted[rows, k]
+
+
+def _drop(x: np.ndarray, good: np.ndarray, drop: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The window's values with ``drop`` removed: ``(x, good, n_good, x_sorted)``."""
+    good = good & ~drop
+    x = np.where(good, x, np.nan)
+    return x, good, good.sum(axis=1), np.sort(x, axis=1)
 
 
 def window_depth(
@@ -112,49 +134,27 @@ def window_depth(
         # limb edge: the window straddles the limb and what is behind it. Split the sorted
         # depths at their widest gap; when that gap exceeds near_gap_m and the near side
         # holds at least near_min_fraction of the valid pixels, keep only the near side.
-        gaps = np.diff(xs, axis=1)  # NaN past the valid ones
-        gaps = np.where(np.isfinite(gaps), gaps, -np.inf)
-        k = np.argmax(gaps, axis=1)  # last near index
-        wide = gaps[np.arange(M), k] > near_gap_m
-        n_near = k + 1
-        split = wide & (n_near >= np.maximum(near_min_fraction * n_good, 2))
+        gap, n_near, cut = _widest_gap(xs)
+        split = (gap > near_gap_m) & (n_near >= np.maximum(near_min_fraction * n_good, 2))
         if split.any():
-            cut = xs[np.arange(M), k]  # deepest near value
-            far = good & split[:, None] & (x > cut[:, None])
-            good = good & ~far
-            x = np.where(good, x, np.nan)
-            n_good = good.sum(axis=1)
-            xs = np.sort(x, axis=1)
+            x, good, n_good, xs = _drop(x, good, split[:, None] & (x > cut[:, None]))
     if layer_gap_m > 0 and d_hint is not None:
         # two layers (a hand or the other arm over the joint): the widest gap exceeds
         # layer_gap_m and each side holds near_min_fraction of the valid pixels. The
         # median jumps to whichever layer covers half the window; keep the layer whose
         # median is nearer the track's prediction instead.
         hint = np.asarray(d_hint, dtype=np.float64).reshape(M)
-        gaps = np.diff(xs, axis=1)
-        gaps = np.where(np.isfinite(gaps), gaps, -np.inf)
-        k = np.argmax(gaps, axis=1)
-        n_near = k + 1
+        gap, n_near, cut = _widest_gap(xs)
+        n_far = n_good - n_near
         need = np.maximum(near_min_fraction * n_good, 2)
-        two = (np.isfinite(hint) & (gaps[np.arange(M), k] > layer_gap_m)
-               & (n_near >= need) & (n_good - n_near >= need))
+        two = np.isfinite(hint) & (gap > layer_gap_m) & (n_near >= need) & (n_far >= need)
         if two.any():
-            rows = np.arange(M)
             med_near = _median_sorted(xs, n_near)
-            # the far side's median: its sorted values start at index n_near
-            lo = n_near + np.maximum(n_good - n_near - 1, 0) // 2
-            hi = n_near + np.maximum(n_good - n_near, 0) // 2
-            med_far = 0.5 * (xs[rows, np.minimum(lo, xs.shape[1] - 1)]
-                             + xs[rows, np.minimum(hi, xs.shape[1] - 1)])
+            med_far = _median_sorted(xs, n_far, start=n_near)  # the far side follows
             with np.errstate(invalid="ignore"):
                 keep_far = np.abs(med_far - hint) < np.abs(med_near - hint)
-            cut = xs[rows, k]  # deepest near value
-            drop = good & two[:, None] & np.where(keep_far[:, None], x <= cut[:, None],
-                                                  x > cut[:, None])
-            good = good & ~drop
-            x = np.where(good, x, np.nan)
-            n_good = good.sum(axis=1)
-            xs = np.sort(x, axis=1)
+            side = np.where(keep_far[:, None], x <= cut[:, None], x > cut[:, None])
+            x, good, n_good, xs = _drop(x, good, two[:, None] & side)
     med = _median_sorted(xs, n_good)
     dev = np.abs(x - med[:, None])
     mad = _median_sorted(np.sort(dev, axis=1), n_good)
