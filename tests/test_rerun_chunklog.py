@@ -124,12 +124,13 @@ def test_batched_samples_and_margins_equal_the_per_candidate_ones(smoke_trace) -
     of sample_candidate and of the per-time margins (which the hand-ballistics tests
     check)."""
     from dodgelab.export.outputs_mcap import SPHERE_STEP_S, sample_candidate
+    from dodgelab.threat.ivory import is_finite_candidate
 
     tab = er._Candidates(smoke_trace)
     n = len(tab.t_l)
     assert n > 20
     cands = [c for p in smoke_trace.perception for c in p.new_candidates
-             if er.is_finite_candidate(c)]
+             if is_finite_candidate(c)]
     for step in (SPHERE_STEP_S, er.RRD_TRAJ_STEP_S):
         pos, off, rad = tab.samples(step)
         for i, c in enumerate(cands):
@@ -387,6 +388,8 @@ def test_finite_candidates_at_once_are_is_finite_candidate() -> None:
     ±inf anywhere, T_s ≤ 0, and (one by one then) a malformed release state."""
     from types import SimpleNamespace
 
+    from dodgelab.threat.ivory import finite_candidates, is_finite_candidate
+
     rng = np.random.default_rng(9)
     cands = []
     for i in range(60):
@@ -400,9 +403,9 @@ def test_finite_candidates_at_once_are_is_finite_candidate() -> None:
             t[i % 3] = -np.inf
         cands.append(SimpleNamespace(p0=p0, v0=v0, t_release_s=t[0], survival_s=t[1],
                                      created_s=t[2]))
-    want = [er.is_finite_candidate(c) for c in cands]
+    want = [is_finite_candidate(c) for c in cands]
     assert 0 < sum(want) < len(want)
-    assert er._finite_candidates(cands) == want
+    assert finite_candidates(cands) == want
     cands[5].p0 = np.zeros(4)  # malformed: every candidate is then tested on its own
-    want = [er.is_finite_candidate(c) for c in cands]
-    assert er._finite_candidates(cands) == want and not want[5]
+    want = [is_finite_candidate(c) for c in cands]
+    assert finite_candidates(cands) == want and not want[5]

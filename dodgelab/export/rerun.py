@@ -83,7 +83,7 @@ from dodgelab.export.view import (  # noqa: F401 - DEPTH_* are this module's too
 )
 from dodgelab.sim.trace import ReplayTrace
 from dodgelab.threat.ballistic import predict
-from dodgelab.threat.ivory import ThreatSet, is_finite_candidate, radius
+from dodgelab.threat.ivory import ThreatSet, finite_candidates, radius
 from dodgelab.types import COCO17, COCO17_EDGES, RgbdFrame
 
 APPLICATION_ID = "dodgelab"
@@ -804,22 +804,6 @@ def _uav_at(trace: ReplayTrace, t: float) -> np.ndarray | None:
     return np.array([np.interp(t, trace.sim_t, trace.sim_p[:, k]) for k in range(3)])
 
 
-def _finite_candidates(cands: Sequence[Any]) -> list[bool]:
-    """:func:`is_finite_candidate` of each of ``cands``, all at once when every release
-    state is a 3-vector of numbers (else one by one)."""
-    try:
-        n = len(cands)
-        p0 = np.array([c.p0 for c in cands], float).reshape(n, 3)
-        v0 = np.array([c.v0 for c in cands], float).reshape(n, 3)
-        sc = np.array([(c.t_release_s, c.survival_s, c.created_s) for c in cands],
-                      float).reshape(n, 3)
-    except (TypeError, ValueError):
-        return [is_finite_candidate(c) for c in cands]
-    ok = (np.isfinite(p0).all(axis=1) & np.isfinite(v0).all(axis=1)
-          & np.isfinite(sc).all(axis=1) & (sc[:, 1] > 0.0))
-    return ok.tolist()
-
-
 class _Candidates:
     """Every finite candidate of a trace as arrays (release time, state, survival, when it
     became visible), for margins at many times without rebuilding Python lists."""
@@ -829,7 +813,7 @@ class _Candidates:
         if cands is None:
             pairs = [(float(p.t_visible_s), c) for p in trace.perception
                      for c in p.new_candidates]
-            keep = _finite_candidates([c for _, c in pairs])
+            keep = finite_candidates([c for _, c in pairs])
             visible = [v for (v, _), k in zip(pairs, keep, strict=True) if k]
             cands = [c for (_, c), k in zip(pairs, keep, strict=True) if k]
         n = len(cands)

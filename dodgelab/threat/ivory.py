@@ -76,6 +76,21 @@ def _candidate_arrays(cands: Sequence[ReleaseCandidate], vec: Callable[[object],
     return p0, v0, sc
 
 
+def _finite_rows(p0: np.ndarray, v0: np.ndarray, sc: np.ndarray) -> np.ndarray:
+    """:func:`is_finite_candidate` of each row of :func:`_candidate_arrays`' arrays."""
+    return (np.isfinite(p0).all(1) & np.isfinite(v0).all(1) & np.isfinite(sc).all(1)
+            & (sc[:, 1] > 0.0))
+
+
+def finite_candidates(cands: Sequence[ReleaseCandidate]) -> list[bool]:
+    """:func:`is_finite_candidate` of each of ``cands``: all at once when every release
+    state is a 3-vector of numbers, else one by one."""
+    try:
+        return _finite_rows(*_candidate_arrays(cands, lambda x: x)).tolist()
+    except (TypeError, ValueError):
+        return [is_finite_candidate(c) for c in cands]
+
+
 def _in_window(candidates: Sequence[ReleaseCandidate], t_p: float) -> list[ReleaseCandidate]:
     """The candidates whose flight window holds t_p (t_l < t_p < t_l + T_s), by a plain
     comparison: a long list of landed candidates costs little. Malformed times are
@@ -160,8 +175,7 @@ class ThreatSet:
             p0, v0, sc = _candidate_arrays(surviving(candidates, t_p),
                                            lambda x: np.asarray(x, float).reshape(3))
         tl, Ts = sc[:, 0], sc[:, 1]
-        keep = (np.isfinite(p0).all(1) & np.isfinite(v0).all(1) & np.isfinite(sc).all(1)
-                & (Ts > 0.0) & (tl < t_p) & (t_p < tl + Ts))  # eq. 7 and is_finite_candidate
+        keep = _finite_rows(p0, v0, sc) & (tl < t_p) & (t_p < tl + Ts)  # eq. 7
         return ThreatSet(
             t_p=float(t_p),
             dt=t_p - tl[keep],
