@@ -550,11 +550,12 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
             # submitted round-robin over the blocks, so every worker's first item goes
             # out at once (submitting costs the client ~10–20 ms an item: in block
             # order the second worker waited ~0.25 s for its first of 12)
+            order = _round_robin(home)
             futures = [client.submit(fn, items[i], key=names[i], pure=False, priority=-i,
                                      **({} if home[i] is None else
                                         {"workers": [home[i]], "allow_other_workers": True}))
-                       for i in _round_robin(home)]
-            index = {f.key: i for i, f in zip(_round_robin(home), futures, strict=True)}
+                       for i in order]
+            index = {f.key: i for i, f in zip(order, futures, strict=True)}
             for fut, res in as_completed(futures, with_results=True):
                 yield index[fut.key], res
     finally:
