@@ -506,6 +506,18 @@ def dask_local_config() -> dict[str, Any]:
             "distributed.admin.tick.interval": "1s"}
 
 
+def local_cluster(n_workers: int) -> Any:
+    """The Dask ``LocalCluster`` :func:`iter_dask` starts without a scheduler address:
+    ``n_workers`` processes (at least one) of one thread each, ``WORKER_ENV`` in their
+    environment, started under :func:`dask_local_config`."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(dask_local_config()):
+        return LocalCluster(n_workers=max(1, n_workers), threads_per_worker=1,
+                            processes=True, dashboard_address=None, env=dict(WORKER_ENV))
+
+
 def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
               scheduler: str | None = None, keys: Sequence[str] | None = None
               ) -> Iterator[tuple[int, Any]]:
@@ -516,7 +528,7 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
     resubmitted to the same cluster is not run twice at once)."""
     if not dask_available():
         raise UsageError("--executor dask needs dask[distributed]: pip install -e '.[dask]'")
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, as_completed
 
     cluster = None
     try:
@@ -527,12 +539,7 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
                 raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {exc}"
                                  ) from None
         else:
-            import dask
-
-            with dask.config.set(dask_local_config()):
-                cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1,
-                                       processes=True, dashboard_address=None,
-                                       env=dict(WORKER_ENV))
+            cluster = local_cluster(jobs)
             client = Client(cluster)
     except BaseException:
         if cluster is not None:

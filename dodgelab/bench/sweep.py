@@ -60,7 +60,7 @@ def _skip(why: str) -> dict[str, Any]:
 @benchmark("sweep_throughput")
 def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
     """Trials/s of a sweep with 1 and 2 workers (Dask, then local) on the smoke logs."""
-    from dodgelab.runner import WORKER_ENV, dask_available, dask_local_config, warm_worker
+    from dodgelab.runner import dask_available, local_cluster, warm_worker
     from dodgelab.sweep import run_sweep
 
     logs = sorted((ctx.sample_logs / "smoke").glob("*.mcap"))
@@ -78,8 +78,7 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
     if not dask_available():
         return {**out, **_skip("the Dask half needs dask[distributed]: pip install -e "
                                "'.[dask]' (the local figures are measured)")}
-    import dask
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     alphas = "0.5,1" if ctx.quick else "0.25,0.5,1,2"
     runs = [("", logs, [f"threat.alpha={alphas}"], ["uad"])]
@@ -90,11 +89,7 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
         for workers in (1, 2):
             scratch = ctx.scratch / f"sweep-{prefix}{workers}w"
             shutil.rmtree(scratch, ignore_errors=True)
-            with dask.config.set(dask_local_config()):  # as iter_dask starts one
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                       processes=True, dashboard_address=None,
-                                       env=dict(WORKER_ENV))
-            with cluster, Client(cluster) as client:
+            with local_cluster(workers) as cluster, Client(cluster) as client:
                 client.run(warm_worker)
                 cpu0 = client.run(_process_cpu)
                 stamps: list[float] = []
