@@ -1042,8 +1042,8 @@ def main() -> None:
 
     skip_numba_blas_probe()
     defer_numba_registries()
-    if sys.argv[1:2] != ["replay"]:  # a replay resumes it once its stack is loaded
-        resume_gc()
+    if sys.argv[1:2] not in (["replay"], ["sweep"]):  # those resume it once their stack
+        resume_gc()  # is loaded
     if len(sys.argv) > 1 and sys.argv[1] in ONE_THREAD_COMMANDS and "numpy" not in sys.modules:
         for k in ONE_THREAD_ENV:
             os.environ.setdefault(k, "1")
@@ -1079,9 +1079,23 @@ def main() -> None:
 
 #: commands that may end by the fast exit: short ones whose files are all closed by the
 #: time ``main`` returns (a replay's result.json, outputs.mcap, trace.npz, replay.rrd).
-#: The long ones (synth, sweep, report, export, metrics, bench) keep the normal exit:
-#: 0.2 s is nothing to them, and a library's writer left to a finaliser stays safe.
+#: The long ones (synth, report, export, metrics, bench) keep the normal exit: 0.2 s is
+#: nothing to them, and a library's writer left to a finaliser stays safe. A local
+#: ``sweep`` takes the fast exit only once it has marked its outputs final (below): on
+#: two workers its serial part is what limits the speed-up.
 FAST_EXIT_COMMANDS = ("replay", "info", "config")
+
+#: set by a long command (``sweep``) as the last step of its success: every file it
+#: wrote is complete, closed and renamed into place, and its workers have ended; the
+#: fast exit is then safe for it too (``script``).
+_outputs_final = False
+
+
+def outputs_final() -> None:
+    """Mark this command's outputs as final (see ``_outputs_final``): the console script
+    may then end the process by the fast exit, if the exit code is 0."""
+    global _outputs_final
+    _outputs_final = True
 
 
 def _fast_exit_ok(args: list[str]) -> bool:
@@ -1110,7 +1124,8 @@ def script() -> None:
     engine) costs ~0.2 CPU-s after the command is done. So once ``main`` has finished
     with an exit code, ``atexit`` handlers run and both output streams are flushed as at
     a normal exit, and the process ends with :func:`os._exit`. Only ``FAST_EXIT_COMMANDS``
-    (and ``--help``, ``--version``, usage errors before a command) do so; anything
+    (and ``--help``, ``--version``, usage errors before a command) do so, and a
+    ``sweep`` that succeeded once it has called :func:`outputs_final`; anything
     unusual — a thread other than the main one still running after a 1 s wait, a
     non-integer exit status, a stream that cannot be flushed — takes the normal exit
     instead. Library callers and the tests call :func:`main`, which never ends the
@@ -1132,7 +1147,8 @@ def script() -> None:
     except SystemExit as exc:
         code = 0 if exc.code is None else exc.code
     if not isinstance(code, int) or isinstance(code, bool) or not 0 <= code <= 255 \
-            or not _fast_exit_ok(sys.argv[1:]) or not _others_finished():
+            or not (_fast_exit_ok(sys.argv[1:]) or (_outputs_final and code == 0)) \
+            or not _others_finished():
         sys.exit(code)
     import atexit
 
@@ -1145,5 +1161,7 @@ def script() -> None:
     os._exit(code)
 
 
-if __name__ == "__main__":
-    script()
+if __name__ == "__main__":  # python -m dodgelab.cli: the one dodgelab.cli module's script,
+    from dodgelab.cli import script as _script  # so its state (gc, exit) is the commands'
+
+    _script()

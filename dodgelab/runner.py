@@ -257,11 +257,13 @@ def tune_malloc() -> bool:
                 and mallopt(m_trim_threshold, MALLOC_TRIM_THRESHOLD))
 
 
-def warm_worker() -> bool:
+def warm_worker(outputs: bool = True) -> bool:
     """A worker's one-time start: one thread for BLAS pools already loaded, numba's BLAS
     and cffi probes skipped (:func:`dodgelab.skip_numba_blas_probe`), its compiler
     registries deferred (:func:`dodgelab.defer_numba_registries`) and the replay stack
-    imported (already there in a forked worker). numba's compiler context is set up by
+    imported (:func:`import_replay_stack`; already there in a forked worker, which
+    leaves the run folders' writer to the first task that writes one, as its parent did:
+    ``outputs``). numba's compiler context is set up by
     the first cached kernel, inside the first task (compiling a throw-away function here
     to do it cost ~0.2 CPU-s more)."""
     try:
@@ -275,13 +277,16 @@ def warm_worker() -> bool:
 
     skip_numba_blas_probe()
     defer_numba_registries()  # as the dodgelab command does: cached kernels load lighter
-    import_replay_stack()
+    import_replay_stack(outputs)
     return True
 
 
-def import_replay_stack() -> None:
-    """Import what a replay task runs (the worker's modules; no kernel is loaded)."""
-    import dodgelab.export.outputs_mcap  # noqa: F401
+def import_replay_stack(outputs: bool = True) -> None:
+    """Import what a replay task runs (the worker's modules; no kernel is loaded).
+    ``outputs``: also the writer of a run folder's ``outputs.mcap`` (a task with an
+    ``out_dir``; a sweep's tasks return their result only)."""
+    if outputs:
+        import dodgelab.export.outputs_mcap  # noqa: F401
     import dodgelab.metrics.result  # noqa: F401
     import dodgelab.planning.uad  # noqa: F401
     import dodgelab.sim.replay  # noqa: F401
@@ -350,7 +355,7 @@ def forked_worker() -> bool:
     stops its workers (no traceback from a worker)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update(WORKER_ENV)
-    return warm_worker()
+    return warm_worker(outputs="dodgelab.export.outputs_mcap" in sys.modules)
 
 
 def spawned_worker() -> bool:
@@ -613,8 +618,10 @@ def iter_groups(groups: Sequence[Sequence[TrialTask]], executor: str = "local", 
         partial(_each, runner)
     items = [list(g) for g in groups]
     if executor == "local":
+        outputs = any(t.out_dir for g in items for t in g)
         return iter_local(fn, items, jobs, pause=pause,
-                          prepare=import_replay_stack if runner is None else None)
+                          prepare=None if runner is not None else
+                          partial(import_replay_stack, outputs=outputs))
     return iter_dask(fn, items, jobs, scheduler,
                      keys=[_group_key(g) for g in items])
 

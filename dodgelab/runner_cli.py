@@ -165,6 +165,7 @@ def sweep(
     skipped, never duplicated. Report on it with `dodgelab report ablation --from-results
     OUT/results.jsonl`.
     """
+    from dodgelab.cli import outputs_final, resume_gc
     from dodgelab.runner import tune_malloc
     from dodgelab.sweep import run_sweep
     from dodgelab.systems import check_planner
@@ -174,6 +175,13 @@ def sweep(
     cfg = _load_config(config, sets)
     for p in pl:
         check_planner(p, "papt-uad", cfg)
+    if executor == "local":  # this process replays (its forked workers inherit the stack)
+        from dodgelab.runner import import_replay_stack
+
+        import_replay_stack(outputs=False)  # a sweep's tasks write no run folder
+    # the console script held the cyclic GC while the stack was imported; frozen before
+    # the workers are forked, those objects are never scanned again (nor copied-on-write)
+    resume_gc()
     prog, update = _progress_bar("sweep")
     with prog:  # type: ignore[attr-defined]
         res = run_sweep(list(inputs), list(param or []), pl, out_dir, executor=executor,
@@ -188,6 +196,11 @@ def sweep(
 
         raise TrialsFailedError(f"{res.failed} run(s) failed; their lines in {res.path} carry "
                                 "'error'")
+    if executor == "local":
+        # results.jsonl and sweep.json are closed and in place, the workers joined: the
+        # interpreter's teardown (~0.2 s, serial) may be skipped (``cli.script``). Dask's
+        # client and cluster keep the normal exit (their threads and finalizers).
+        outputs_final()
 
 
 def register(app: typer.Typer) -> None:
