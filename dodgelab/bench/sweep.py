@@ -13,8 +13,9 @@ two: the ratio with a free core per worker), plus p50/p95 of the per-task time w
 worker (the gaps between completions).
 
 Local: what a user waits for. The whole command ``dodgelab sweep LOGS --param
-threat.alpha=... --planners uad --jobs N`` runs as a fresh process, start-up, imports
-and writing included, with ``--jobs 1`` (everything in that one process: "one") and
+threat.alpha=... --planners uad --jobs N`` runs as a fresh process started the way the
+``dodgelab`` console script starts (``dodgelab:console_script``), start-up, imports,
+writing and exit included, with ``--jobs 1`` (everything in that one process: "one") and
 ``--jobs 2`` (that process plus one worker: forked from it after its imports, before any
 task, on Linux, spawned elsewhere; see :mod:`dodgelab.runner`). ``local_tasks`` replays
 each (24; 6 with ``--quick``); figures ``local_wall_s_1w``/``_2w``, the CPU seconds of
@@ -31,9 +32,19 @@ The *representative* sweep (``rep_`` figures, not with ``--quick``) is that shap
 ``REP_COPIES`` hard links of each smoke log under distinct names in the private scratch
 folder (24 recordings, each perceived anew: the perception cache is keyed by path) ×
 the 4 planners of the grid = 96 tasks in 24 groups of one perception pass + 4 replays,
-run the same ways: the whole command with ``--jobs 1`` / ``--jobs 2`` (``rep_local_*``)
-and Dask with 1 / 2 warmed workers (``rep_*``). Its one-worker command takes ≈ 12 CPU-s,
-so the start-up is < 10 % of it.
+run the same ways: the whole command with ``--jobs 1`` / ``--jobs 2`` (``rep_local_*``;
+``REP_PAIRS`` interleaved pairs, the fastest of each side, every wall in
+``rep_local_walls_s_*``) and Dask with 1 / 2 warmed workers (``rep_*``). Its one-worker
+command takes ≈ 8 CPU-s, of which ≈ 0.7 s stays serial with two workers (interpreter,
+imports, the kernels' first load in each process, exit), so it still tops out near
+1.8×.
+
+The *large* sweep (``large_local_*``, not with ``--quick``) is the same command on
+``LARGE_COPIES`` links of each log: 96 recordings × 4 planners = 384 tasks, ≈ 30 CPU-s
+with one worker, a tenth of the full grid's 4,032 replays. It is the size the local
+2-worker target is read on: the serial start-up is then ≈ 2–3 % of the run, as it is
+(less still) for the grid the pool is for, so the ratio measures the pool and not the
+start-up; the representative and small figures stay beside it.
 """
 
 from __future__ import annotations
@@ -49,6 +60,16 @@ from dodgelab.bench import BenchContext, benchmark
 
 #: Hard links per smoke log in the representative sweep (3 logs -> 24 recordings).
 REP_COPIES = 8
+#: Hard links per smoke log in the large sweep (3 logs -> 96 recordings × 4 planners =
+#: 384 tasks, ≈ 30 CPU-s): the size the 2-worker target is read on (see the module doc)
+LARGE_COPIES = 32
+#: Interleaved ``--jobs 1`` / ``--jobs 2`` pairs of the representative local sweep (the
+#: minimum wall of each side is its figure: other load only ever adds time)
+REP_PAIRS = 2
+#: How a local sweep's command is started: as the ``dodgelab`` console script is
+#: (``dodgelab:console_script``), not ``python -m dodgelab.cli``
+CONSOLE = ("import sys; sys.argv[0] = 'dodgelab'; from dodgelab import console_script; "
+           "console_script()")
 #: The planners of the grid (one perception pass, four replays per recording).
 REP_PLANNERS = "uad,uad-notemporal,uad-nospatial,hover"
 
@@ -72,9 +93,13 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
     alphas = "0.25,0.5,0.75,1,1.5,2,3,4" if not ctx.quick else "0.5,1"
     out.update(_local_commands(ctx, logs, ["--param", f"threat.alpha={alphas}",
                                            "--planners", "uad"], "local"))
-    rep = [] if ctx.quick else _rep_recordings(ctx, logs)
+    rep = [] if ctx.quick else _rep_recordings(ctx, logs, REP_COPIES, "sweep-recordings")
     if rep:
-        out.update(_local_commands(ctx, rep, ["--planners", REP_PLANNERS], "rep_local"))
+        out.update(_local_commands(ctx, rep, ["--planners", REP_PLANNERS], "rep_local",
+                                   pairs=REP_PAIRS))
+        large = _rep_recordings(ctx, logs, LARGE_COPIES, "sweep-recordings-large")
+        out.update(_local_commands(ctx, large, ["--planners", REP_PLANNERS], "large_local"))
+        shutil.rmtree(ctx.scratch / "sweep-recordings-large", ignore_errors=True)
     if not dask_available():
         return {**out, **_skip("the Dask half needs dask[distributed]: pip install -e "
                                "'.[dask]' (the local figures are measured)")}
@@ -128,14 +153,14 @@ def _process_cpu() -> float:
     return time.process_time()
 
 
-def _rep_recordings(ctx: BenchContext, logs: list) -> list:
-    """``REP_COPIES`` hard links (copies where links fail) of each log, under distinct
-    names in the scratch folder: one recording each for the perception cache."""
-    folder = ctx.scratch / "sweep-recordings"
+def _rep_recordings(ctx: BenchContext, logs: list, copies: int, name: str) -> list:
+    """``copies`` hard links (copies where links fail) of each log, under distinct names
+    in the scratch folder ``name``: one recording each for the perception cache."""
+    folder = ctx.scratch / name
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
     made = []
-    for k in range(REP_COPIES):
+    for k in range(copies):
         for log in logs:
             dst = folder / f"{log.stem}-c{k}{log.suffix}"
             try:
@@ -146,11 +171,12 @@ def _rep_recordings(ctx: BenchContext, logs: list) -> list:
     return sorted(made)
 
 
-def _local_commands(ctx: BenchContext, logs: list, grid: list[str], prefix: str
-                    ) -> dict[str, Any]:
+def _local_commands(ctx: BenchContext, logs: list, grid: list[str], prefix: str,
+                    pairs: int = 1) -> dict[str, Any]:
     """The whole ``dodgelab sweep LOGS GRID`` command with ``--jobs 1`` and ``--jobs 2``
-    (see the module docstring): wall and CPU seconds, start-up included; figures named
-    ``{prefix}_...``."""
+    (see the module docstring), ``pairs`` times, interleaved: wall and CPU seconds,
+    start-up included, of the fastest run of each side (every wall in ``_walls_``);
+    figures named ``{prefix}_...``."""
     import resource
     import subprocess
     import sys
@@ -162,27 +188,36 @@ def _local_commands(ctx: BenchContext, logs: list, grid: list[str], prefix: str
     here = str(Path(dodgelab.__file__).resolve().parents[1])  # the dodgelab measured here
     env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [env.get("PYTHONPATH")])])
     out: dict[str, Any] = {}
-    for jobs in (1, 2):
-        scratch = ctx.scratch / f"sweep-{prefix}-{jobs}w"
-        shutil.rmtree(scratch, ignore_errors=True)
-        cmd = [sys.executable, "-m", "dodgelab.cli", "sweep",
-               *(str(Path(p).resolve()) for p in logs), *grid, "--out", str(scratch),
-               "--jobs", str(jobs)]
-        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.perf_counter()
-        # run from the scratch folder: a dodgelab in the current folder would shadow ``here``
-        done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False,
-                              cwd=ctx.scratch)
-        wall = time.perf_counter() - t0
-        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        if done.returncode != 0:
-            raise RuntimeError(f"sweep --jobs {jobs} failed: {done.stderr.strip()[-400:]}")
-        lines = (scratch / "results.jsonl").read_text(encoding="utf-8").splitlines()
-        out[f"{prefix}_tasks"] = len(lines)
+    runs: dict[int, list[tuple[float, float]]] = {1: [], 2: []}
+    for _ in range(max(1, pairs)):
+        for jobs in (1, 2):
+            scratch = ctx.scratch / f"sweep-{prefix}-{jobs}w"
+            shutil.rmtree(scratch, ignore_errors=True)
+            cmd = [sys.executable, "-c", CONSOLE, "sweep",
+                   *(str(Path(p).resolve()) for p in logs), *grid, "--out", str(scratch),
+                   "--jobs", str(jobs)]
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            # run from the scratch folder: a dodgelab in the current folder would shadow
+            # ``here``
+            done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False,
+                                  cwd=ctx.scratch)
+            wall = time.perf_counter() - t0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            if done.returncode != 0:
+                raise RuntimeError(f"sweep --jobs {jobs} failed: {done.stderr.strip()[-400:]}")
+            lines = (scratch / "results.jsonl").read_text(encoding="utf-8").splitlines()
+            out[f"{prefix}_tasks"] = len(lines)
+            runs[jobs].append((wall, (r1.ru_utime + r1.ru_stime) - (r0.ru_utime
+                                                                     + r0.ru_stime)))
+            shutil.rmtree(scratch, ignore_errors=True)
+    for jobs, got in runs.items():
+        wall, cpu = min(got)
         out[f"{prefix}_wall_s_{jobs}w"] = wall
-        out[f"{prefix}_cpu_s_{jobs}w"] = (r1.ru_utime + r1.ru_stime) - (r0.ru_utime
-                                                                       + r0.ru_stime)
-        out[f"{prefix}_trials_per_s_{jobs}w"] = len(lines) / wall
+        out[f"{prefix}_cpu_s_{jobs}w"] = cpu
+        out[f"{prefix}_trials_per_s_{jobs}w"] = out[f"{prefix}_tasks"] / wall
+        if len(got) > 1:
+            out[f"{prefix}_walls_s_{jobs}w"] = [round(w, 3) for w, _ in got]
     out[f"{prefix}_ratio_2w_1w"] = out[f"{prefix}_wall_s_1w"] / out[f"{prefix}_wall_s_2w"]
     out[f"{prefix}_load_avg_1min"] = os.getloadavg()[0]
     return out
