@@ -216,6 +216,8 @@ def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
 
     shares: dict[str, bool] = {}
     groups: dict[str, list[TrialTask]] = {}
+    bases: dict[int, str] = {}  # the canonical JSON of each base config object, made once
+    # (a sweep's tasks share one dict: 96 dumps of it were most of this function's time)
     for i, t in enumerate(tasks):
         if t.system not in shares:
             try:
@@ -224,9 +226,12 @@ def group_tasks(tasks: Sequence[TrialTask]) -> list[list[TrialTask]]:
             except UsageError:  # the worker reports it, per task
                 shares[t.system] = False
         if shares[t.system]:
-            k = json.dumps([t.log, t.system, t.keypoints, t.base, sorted(t.params.items()),
-                            t.topics, t.strict, t.keypoint_options, t.rerun],
-                           sort_keys=True, default=str)  # the planners of one trial and config
+            if id(t.base) not in bases:  # the tasks hold their dicts: an id is not reused
+                bases[id(t.base)] = json.dumps(t.base, sort_keys=True, default=str)
+            k = json.dumps([t.log, t.system, t.keypoints, bases[id(t.base)],
+                            sorted(t.params.items()), t.topics, t.strict, t.keypoint_options,
+                            t.rerun], sort_keys=True, default=str)  # the planners of one
+            # trial and config
         else:
             k = f"#{i}"
         groups.setdefault(k, []).append(t)

@@ -105,6 +105,12 @@ def sweep_throughput(ctx: BenchContext) -> dict[str, Any]:
                                "'.[dask]' (the local figures are measured)")}
     from distributed import Client
 
+    from dodgelab.runner import import_replay_stack
+
+    # run_sweep's grouping loads the system (the planning stack) in this process: the
+    # dodgelab command has done so before run_sweep, so it is done here before any clock
+    # (it was counted in the first Dask sweep only, the small one with one worker)
+    import_replay_stack(outputs=False)
     alphas = "0.5,1" if ctx.quick else "0.25,0.5,1,2"
     runs = [("", logs, [f"threat.alpha={alphas}"], ["uad"])]
     if rep:
