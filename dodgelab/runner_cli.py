@@ -198,7 +198,7 @@ def sweep(
                                 "'error'")
     if executor == "local":
         # results.jsonl and sweep.json are closed and in place, the workers joined: the
-        # interpreter's teardown (~0.2 s, serial) may be skipped (``cli.script``). Dask's
+        # interpreter's teardown (~0.1 s, serial) may be skipped (``cli.script``). Dask's
         # client and cluster keep the normal exit (their threads and finalizers).
         outputs_final()
 
