@@ -338,3 +338,80 @@ def test_jerk_penalty_matches_a_dense_penalised_solve():
         np.testing.assert_allclose(sp(tg)[:, 0], ref, atol=1e-6)
     with pytest.raises(ValueError, match="penalty"):
         SmoothingSpline.fit(T_N, y, 1.0, penalty="l2")
+
+
+def test_swap_with_one_wrist_hidden_is_not_the_wrist(monkeypatch):
+    """The right wrist is hidden for a frame, then the detector swaps left and right while
+    the left one is hidden: the right wrist's keypoint (and depth) is the left hand's,
+    1 m away. Two frames after its last point the speed bound (floor + 18 m/s x 2/30 s)
+    lets it through, and the resting wrist's velocity would jump; the point is near the
+    left wrist's last point, so it is the other hand and is rejected."""
+    from dodgelab.perception.papt import _Track
+
+    stream = synthetic_stream(30)
+
+    def edit(i: int, swap: bool) -> None:
+        p = stream[i][1].persons[0]
+        uv, score = p.uv.copy(), p.score.copy()
+        if swap:
+            uv[[LEFT_WRIST, RIGHT_WRIST]] = uv[[RIGHT_WRIST, LEFT_WRIST]]
+            score[LEFT_WRIST] = 0.1
+        else:
+            score[RIGHT_WRIST] = 0.1
+        kp = Keypoints2D(stream[i][1].stamp_ns, [Person2D(1, uv, score)])
+        stream[i] = (dataclasses.replace(stream[i][0], keypoints=kp), kp)
+
+    edit(20, swap=False)  # the wrist rests until t1 = 1 s: frames 20, 21 are 0.67, 0.7 s
+    edit(21, swap=True)
+    cfg = PerceptionConfig()
+    t0 = stream[0][0].stamp_ns
+
+    def run() -> list:
+        papt = Papt(cfg, t0)
+        return [papt.step(f, k) for f, k in stream]
+
+    outs = run()
+    J = outs[19].persons[0].joints
+    gap = np.linalg.norm(J[RIGHT_WRIST] - J[LEFT_WRIST])
+    assert cfg.gate_floor_m < gap < cfg.gate_floor_m + cfg.gate_speed_mps * 2 / 30
+    assert outs[21].rejected == {"other_hand": 1, "low_score": 1}
+    assert outs[21].joint(RIGHT_WRIST) is None
+    for i in range(22, 30):
+        assert np.linalg.norm(outs[i].joint(RIGHT_WRIST).v) < 0.05  # at rest
+    # without the rule the swapped point is taken, and the resting wrist "moves" at m/s
+    monkeypatch.setattr(_Track, "other_hand", lambda *a: False)
+    old = run()
+    assert old[21].joint(RIGHT_WRIST) is not None and "spatial_jump" not in old[21].rejected
+    assert np.linalg.norm(old[21].joint(RIGHT_WRIST).v) > 2.0
+
+
+def test_other_hand_rule_spares_a_hand_sweeping_past_the_other():
+    """A sidearm throw sweeps the throwing hand across the body: at 8 m/s it lands next to
+    the other wrist's last point, but where its own track predicts it, so it is kept; the
+    same point from a resting wrist is the other hand."""
+    from dodgelab.perception.papt import _Track
+
+    cfg = PerceptionConfig()
+    dt = 1 / 30
+    valid = np.zeros(17, bool)
+    valid[RIGHT_WRIST] = True  # the left wrist unseen this frame
+    L = np.array([3.0, 0.3, 1.2])
+    tr = _Track(cfg)
+    R0 = L - [0.0, 8.0 * dt, 0.0]  # 8 m/s towards the other hand, one frame short of it
+    tr.last_pt[LEFT_WRIST] = (0.0, L)
+    tr.last_pt[RIGHT_WRIST] = (0.0, R0)
+    tr.last_kin[RIGHT_WRIST] = (0.0, R0, np.array([0.0, 8.0, 0.0]))
+    p = L + [0.0, 0.02, 0.0]
+    assert np.linalg.norm(p - R0) > cfg.gate_floor_m  # far from its own last point ...
+    assert not tr.other_hand(RIGHT_WRIST, dt, p, valid, cfg)  # ... but where it is heading
+    # the resting wrist 1 m away: the point at the other hand is rejected
+    tr = _Track(cfg)
+    tr.last_pt[LEFT_WRIST] = (0.0, L)
+    tr.last_pt[RIGHT_WRIST] = (0.0, L - [0.0, 1.0, 0.0])
+    assert tr.other_hand(RIGHT_WRIST, dt, L + [0.0, 0.02, 0.0], valid, cfg)
+    # ... but not when the other wrist is seen too (unswap's case) or its point is old
+    both = valid.copy()
+    both[LEFT_WRIST] = True
+    assert not tr.other_hand(RIGHT_WRIST, dt, L, both, cfg)
+    tr.last_pt[LEFT_WRIST] = (-1.0, L)
+    assert not tr.other_hand(RIGHT_WRIST, dt, L, valid, cfg)

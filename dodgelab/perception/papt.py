@@ -150,6 +150,23 @@ class _Track:
         if len(th) > n_max:
             del th[0], ph[0]
 
+    def other_hand(self, joint: int, t: float, p: np.ndarray, valid: np.ndarray,
+                   cfg: PerceptionConfig) -> bool:
+        """Whether ``joint``'s lifted point ``p`` is the other wrist's: that wrist unseen
+        this frame, ``p`` more than ``gate_floor_m`` from where the joint's own track
+        predicts it (:meth:`predict`) and less than half as far from the other wrist's last
+        point (both recent). The 2D detector swapped left and right while one of them was
+        hidden, which :meth:`unswap` (both wrists seen) cannot tell; a throwing hand that
+        sweeps past the other one stays near its own prediction."""
+        lw, rw = TRACKED_JOINTS
+        other = rw if joint == lw else lw
+        oth = self.last_pt.get(other)
+        own = self.predict(joint, t, cfg.track_max_gap_s)
+        if valid[other] or own is None or oth is None or t - oth[0] > cfg.track_max_gap_s:
+            return False
+        d_own = norm3(p - own)
+        return d_own > cfg.gate_floor_m and norm3(p - oth[1]) < 0.5 * d_own
+
     def unswap(self, joints: np.ndarray, valid: np.ndarray) -> str | None:
         """Undo a left/right wrist confusion of the 2D detector (rare, but it throws the 3D
         track ~0.5 m): with both wrists lifted, swap them when that fits their last points
@@ -255,7 +272,9 @@ class Papt:
             timings["depth"] += (time.perf_counter() - g0) * 1e3
             js = []
             for j in TRACKED_JOINTS:
-                if r.valid[j] and not tr.consistent(j, t, joints[j], cfg):
+                if r.valid[j] and tr.other_hand(j, t, joints[j], r.valid, cfg):
+                    out.rejected["other_hand"] = out.rejected.get("other_hand", 0) + 1
+                elif r.valid[j] and not tr.consistent(j, t, joints[j], cfg):
                     out.rejected["spatial_jump"] = out.rejected.get("spatial_jump", 0) + 1
                 elif r.valid[j]:
                     js.append(j)
