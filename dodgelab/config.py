@@ -350,15 +350,16 @@ class SynthConfig:
     depth_disparity_steps: int = param(
         32, ASSUMED, "D4xx disparity output resolution 1/32 px: gives the far-range terracing")
     depth_noise_cell_px: int = param(
-        24, ASSUMED, "stereo noise is correlated over the matching window + spatial filter; "
-        "set on the tracking tuning seed 11 with depth_noise_static_frac (README: 16 px gave "
-        "0.38 m/s newest-instant velocity RMSE, 32 px a position RMSE of 0.046 m)")
+        32, ASSUMED, "stereo noise is correlated over the matching window + spatial filter; "
+        "set with depth_noise_static_frac on the tracking tuning seeds 11-18 (README: the "
+        "lowest pooled newest-instant velocity RMSE with the mean position RMSE within "
+        "+-15 % of the paper's; 24 px gave +17 %)")
     depth_noise_static_frac: float = param(
-        0.9, ASSUMED, "share of the stereo noise variance frozen in image coordinates for a "
+        0.95, ASSUMED, "share of the stereo noise variance frozen in image coordinates for a "
         "recording (the projector's dots are rigid with the imagers, so a surface at the same "
         "pixel and depth repeats its matching error; Intel reports spatial and temporal noise "
-        "apart); in [0, 1]. Set on the tracking tuning seed 11 towards the paper's 0.154 m/s "
-        "wrist velocity RMSE (README: 0 gave 0.74 m/s)")
+        "apart); in [0, 1], at most 0.95 (a D455 has temporal noise). Set with the cell size "
+        "on the tracking tuning seeds 11-18 (README: 0.9 gave 0.313 m/s pooled, 0.95 0.279)")
     depth_min_m: float = param(0.52, ASSUMED, "D455 min-Z (~0.52 m, datasheet)")
     depth_max_m: float = param(10.0, ASSUMED, "beyond ~10 m the D455 returns no depth")
     camera_transport_ms: float = param(
