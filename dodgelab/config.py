@@ -129,6 +129,11 @@ class PerceptionConfig:
         0.2, ASSUMED, "3D gate: ~3 sigma of a lifted wrist at 6 m (depth sigma ~6 cm) + wrist size")
     gate_speed_mps: float = param(
         18.0, ASSUMED, "3D gate: 1.5x the fastest wrist of the paper's throws (ball <= 13.3 m/s)")
+    other_hand_ratio: float = param(
+        0.5, ASSUMED, "a wrist point, the other wrist unseen, at less than this fraction of "
+        "its distance from its own predicted place from the other wrist's last point is the "
+        "other hand (a detector's left/right swap): the same half as the two-wrist unswap; "
+        "0 = off")
     spline_smoothing: float = param(
         1.0, ASSUMED, "'empirically selected' (§III-A-2); scaled by N*sigma^2, see papt.py")
     spline_penalty: str = param(

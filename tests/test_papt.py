@@ -340,13 +340,12 @@ def test_jerk_penalty_matches_a_dense_penalised_solve():
         SmoothingSpline.fit(T_N, y, 1.0, penalty="l2")
 
 
-def test_swap_with_one_wrist_hidden_is_not_the_wrist(monkeypatch):
+def test_swap_with_one_wrist_hidden_is_not_the_wrist():
     """The right wrist is hidden for a frame, then the detector swaps left and right while
     the left one is hidden: the right wrist's keypoint (and depth) is the left hand's,
     1 m away. Two frames after its last point the speed bound (floor + 18 m/s x 2/30 s)
     lets it through, and the resting wrist's velocity would jump; the point is near the
     left wrist's last point, so it is the other hand and is rejected."""
-    from dodgelab.perception.papt import _Track
 
     stream = synthetic_stream(30)
 
@@ -379,7 +378,7 @@ def test_swap_with_one_wrist_hidden_is_not_the_wrist(monkeypatch):
     for i in range(22, 30):
         assert np.linalg.norm(outs[i].joint(RIGHT_WRIST).v) < 0.05  # at rest
     # without the rule the swapped point is taken, and the resting wrist "moves" at m/s
-    monkeypatch.setattr(_Track, "other_hand", lambda *a: False)
+    cfg = dataclasses.replace(cfg, other_hand_ratio=0.0)
     old = run()
     assert old[21].joint(RIGHT_WRIST) is not None and "spatial_jump" not in old[21].rejected
     assert np.linalg.norm(old[21].joint(RIGHT_WRIST).v) > 2.0

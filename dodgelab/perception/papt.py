@@ -154,18 +154,19 @@ class _Track:
                    cfg: PerceptionConfig) -> bool:
         """Whether ``joint``'s lifted point ``p`` is the other wrist's: that wrist unseen
         this frame, ``p`` more than ``gate_floor_m`` from where the joint's own track
-        predicts it (:meth:`predict`) and less than half as far from the other wrist's last
-        point (both recent). The 2D detector swapped left and right while one of them was
-        hidden, which :meth:`unswap` (both wrists seen) cannot tell; a throwing hand that
-        sweeps past the other one stays near its own prediction."""
+        predicts it (:meth:`predict`) and less than ``other_hand_ratio`` (a half) as far
+        from the other wrist's last point (both recent). The 2D detector swapped left and
+        right while one of them was hidden, which :meth:`unswap` (both wrists seen) cannot
+        tell; a throwing hand that sweeps past the other one stays near its own prediction."""
         lw, rw = TRACKED_JOINTS
         other = rw if joint == lw else lw
         oth = self.last_pt.get(other)
         own = self.predict(joint, t, cfg.track_max_gap_s)
-        if valid[other] or own is None or oth is None or t - oth[0] > cfg.track_max_gap_s:
+        if cfg.other_hand_ratio <= 0 or valid[other] or own is None or oth is None or \
+                t - oth[0] > cfg.track_max_gap_s:
             return False
         d_own = norm3(p - own)
-        return d_own > cfg.gate_floor_m and norm3(p - oth[1]) < 0.5 * d_own
+        return d_own > cfg.gate_floor_m and norm3(p - oth[1]) < cfg.other_hand_ratio * d_own
 
     def unswap(self, joints: np.ndarray, valid: np.ndarray) -> str | None:
         """Undo a left/right wrist confusion of the 2D detector (rare, but it throws the 3D
