@@ -146,9 +146,9 @@ class PerceptionConfig:
         0.05, ASSUMED, "expected 3D keypoint noise used to scale the smoothing factor: set on "
         "the tracking tuning seed 11 (0.03 gave 0.58 m/s velocity RMSE at N = 8, 0.05 0.50)")
     theta_a: float = param(
-        30.0, ASSUMED, "release acceleration threshold (m/s^2); wind-up/throw arm "
-        "accelerates >3 g. Checked on tuning seeds (beta 2): 20/30/45 dodged 111/112/94 of "
-        "138 throws")
+        20.0, ASSUMED, "release acceleration threshold (m/s^2); a wind-up/throw arm "
+        "accelerates > 2 g. Tuning seeds only, criterion as alpha: in the re-calibrated world "
+        "20/30 dodged 105/102 of 138 (alpha 1) and 113/111 (alpha 2), no idle trial at risk")
     candidate_grid_ms: float = param(
         5.0, ASSUMED, "fine grid for t_L inside the spline window (not only frame stamps)",
         minimum=0)
@@ -169,10 +169,11 @@ class ThreatConfig:
     """Ivory uncertainty and risk test (§III-B-1)."""
 
     alpha: float = param(
-        1.0, ASSUMED, "R(t) quadratic term, m/s^2 (not published). Tuning seeds only "
+        2.0, ASSUMED, "R(t) quadratic term, m/s^2 (not published). Tuning seeds only "
         "(ablation30 + robustness3 seed 2: 138 throws; 15 idle, 15 feints), criterion the "
-        "most uad dodges with no idle trial at risk: alpha 0.5/1/2 (gamma 0.1) dodged "
-        "92/100/109 with 0/0/1 idle at risk; alpha 1 with gamma 0.3 dodged 104 -> 1.0")
+        "most uad dodges with no idle trial at risk. Re-checked in the re-calibrated world "
+        "(README): alpha 1/2/3 dodged 102/111/113 with 0/0/1 idle at risk; with theta_a 20, "
+        "alpha 2 dodged 113 -> 2.0 (the previous world had picked 1.0)")
     beta: float = param(
         1.0, ASSUMED, "R(t) linear term, m/s (not published). Calibrated on tuning seeds "
         "only, criterion the most uad dodges with no idle trial put at risk: on the "
