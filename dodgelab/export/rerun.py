@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import mmap
 import os
 import re
 import struct
@@ -1346,38 +1347,42 @@ def _scrub_file(path: Path, blueprint_id: str) -> None:
     fixed = ("rec_" + blueprint_id[:32]).encode()
     with open(path, "r+b") as f:
         size = f.seek(0, os.SEEK_END)
-        off, ids, patches = 12, set(), []  # RRD stream header: FourCC, version, options
-        while off + 16 <= size:
-            f.seek(off)
-            kind, length = struct.unpack("<QQ", f.read(16))
-            p = off + 16
-            if kind == 0:  # end of stream; its payload is the footer
-                break
-            head = f.read(min(length, 96))
-            if kind == 1 and head[:3] == b"\x0a\x12\x09" and head[11] == 0x11:
-                body = bytearray(head + f.read(length - len(head)))
-                body[3:11] = bytes(8)
-                body[12:20] = bytes(8)
-                ids.update(re.findall(rb"rec_[0-9a-f]{32}", bytes(body)))
-                patches.append((p, body))
-            elif any(rid in head for rid in ids) or kind == 3:
-                patches.append((p, bytearray(head + f.read(length - len(head)))))
-            off = p + length
-        for p, body in patches:
-            data = bytes(body)
-            for rid in ids:
-                data = data.replace(rid, fixed)
-            f.seek(p)
-            f.write(data)
-        if off + 16 > size or kind != 0:
+        if size < 28:
             return
-        f.seek(off)
-        tail = f.read()
+        # the headers are walked in a map of the file (no read call per message); every
+        # patch keeps the message's length, so it is written in place
+        with mmap.mmap(f.fileno(), size) as mm:
+            off, ids, kind = 12, set(), -1  # RRD stream header: FourCC, version, options
+            pending: list[int] = []  # messages to scan for the ids (once all are known)
+            while off + 16 <= size:
+                kind, length = struct.unpack_from("<QQ", mm, off)
+                p = off + 16
+                if kind == 0:  # end of stream; its payload is the footer
+                    break
+                head = mm[p:p + min(length, 96)]
+                if kind == 1 and head[:3] == b"\x0a\x12\x09" and head[11] == 0x11:
+                    mm[p + 3:p + 11] = bytes(8)
+                    mm[p + 12:p + 20] = bytes(8)
+                    ids.update(re.findall(rb"rec_[0-9a-f]{32}", mm[p:p + length]))
+                    pending.append(p)
+                elif any(rid in head for rid in ids) or kind == 3:
+                    pending.append(p)
+                off = p + length
+            for p in pending:
+                n = struct.unpack_from("<Q", mm, p - 8)[0]
+                body = mm[p:p + n]
+                new = body
+                for rid in ids:
+                    new = new.replace(rid, fixed)
+                if new != body:
+                    mm[p:p + n] = new
+            if off + 16 > size or kind != 0:
+                return
+            tail = mm[off:]
         for rid in ids:
             tail = tail.replace(rid, fixed)
-        new = _canonical_tail(tail, off)
         f.seek(off)
-        f.write(new)
+        f.write(_canonical_tail(tail, off))
         f.truncate()
 
 
@@ -1432,17 +1437,20 @@ def _pb_encode(fields: Sequence[tuple[int, int, bytes]]) -> bytes:
     return bytes(out)
 
 
+#: The end-of-stream marker of the Arrow IPC stream format (continuation, length 0).
+_IPC_EOS = b"\xff\xff\xff\xff\x00\x00\x00\x00"
+
+
 def _sorted_schema_ipc(ipc: bytes) -> bytes:
-    """An Arrow IPC schema (stream without batches) with its fields sorted by name."""
-    schema = pa.ipc.open_stream(ipc).schema
+    """An Arrow IPC schema (stream without batches) with its fields sorted by name: the
+    schema message, then the end-of-stream marker (what a stream writer gives)."""
+    schema = pa.ipc.read_schema(pa.py_buffer(ipc))
     if len(set(schema.names)) == len(schema.names):  # unique names: they alone order
         fields = sorted(schema, key=lambda f: f.name)
     else:
         fields = sorted(schema, key=lambda f: (f.name, str(f.type),
                                                sorted((f.metadata or {}).items())))
-    sink = pa.BufferOutputStream()
-    pa.ipc.new_stream(sink, pa.schema(fields, metadata=schema.metadata)).close()
-    return sink.getvalue().to_pybytes()
+    return pa.schema(fields, metadata=schema.metadata).serialize().to_pybytes() + _IPC_EOS
 
 
 def canonical_footer(data: bytes) -> bytes:
