@@ -73,6 +73,8 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from numba import njit
+from rerun.chunk import Chunk as _Chunk
+from rerun_bindings import ChunkInternal as _ChunkInternal
 
 from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of
 from dodgelab.export.view import (  # noqa: F401 - DEPTH_* are this module's too
@@ -308,13 +310,18 @@ def _vectors(x: np.ndarray, descriptor: Any) -> pa.Array:
 _TUID_TYPE = pa.binary(16)
 
 
-def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
-    """The 16-byte TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers``, as one Arrow array."""
+def _tuid_words(base: int, numbers: np.ndarray) -> np.ndarray:
+    """The TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers`` as big-endian words (n, 2)."""
     words = np.empty((len(numbers), 2), ">u8")
     words[:, 0] = int(base) & (2**64 - 1)
     words[:, 1] = np.asarray(numbers, np.uint64)
+    return words
+
+
+def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
+    """The 16-byte TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers``, as one Arrow array."""
     return pa.FixedSizeBinaryArray.from_buffers(_TUID_TYPE, len(numbers),
-                                                [None, pa.py_buffer(words)])
+                                                [None, pa.py_buffer(_tuid_words(base, numbers))])
 
 
 #: Field metadata of a chunk's row-id column (what ``Chunk.to_record_batch`` gives).
@@ -469,7 +476,9 @@ class ChunkLog:
 
     def chunks(self) -> list[Any]:
         """Every chunk, identified and in the order of its first row."""
-        return [self._chunk(k, *b[1:]) for k, b in enumerate(self._built())]
+        built = self._built()
+        ids = _tuid_words(self.base, (1 << 40) + np.arange(self._rows, dtype=np.uint64))
+        return [self._chunk(k, *b[1:], ids=ids) for k, b in enumerate(built)]
 
     def _built(self) -> list[tuple[int, str, list, list, np.ndarray]]:
         """Every chunk's parts (first row, path, timelines, components, row numbers), in
@@ -494,18 +503,21 @@ class ChunkLog:
         built.sort(key=lambda x: x[0])
         return built
 
-    def _chunk(self, k: int, path: str, times: list, cols: list, numbers: np.ndarray) -> Any:
+    def _chunk(self, k: int, path: str, times: list, cols: list, numbers: np.ndarray,
+               ids: np.ndarray | None = None) -> Any:
         """The k-th chunk as the SDK's record batch: row ids, timelines (by name), then the
-        components (by name), each with the ``rerun:`` field metadata."""
-        from rerun.chunk import Chunk
-        from rerun_bindings import ChunkInternal
-
+        components (by name), each with the ``rerun:`` field metadata. ``ids`` (optional)
+        are the TUID words (:func:`_tuid_words`) of every row of the log, by row number."""
         fields = [_ROW_ID_FIELD]
-        arrays = [_tuids(self.base, (1 << 40) + numbers)]
-        for name, typ, v in sorted(times, key=lambda x: x[0]):
-            fields.append(_index_field(name, typ, len(v) < 2 or not bool(np.any(v[1:] < v[:-1]))))
+        words = (_tuid_words(self.base, (1 << 40) + numbers) if ids is None
+                 else ids[numbers[0]:numbers[-1] + 1] if _consecutive(numbers)
+                 else ids[numbers])
+        arrays = [pa.FixedSizeBinaryArray.from_buffers(_TUID_TYPE, len(words),
+                                                       [None, pa.py_buffer(words)])]
+        for name, typ, v in (sorted(times, key=_first) if len(times) > 1 else times):
+            fields.append(_index_field(name, typ, len(v) < 2 or not (v[1:] < v[:-1]).any()))
             arrays.append(_time_array(v, typ))
-        for d, arr in sorted(cols, key=lambda x: x[0].component):
+        for d, arr in (sorted(cols, key=_component_name) if len(cols) > 1 else cols):
             fields.append(_component_field(d, arr.type))
             arrays.append(arr)
         schema = pa.schema(fields, metadata={
@@ -514,7 +526,21 @@ class ChunkLog:
         rb = pa.RecordBatch.from_arrays(arrays, schema=schema)
         # what Chunk.from_record_batch(rb) does for one identified chunk, without its
         # reader wrapping
-        return Chunk(ChunkInternal.from_record_batch(rb, "auto", [], None)[0])
+        return _Chunk(_ChunkInternal.from_record_batch(rb, "auto", [], None)[0])
+
+
+def _first(x: tuple) -> Any:
+    return x[0]
+
+
+def _component_name(x: tuple) -> str:
+    return x[0].component
+
+
+def _consecutive(numbers: np.ndarray) -> bool:
+    """Whether the row numbers are one run n, n + 1, …"""
+    return len(numbers) > 0 and int(numbers[-1]) - int(numbers[0]) == len(numbers) - 1 and (
+        len(numbers) < 3 or bool((np.diff(numbers) == 1).all()))
 
 
 class _Row:
@@ -539,9 +565,8 @@ def _style(kind: Any, **fields: Any) -> _Row:
     key = f"{kind.__name__}{sorted(fields.items())!r}"
     row = _STYLES.get(key)
     if row is None:
-        arch = kind.from_fields(**fields) if hasattr(kind, "from_fields") else kind(**fields)
-        row = _Row([_Col(b.component_descriptor(), b.as_arrow_array())
-                    for b in arch.as_component_batches() if b.as_arrow_array() is not None])
+        row = _row_of(kind.from_fields(**fields) if hasattr(kind, "from_fields")
+                      else kind(**fields))
         if len(_STYLES) > 4096:
             _STYLES.clear()
         _STYLES[key] = row
@@ -968,15 +993,30 @@ def _log_ball(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> Non
 def _log_pinholes(rec: rr.RecordingStream, K: np.ndarray, width: int, height: int) -> None:
     """Static pinholes of the colour image and of the subsampled depth."""
     K = np.asarray(K, float)
-    rec.log(IMAGE, rr.Pinhole(image_from_camera=K, resolution=[int(width), int(height)],
-                              camera_xyz=rr.ViewCoordinates.RDF), static=True)
+    image, depth = _pinhole_rows(K.tobytes(), int(width), int(height))
+    rec.log(IMAGE, image, static=True)
+    rec.log(DEPTH, depth, static=True)
+
+
+@functools.lru_cache(maxsize=64)
+def _pinhole_rows(K_bytes: bytes, width: int, height: int) -> tuple[_Row, _Row]:
+    """The two pinholes' rows (:func:`_log_pinholes`) of a camera, converted once per
+    process and camera."""
+    K = np.frombuffer(K_bytes, float).reshape(3, 3)
     s = DEPTH_STRIDE
     Kd = K.copy()
     Kd[:2] /= s
-    rec.log(DEPTH, rr.Pinhole(image_from_camera=Kd, resolution=[-(-int(width) // s),
-                                                                -(-int(height) // s)],
-                              camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3),
-            static=True)
+    return (_row_of(rr.Pinhole(image_from_camera=K, resolution=[width, height],
+                               camera_xyz=rr.ViewCoordinates.RDF)),
+            _row_of(rr.Pinhole(image_from_camera=Kd, resolution=[-(-width // s),
+                                                                 -(-height // s)],
+                               camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3)))
+
+
+def _row_of(arch: Any) -> _Row:
+    """An archetype's component batches (the non-empty ones), converted once."""
+    return _Row([_Col(b.component_descriptor(), b.as_arrow_array())
+                 for b in arch.as_component_batches() if b.as_arrow_array() is not None])
 
 
 def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
@@ -1097,9 +1137,17 @@ def _log_closest(rec: rr.RecordingStream, trace: ReplayTrace) -> None:
     if u is None or q is None:
         return
     d = float(np.linalg.norm(u - q))
-    rec.log("/world/closest_approach", rr.LineStrips3D(
-        [np.stack([u, q])], colors=[_C_CLOSEST], radii=[0.01],
-        labels=[f"closest {d:.2f} m at {float(t):.2f} s"], show_labels=True), static=True)
+    # LineStrips3D([[u, q]], colors, radii, labels, show_labels=True), built directly
+    rec.log("/world/closest_approach", _Row([
+        _Col(rr.LineStrips3D.descriptor_strips(), _strips_arrow([np.stack([u, q])])),
+        _Col(rr.LineStrips3D.descriptor_labels(),
+             pa.array([f"closest {d:.2f} m at {float(t):.2f} s"], pa.string())),
+        *_style(rr.LineStrips3D, colors=[_C_CLOSEST], radii=[0.01],
+                show_labels=True).batches]), static=True)
+
+
+_TEXT = rr.TextLog.descriptor_text()
+_INFO = _row_of(rr.TextLog.from_fields(level=rr.TextLogLevel.INFO))
 
 
 def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
@@ -1120,8 +1168,10 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
         w, h = trace.camera_size  # type: ignore[misc]
         _log_pinholes(rec, np.asarray(trace.camera_K), w, h)
     if trace.goal is not None:
-        rec.log("/world/goal", rr.Points3D([np.asarray(trace.goal, float).reshape(3)],
-                                           colors=[_C_PLAN], radii=[0.05]), static=True)
+        d = rr.Points3D.descriptor_positions()  # Points3D([goal], colors, radii), directly
+        rec.log("/world/goal", _Row([
+            _Col(d, _vectors(np.asarray(trace.goal, float).reshape(1, 3), d)),
+            *_style(rr.Points3D, colors=[_C_PLAN], radii=[0.05]).batches]), static=True)
     _track(rec, clock, "/world/uav/sim", trace.sim_t, trace.sim_p, sim_color or _C_SIM, 0.12)
     _track(rec, clock, "/world/uav/recorded", trace.recorded_t, trace.recorded_p, _C_REC, 0.08)
     _track(rec, clock, "/world/projectile", trace.projectile_t, trace.projectile_p, _C_PRO, 0.05)
@@ -1148,7 +1198,9 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     for name, t in sorted(((k, v) for k, v in trace.events.items()
                            if v is not None and np.isfinite(v)), key=lambda kv: (kv[1], kv[0])):
         clock.set(float(t))
-        rec.log("/events", rr.TextLog(f"{name} at {float(t):.3f} s", level=rr.TextLogLevel.INFO))
+        # TextLog(text, level=INFO), built directly
+        rec.log("/events", _Row([_Col(_TEXT, pa.array([f"{name} at {float(t):.3f} s"],
+                                                      pa.string())), _INFO.batches[0]]))
     if frames is not None:
         _log_frames(rec, clock, trace, frames, pinhole)
 
@@ -1503,9 +1555,11 @@ def _canonical_tail(tail: bytes, at: int) -> bytes:
 def _log_properties(rec: Any, name: str, t0_ns: int) -> None:
     """The recording's name and start time (what ``send_recording_name`` and
     ``send_recording_start_time_nanos`` send), as static rows of ``/__properties``."""
-    rec.log("/__properties", rr.archetypes.RecordingInfo.from_fields(name=name), static=True)
-    rec.log("/__properties", rr.archetypes.RecordingInfo.from_fields(start_time=int(t0_ns)),
+    info = rr.archetypes.RecordingInfo  # its from_fields(name=…), from_fields(start_time=…)
+    rec.log("/__properties", _Row([_Col(info.descriptor_name(), pa.array([name], pa.string()))]),
             static=True)
+    rec.log("/__properties", _Row([_Col(info.descriptor_start_time(),
+                                        pa.array([int(t0_ns)], pa.int64()))]), static=True)
 
 
 def log_trace(log: ChunkLog, trace: ReplayTrace, frames: Iterable[RgbdFrame] | None,
