@@ -29,6 +29,40 @@ def _table(chunks: list) -> list[tuple[str, str, pa.RecordBatch]]:
     return [(c.id, c.entity_path, c.to_record_batch()) for c in chunks]
 
 
+def _is_style(chunk) -> bool:  # type: ignore[no-untyped-def]
+    return chunk.id[6:22].upper() == f"{er.STYLE_BASE:016X}"
+
+
+def _style_ids(direct: list, reference: list) -> list:
+    """``reference`` (the SDK-logged chunks, renumbered) with the ids the direct chunks'
+    style rows carry: a static one-row chunk of a style row is built once per process,
+    its ids from its content, ``(STYLE_BASE, n)`` and row ``(STYLE_BASE, 2^40 + n)``
+    with n = style_number(path, key). Everything else of such a chunk (path, columns,
+    metadata) is compared by :func:`_assert_same_chunks` afterwards; the ids are checked
+    here: fixed base, chunk and row id of one number, unique."""
+    from rerun.chunk import Chunk
+
+    assert len(direct) == len(reference)
+    out, seen = [], set()
+    for d, r in zip(direct, reference, strict=True):
+        if not _is_style(d):
+            out.append(r)
+            continue
+        assert d.is_static and r.is_static and len(d) == len(r) == 1, d.entity_path
+        n = int(d.id[-16:], 16)
+        assert n < 2**40 and n not in seen
+        seen.add(n)
+        row = d.to_record_batch().column(0).cast(pa.binary()).to_pylist()
+        assert row == [(er.STYLE_BASE << 64 | (2**40 + n)).to_bytes(16, "big")]
+        rb = r.to_record_batch()
+        md = dict(rb.schema.metadata)
+        md[b"rerun:id"] = d.to_record_batch().schema.metadata[b"rerun:id"]
+        out += Chunk.from_record_batch(pa.RecordBatch.from_arrays(
+            [er._tuids(er.STYLE_BASE, np.array([2**40 + n], np.uint64)), *rb.columns[1:]],
+            schema=pa.schema(list(rb.schema), metadata=md)))
+    return out
+
+
 def _assert_same_chunks(direct: list, reference: list) -> None:
     a, b = _table(direct), _table(reference)
     assert [(i, p) for i, p, _ in a] == [(i, p) for i, p, _ in b]
@@ -48,6 +82,8 @@ def test_direct_chunks_are_the_sdk_logged_ones_on_a_smoke_trial(smoke_trace, tmp
     direct = log.chunks()
     reference = er.raw_chunks(smoke_trace, iter(smoke_trace.frames), tmp_path / "scratch.part")
     assert len(direct) > 40 and not list(tmp_path.iterdir())
+    reference = _style_ids(direct, reference)
+    assert sum(map(_is_style, direct)) >= 20
     _assert_same_chunks(direct, reference)
     # and the written files: byte for byte, whichever path built the chunks
     bp = er.default_blueprint(eye=er.side_eye(smoke_trace))
@@ -58,7 +94,8 @@ def test_direct_chunks_are_the_sdk_logged_ones_on_a_smoke_trial(smoke_trace, tmp
     assert a.read_bytes() == b.read_bytes() == c.read_bytes()
     # decoded from the file: every entity's component and timeline columns, row ids and
     # chunk ids are the SDK-logged ones
-    _assert_same_chunks(sorted(RrdReader(c).stream(), key=lambda ch: ch.id), reference)
+    _assert_same_chunks(sorted(RrdReader(c).stream(), key=lambda ch: ch.id),
+                        sorted(reference, key=lambda ch: ch.id))
 
 
 def test_direct_chunks_of_a_hand_built_trace_and_arms(tmp_path: Path) -> None:
@@ -68,7 +105,9 @@ def test_direct_chunks_of_a_hand_built_trace_and_arms(tmp_path: Path) -> None:
     frames = make_frames(8)
     log = er.ChunkLog(int(tr.t0_ns))
     er.log_trace(log, tr, iter(frames))
-    _assert_same_chunks(log.chunks(), er.raw_chunks(tr, iter(frames), tmp_path / "s.part"))
+    direct = log.chunks()
+    _assert_same_chunks(direct, _style_ids(direct, er.raw_chunks(tr, iter(frames),
+                                                                 tmp_path / "s.part")))
     arm = er.ChunkLog(int(tr.t0_ns), prefix="/hover")
     er.log_trace(arm, tr, None, sim_color=(1, 2, 3), arm="hover", properties=False)
     ref = [c for c in er.raw_chunks(tr, None, tmp_path / "s.part", sim_color=(1, 2, 3),
@@ -115,8 +154,12 @@ def test_row_and_chunk_ids_count_in_logging_order() -> None:
 def test_rrd_file_reads_back_with_deterministic_ids(tmp_path: Path) -> None:
     tr = make_trace(5)
     p = er.write_rrd(tr, iter(make_frames(5)), tmp_path / "r.rrd", recording_id="rid")
-    ids = [c.id for c in RrdReader(p).stream()]
+    chunks = list(RrdReader(p).stream())
+    ids = [c.id for c in chunks if not _is_style(c)]  # the trial's own chunks, in file order
     assert ids == sorted(ids) and ids[0] == "chunk_" + er._tuid(int(tr.t0_ns), 0).hex().upper()
+    styles = [c for c in chunks if _is_style(c)]  # the style rows' chunks: static, one row
+    assert len(styles) >= 10 and all(c.is_static and len(c) == 1 for c in styles)
+    assert len({c.id for c in chunks}) == len(chunks)
 
 
 def test_batched_samples_and_margins_equal_the_per_candidate_ones(smoke_trace) -> None:  # type: ignore[no-untyped-def]

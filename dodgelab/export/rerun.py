@@ -404,6 +404,7 @@ class ChunkLog:
     def __init__(self, base: int, prefix: str = "") -> None:
         self.base, self.prefix = int(base), prefix
         self._rows = 0
+        self._keys: dict[int, str] = {}  # row number -> style key (static style rows)
         self._time: dict[str, tuple[pa.DataType, int]] = {}
         self._groups: dict[tuple, list] = {}
         # (first row, path, [(timeline, type, int64 ns)], [(descriptor, list array)], rows)
@@ -433,6 +434,8 @@ class ChunkLog:
             arr = b.as_arrow_array()
             if arr is not None:
                 cols.setdefault(b.component_descriptor(), arr)  # the first wins, as in rr.log
+        if static and isinstance(entity, _Row) and entity.key is not None:
+            self._keys[self._rows] = entity.key
         self.row(path, cols, static)
 
     def row(self, path: str, cols: dict[Any, pa.Array], static: bool = False) -> None:
@@ -475,10 +478,18 @@ class ChunkLog:
         self._rows += n
 
     def chunks(self) -> list[Any]:
-        """Every chunk, identified and in the order of its first row."""
+        """Every chunk, identified and in the order of its first row. A static style row
+        alone in its chunk (:class:`_Row` with a key) gives the chunk built once per
+        process for its entity and key (:func:`_style_chunk`: ids from the content, not
+        from this log's base)."""
         built = self._built()
         ids = _tuid_words(self.base, (1 << 40) + np.arange(self._rows, dtype=np.uint64))
-        return [self._chunk(k, *b[1:], ids=ids) for k, b in enumerate(built)]
+        out = []
+        for k, (first, path, times, cols, numbers) in enumerate(built):
+            key = self._keys.get(first) if not times and len(numbers) == 1 else None
+            out.append(_style_chunk(path, key, cols) if key is not None
+                       else self._chunk(k, path, times, cols, numbers, ids=ids))
+        return out
 
     def _built(self) -> list[tuple[int, str, list, list, np.ndarray]]:
         """Every chunk's parts (first row, path, timelines, components, row numbers), in
@@ -529,6 +540,33 @@ class ChunkLog:
         return _Chunk(_ChunkInternal.from_record_batch(rb, "auto", [], None)[0])
 
 
+#: The TUID base of the style chunks' ids (:func:`_style_chunk`): like the blueprint's,
+#: a fixed base, so a style row's chunk is the same in every recording.
+STYLE_BASE = 0x0D0D57E1E0000000
+_STYLE_CHUNKS: dict[tuple[str, str], Any] = {}
+
+
+def style_number(path: str, key: str) -> int:
+    """The 40-bit number of the style row ``key`` at ``path``: its chunk id is
+    ``(STYLE_BASE, n)`` and its row id ``(STYLE_BASE, 2**40 + n)`` (the first 5 bytes of
+    the SHA-256 of path and key)."""
+    return int.from_bytes(hashlib.sha256(f"{path}\n{key}".encode()).digest()[:5], "big")
+
+
+def _style_chunk(path: str, key: str, cols: list) -> Any:
+    """The static chunk of the style row ``key`` at ``path`` (components ``cols``), built
+    once per process: a style row is the same in every recording, so its chunk and ids
+    are (:func:`style_number`)."""
+    chunk = _STYLE_CHUNKS.get((path, key))
+    if chunk is None:
+        n = style_number(path, key)
+        chunk = ChunkLog(STYLE_BASE)._chunk(n, path, [], cols, np.array([n], np.uint64))
+        if len(_STYLE_CHUNKS) > 4096:
+            _STYLE_CHUNKS.clear()
+        _STYLE_CHUNKS[(path, key)] = chunk
+    return chunk
+
+
 def _first(x: tuple) -> Any:
     return x[0]
 
@@ -544,12 +582,16 @@ def _consecutive(numbers: np.ndarray) -> bool:
 
 
 class _Row:
-    """The component batches of one archetype row, converted once (:func:`_style`)."""
+    """The component batches of one archetype row, converted once (:func:`_style`).
 
-    __slots__ = ("batches",)
+    ``key`` names a row whose content is fixed by it (a style row: the same for every
+    recording); logged static, its chunk is built once per process and entity
+    (:func:`_style_chunk`)."""
 
-    def __init__(self, batches: list[_Col]) -> None:
-        self.batches = batches
+    __slots__ = ("batches", "key")
+
+    def __init__(self, batches: list[_Col], key: str | None = None) -> None:
+        self.batches, self.key = batches, key
 
     def as_component_batches(self) -> list[_Col]:
         return self.batches
@@ -567,6 +609,7 @@ def _style(kind: Any, **fields: Any) -> _Row:
     if row is None:
         row = _row_of(kind.from_fields(**fields) if hasattr(kind, "from_fields")
                       else kind(**fields))
+        row.key = key
         if len(_STYLES) > 4096:
             _STYLES.clear()
         _STYLES[key] = row
@@ -1006,17 +1049,20 @@ def _pinhole_rows(K_bytes: bytes, width: int, height: int) -> tuple[_Row, _Row]:
     s = DEPTH_STRIDE
     Kd = K.copy()
     Kd[:2] /= s
+    cam = f"{K_bytes.hex()}/{width}x{height}"
     return (_row_of(rr.Pinhole(image_from_camera=K, resolution=[width, height],
-                               camera_xyz=rr.ViewCoordinates.RDF)),
+                               camera_xyz=rr.ViewCoordinates.RDF), f"Pinhole/image/{cam}"),
             _row_of(rr.Pinhole(image_from_camera=Kd, resolution=[-(-width // s),
                                                                  -(-height // s)],
-                               camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3)))
+                               camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3),
+                    f"Pinhole/depth/{s}/{cam}"))
 
 
-def _row_of(arch: Any) -> _Row:
-    """An archetype's component batches (the non-empty ones), converted once."""
+def _row_of(arch: Any, key: str | None = None) -> _Row:
+    """An archetype's component batches (the non-empty ones), converted once; ``key``
+    as in :class:`_Row`."""
     return _Row([_Col(b.component_descriptor(), b.as_arrow_array())
-                 for b in arch.as_component_batches() if b.as_arrow_array() is not None])
+                 for b in arch.as_component_batches() if b.as_arrow_array() is not None], key)
 
 
 def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
@@ -1147,6 +1193,14 @@ def _log_closest(rec: rr.RecordingStream, trace: ReplayTrace) -> None:
 
 
 _TEXT = rr.TextLog.descriptor_text()
+
+
+@functools.cache
+def _fixed_rows() -> tuple[_Row, _Row]:
+    """The world's axes (Z up) and the skeleton's annotation context, as style rows."""
+    return (_row_of(rr.ViewCoordinates.RIGHT_HAND_Z_UP, "ViewCoordinates/RIGHT_HAND_Z_UP"),
+            _row_of(_skeleton_context(), "AnnotationContext/COCO17"))
+
 _INFO = _row_of(rr.TextLog.from_fields(level=rr.TextLogLevel.INFO))
 
 
@@ -1159,8 +1213,8 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
         # arms side by side: each arm's series in its UAV's colour, named after the arm
         return (f"{arm}: {name}", sim_color or color) if arm else (name, color)
 
-    rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    ctx = _skeleton_context()
+    rec.log("/world", _fixed_rows()[0], static=True)
+    ctx = _fixed_rows()[1]
     rec.log("/world/people", ctx, static=True)
     rec.log(IMAGE + "/keypoints", ctx, static=True)
     pinhole = trace.camera_K is not None and trace.camera_size is not None
