@@ -382,6 +382,7 @@ def _component_field(d: Any, typ: pa.DataType) -> pa.Field:
     return f
 
 
+_OFF1 = pa.array([0, 1], pa.int32())  # the offsets of one row of one value
 _ROW_ID_FIELD = pa.field("rerun.controls.RowId", pa.binary(16), False, metadata=_ROW_ID_MD)
 
 
@@ -482,7 +483,7 @@ class ChunkLog:
         alone in its chunk (:class:`_Row` with a key) gives the chunk built once per
         process for its entity and key (:func:`_style_chunk`: ids from the content, not
         from this log's base)."""
-        built = self._built()
+        built = self._built(lazy=True)
         ids = _tuid_words(self.base, (1 << 40) + np.arange(self._rows, dtype=np.uint64))
         out = []
         for k, (first, path, times, cols, numbers) in enumerate(built):
@@ -491,18 +492,25 @@ class ChunkLog:
                        else self._chunk(k, path, times, cols, numbers, ids=ids))
         return out
 
-    def _built(self) -> list[tuple[int, str, list, list, np.ndarray]]:
+    def _built(self, lazy: bool = False) -> list[tuple[int, str, list, list | None,
+                                                          np.ndarray]]:
         """Every chunk's parts (first row, path, timelines, components, row numbers), in
-        the order of the first row: chunk k of :meth:`chunks` is ``_chunk(k, *parts[1:])``."""
+        the order of the first row: chunk k of :meth:`chunks` is ``_chunk(k, *parts[1:])``.
+        ``lazy``: the components of a style row whose chunk is built already are None."""
         built = list(self._chunks)
         for (path, descs, tl), rows in self._groups.items():
+            if (lazy and len(rows) == 1 and not tl and rows[0][0] in self._keys
+                    and (path, self._keys[rows[0][0]]) in _STYLE_CHUNKS):
+                built.append((rows[0][0], path, [], None, np.array([rows[0][0]], np.uint64)))
+                continue
             times = [(n, t, np.array([r[1][k] for r in rows], np.int64))
                      for k, (n, t) in enumerate(tl)]
             cols = []
             for k, d in enumerate(descs):
                 parts = [r[2][k] for r in rows]
                 if len(parts) == 1:
-                    off = pa.array([0, len(parts[0])], pa.int32())
+                    off = _OFF1 if len(parts[0]) == 1 else pa.array([0, len(parts[0])],
+                                                                    pa.int32())
                 else:
                     off = pa.array(np.concatenate([[0], np.cumsum([len(p) for p in parts])]),
                                    pa.int32())
@@ -553,12 +561,13 @@ def style_number(path: str, key: str) -> int:
     return int.from_bytes(hashlib.sha256(f"{path}\n{key}".encode()).digest()[:5], "big")
 
 
-def _style_chunk(path: str, key: str, cols: list) -> Any:
+def _style_chunk(path: str, key: str, cols: list | None) -> Any:
     """The static chunk of the style row ``key`` at ``path`` (components ``cols``), built
     once per process: a style row is the same in every recording, so its chunk and ids
     are (:func:`style_number`)."""
     chunk = _STYLE_CHUNKS.get((path, key))
     if chunk is None:
+        assert cols is not None
         n = style_number(path, key)
         chunk = ChunkLog(STYLE_BASE)._chunk(n, path, [], cols, np.array([n], np.uint64))
         if len(_STYLE_CHUNKS) > 4096:
@@ -576,9 +585,9 @@ def _component_name(x: tuple) -> str:
 
 
 def _consecutive(numbers: np.ndarray) -> bool:
-    """Whether the row numbers are one run n, n + 1, …"""
-    return len(numbers) > 0 and int(numbers[-1]) - int(numbers[0]) == len(numbers) - 1 and (
-        len(numbers) < 3 or bool((np.diff(numbers) == 1).all()))
+    """Whether the row numbers (increasing: rows are numbered as logged) are one run
+    n, n + 1, …"""
+    return len(numbers) > 0 and int(numbers[-1]) - int(numbers[0]) == len(numbers) - 1
 
 
 class _Row:
@@ -1111,8 +1120,12 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
 
 def _u16_formats(images: Sequence[np.ndarray]) -> pa.Array:
     """The ImageFormat (width, height, U16) of each image, one conversion per distinct
-    shape."""
-    shapes = [m.shape[:2] for m in images]
+    shape (the column built once per process and sequence of shapes)."""
+    return _u16_formats_of(tuple(m.shape[:2] for m in images))
+
+
+@functools.lru_cache(maxsize=64)
+def _u16_formats_of(shapes: tuple[tuple[int, int], ...]) -> pa.Array:
     uniq = sorted(set(shapes))
     fmt = rr.components.ImageFormatBatch([rr.components.ImageFormat(
         width=w, height=h, channel_datatype="U16") for h, w in uniq]).as_arrow_array()
