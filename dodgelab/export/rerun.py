@@ -1410,19 +1410,22 @@ def _xxh32_kernel(data: np.ndarray, seed: int) -> int:  # pragma: no cover - com
         v2 = (seed + p2) & m
         v3 = seed & m
         v4 = (seed - p1) & m
-        while i + 16 <= n:
-            w = np.empty(4, np.int64)
-            for k in range(4):
-                j = i + 4 * k
-                w[k] = (np.int64(data[j]) | np.int64(data[j + 1]) << 8
-                        | np.int64(data[j + 2]) << 16 | np.int64(data[j + 3]) << 24)
-            x = (v1 + w[0] * p2) & m
+        while i + 16 <= n:  # four little-endian 32-bit lanes per 16-byte stripe
+            w0 = (np.int64(data[i]) | np.int64(data[i + 1]) << 8
+                  | np.int64(data[i + 2]) << 16 | np.int64(data[i + 3]) << 24)
+            w1 = (np.int64(data[i + 4]) | np.int64(data[i + 5]) << 8
+                  | np.int64(data[i + 6]) << 16 | np.int64(data[i + 7]) << 24)
+            w2 = (np.int64(data[i + 8]) | np.int64(data[i + 9]) << 8
+                  | np.int64(data[i + 10]) << 16 | np.int64(data[i + 11]) << 24)
+            w3 = (np.int64(data[i + 12]) | np.int64(data[i + 13]) << 8
+                  | np.int64(data[i + 14]) << 16 | np.int64(data[i + 15]) << 24)
+            x = (v1 + w0 * p2) & m
             v1 = (((x << 13) | (x >> 19)) & m) * p1 & m
-            x = (v2 + w[1] * p2) & m
+            x = (v2 + w1 * p2) & m
             v2 = (((x << 13) | (x >> 19)) & m) * p1 & m
-            x = (v3 + w[2] * p2) & m
+            x = (v3 + w2 * p2) & m
             v3 = (((x << 13) | (x >> 19)) & m) * p1 & m
-            x = (v4 + w[3] * p2) & m
+            x = (v4 + w3 * p2) & m
             v4 = (((x << 13) | (x >> 19)) & m) * p1 & m
             i += 16
         h = ((((v1 << 1) | (v1 >> 31)) & m) + (((v2 << 7) | (v2 >> 25)) & m)
