@@ -452,3 +452,35 @@ def test_finite_candidates_at_once_are_is_finite_candidate() -> None:
     cands[5].p0 = np.zeros(4)  # malformed: every candidate is then tested on its own
     want = [is_finite_candidate(c) for c in cands]
     assert finite_candidates(cands) == want and not want[5]
+
+
+def test_style_chunks_are_shared_by_recordings_and_numbered_from_their_content() -> None:
+    """A style row's chunk is one object for every recording of the process (two trials
+    with different t0), numbered by the first 5 bytes of the SHA-256 of its path and key
+    (computed here with hashlib directly); the trials' own chunks keep their own ids."""
+    import dataclasses
+    import hashlib
+
+    a = make_trace(6)
+    b = dataclasses.replace(a, t0_ns=int(a.t0_ns) + 123_456_789)
+    logs = []
+    for tr in (a, b):
+        log = er.ChunkLog(int(tr.t0_ns))
+        er.log_trace(log, tr, iter(make_frames(6)))
+        logs.append((log, log.chunks()))
+    (la, ca), (lb, cb) = logs
+    sa = {c.entity_path: c for c in ca if _is_style(c)}
+    sb = {c.entity_path: c for c in cb if _is_style(c)}
+    assert len(sa) >= 10 and sa.keys() == sb.keys()
+    assert all(sa[p] is sb[p] for p in sa)  # built once, the same chunk
+    keys = {(path, la._keys[first]) for first, path, times, _, numbers in la._built()
+            if first in la._keys and not times and len(numbers) == 1}
+    assert {p for p, _ in keys} == set(sa)
+    for path, key in keys:
+        n = int.from_bytes(hashlib.sha256(f"{path}\n{key}".encode()).digest()[:5], "big")
+        assert er.style_number(path, key) == n
+        assert sa[path].id[6:].upper() == f"{er.STYLE_BASE:016X}{n:016X}"
+    own_a = [c.id for c in ca if not _is_style(c)]
+    own_b = [c.id for c in cb if not _is_style(c)]
+    assert own_a[0].upper().endswith(er._tuid(int(a.t0_ns), 0).hex().upper())
+    assert own_b[0].upper().endswith(er._tuid(int(b.t0_ns), 0).hex().upper())

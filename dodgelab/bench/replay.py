@@ -41,7 +41,9 @@ def _rrd_write(ctx: BenchContext) -> dict[str, float]:
     """CPU of the process (the SDK's encoder threads included), CPU of the calling thread
     alone (building the content and chunks; the rest is the SDK's encoding, LZ4 and
     footer) and wall time of writing replay.rrd alone from a replayed trace, median and
-    minimum over the repeats."""
+    minimum over the repeats. Each write goes to a new file, as a replay writes into its
+    new folder (renamed over an existing file, ext4 starts the new file's writeback in
+    the calling thread: ≈ 1.5–2 ms more)."""
     import time
 
     from dodgelab.export.rerun import write_rrd
@@ -54,6 +56,7 @@ def _rrd_write(ctx: BenchContext) -> dict[str, float]:
     write_rrd(trace, iter(frames), out, recording_id="bench")  # warm-up
     cpu, own, wall = [], [], []
     for _ in range(3 if ctx.quick else 7):
+        out.unlink(missing_ok=True)
         c0, h0, t0 = time.process_time(), time.thread_time(), time.perf_counter()
         write_rrd(trace, iter(frames), out, recording_id="bench")
         cpu.append((time.process_time() - c0) * 1e3)
