@@ -45,8 +45,10 @@ columns by a :class:`ChunkLog` (no scratch recording; the SDK's own logging path
 (:func:`recording_name`), its start time is the trial's t0 and the default timeline is
 ``trial_time``. The bulk columns are built with pyarrow (:func:`_column`; each checked in
 the tests against the archetype classes' own), the static style rows converted once per
-process (:func:`_style`), and the default blueprint's chunks built once per process
-with only the 3D eye's rows per recording (:func:`blueprint_chunks`). With a
+process (:func:`_style`) and each one's chunk too (:func:`_style_chunk`: the same in every
+recording, so its ids come from its content, :func:`style_number` from
+:data:`STYLE_BASE`, not from the trial), and the default blueprint's chunks built once per
+process with only the 3D eye's rows per recording (:func:`blueprint_chunks`). With a
 ``recording_id`` the file is reproducible byte for byte: every
 message of the stream is (:func:`write_rrd`), and the footer, which the SDK lays out in
 hash-map order, is rewritten in a canonical order (:func:`canonical_footer`). The
@@ -394,7 +396,9 @@ class ChunkLog:
     ``send_columns``, without the SDK's batcher, scratch file or wall clock, plus
     :meth:`columns`, ``send_columns`` taking ready Arrow arrays. Ids are deterministic: the
     n-th row logged gets the TUID ``(base, 2**40 + n)``, and the chunks, numbered by their
-    first row, ``(base, k)`` — the numbering the renumbered SDK stream had. Every
+    first row, ``(base, k)`` — the numbering the renumbered SDK stream had — except a
+    static style row alone in its chunk, whose chunk is built once per process with ids
+    from its content (:func:`_style_chunk`; its row still counts in n and k). Every
     ``send_columns`` call is one chunk; ``log`` rows of one entity with the same
     components and timelines share one (as the batcher cut them). ``prefix`` goes before
     every entity path (arms side by side). Each chunk is assembled as the Arrow record
