@@ -463,9 +463,9 @@ class ChunkLog:
         ``comps`` (descriptor, list array with one entry per row, or a plain array of one
         component per row). As ``Chunk.from_columns`` does, the rows are sorted (stably)
         by the alphabetically first timeline; no rows, no chunk."""
-        tl = [(n, a.type, _time_values(a)) for n, a in times]
+        tl = [(n, a.type, _time_values(a), a) for n, a in times]
         cl = [(d, _unit_lists(a)) for d, a in comps]
-        lens = {len(v) for _, _, v in tl} | {len(a) for _, a in cl}
+        lens = {len(v) for _, _, v, _ in tl} | {len(a) for _, a in cl}
         if len(lens) > 1:
             raise ValueError(f"{path}: columns of different lengths {sorted(lens)}")
         n = lens.pop() if lens else 0
@@ -475,9 +475,12 @@ class ChunkLog:
             first = min(tl, key=lambda x: x[0])[2]
             if np.any(first[1:] < first[:-1]):
                 perm = np.argsort(first, kind="stable")
-                tl = [(nm, t, v[perm]) for nm, t, v in tl]
+                tl = [(nm, t, v[perm]) for nm, t, v, _ in tl]
                 take = pa.array(perm)
                 cl = [(d, a.take(take)) for d, a in cl]
+            else:  # the arrays as given (no nulls: their int64 values are ``v``)
+                tl = [(nm, t, v, a if a.null_count == 0 and a.offset == 0 else None)
+                      for nm, t, v, a in tl]
         self._chunks.append((self._rows, self.prefix + path, tl, cl,
                              self._rows + np.arange(n, dtype=np.uint64)))
         self._rows += n
@@ -537,9 +540,11 @@ class ChunkLog:
                  else ids[numbers])
         arrays = [pa.FixedSizeBinaryArray.from_buffers(_TUID_TYPE, len(words),
                                                        [None, pa.py_buffer(words)])]
-        for name, typ, v in (sorted(times, key=_first) if len(times) > 1 else times):
+        for tm in (sorted(times, key=_first) if len(times) > 1 else times):
+            name, typ, v = tm[:3]  # (timeline, type, int64 ns[, the same as an Arrow array])
             fields.append(_index_field(name, typ, len(v) < 2 or not (v[1:] < v[:-1]).any()))
-            arrays.append(_time_array(v, typ))
+            arrays.append(tm[3] if len(tm) > 3 and tm[3] is not None
+                          else _time_array(v, typ))
         for d, arr in (sorted(cols, key=_component_name) if len(cols) > 1 else cols):
             fields.append(_component_field(d, arr.type))
             arrays.append(arr)
