@@ -43,9 +43,12 @@ def _rrd_write(ctx: BenchContext) -> dict[str, float]:
     footer) and wall time of writing replay.rrd alone from a replayed trace, median and
     minimum over the repeats. Each write goes to a new file, as a replay writes into its
     new folder (renamed over an existing file, ext4 starts the new file's writeback in
-    the calling thread: ≈ 1.5–2 ms more)."""
+    the calling thread: ≈ 1.5–2 ms more). ``rrd_sdk_floor_*``: the process CPU of the
+    SDK alone writing the same recording's finished chunks and blueprint (no content to
+    build, no footer rewrite) — what no change on this side of the SDK goes below."""
     import time
 
+    from dodgelab.export import rerun as er
     from dodgelab.export.rerun import write_rrd
     from dodgelab.sim.replay import run_replay
 
@@ -62,10 +65,22 @@ def _rrd_write(ctx: BenchContext) -> dict[str, float]:
         cpu.append((time.process_time() - c0) * 1e3)
         own.append((time.thread_time() - h0) * 1e3)
         wall.append((time.perf_counter() - t0) * 1e3)
+    log = er.ChunkLog(int(trace.t0_ns))
+    er.log_trace(log, trace, iter(frames))
+    chunks, bp = log.chunks(), er.blueprint_chunks(eye=er.side_eye(trace))
+    er.write_chunks(chunks, out, bp)  # warm-up
+    floor = []
+    for _ in range(3 if ctx.quick else 7):
+        out.unlink(missing_ok=True)
+        c0 = time.process_time()
+        er.write_chunks(chunks, out, bp)
+        floor.append((time.process_time() - c0) * 1e3)
     return {"rrd_cpu_p50_ms": round(float(np.median(cpu)), 1),
             "rrd_cpu_min_ms": round(min(cpu), 1),
             "rrd_thread_cpu_p50_ms": round(float(np.median(own)), 1),
-            "rrd_wall_p50_ms": round(float(np.median(wall)), 1)}
+            "rrd_wall_p50_ms": round(float(np.median(wall)), 1),
+            "rrd_sdk_floor_cpu_p50_ms": round(float(np.median(floor)), 1),
+            "rrd_sdk_floor_cpu_min_ms": round(min(floor), 1)}
 
 
 @benchmark("replay_trial_rerun")
@@ -73,11 +88,13 @@ def bench_replay_trial_rerun(ctx: BenchContext) -> dict[str, Any]:
     """The same replay writing replay.rrd too; ``ratio_vs_no_rerun`` is the cost of the .rrd
     (wall p50s), ``cpu_ratio_vs_no_rerun`` the same in CPU of the calling thread, and
     ``rrd_share`` the process CPU of writing the .rrd alone over the plain replay's CPU
-    (the issue's target: ≤ 0.10)."""
+    (the issue's target: ≤ 0.10), ``rrd_sdk_floor_share`` the same for the SDK's part
+    alone (:func:`_rrd_write`)."""
     res = _bench(ctx, rerun=True)
     base = _bench(ctx, rerun=False)
     res["ratio_vs_no_rerun"] = round(res["p50_ms"] / base["p50_ms"], 3)
     res["cpu_ratio_vs_no_rerun"] = round(res["cpu_p50_ms"] / base["cpu_p50_ms"], 3)
     res.update(_rrd_write(ctx))
     res["rrd_share"] = round(res["rrd_cpu_p50_ms"] / base["cpu_p50_ms"], 3)
+    res["rrd_sdk_floor_share"] = round(res["rrd_sdk_floor_cpu_p50_ms"] / base["cpu_p50_ms"], 3)
     return res
