@@ -259,15 +259,16 @@ def test_rows_logged_out_of_time_order_keep_their_ids_as_the_sdk_logs_them(tmp_p
 
 
 def test_cached_blueprint_chunks_are_the_blueprint_built_anew() -> None:
-    """The layout built once per process, with only the eye's rows rebuilt per call, gives
-    the chunks (ids, columns, metadata) of the whole blueprint built from scratch, for two
-    different eyes in turn, without an eye, and for arms side by side."""
+    """The layout built once per process, with only the eye's rows rebuilt per call (or
+    taken from the last calls with the same eye), gives the chunks (ids, columns,
+    metadata) of the whole blueprint built from scratch, for two different eyes in turn,
+    without an eye, and for arms side by side, each twice."""
     eyes = [rr.blueprint.EyeControls3D(position=[1.0, 2.0, 3.0], look_target=[0.0, 0.5, 1.0],
                                        eye_up=[0.0, 0.0, 1.0]),
             rr.blueprint.EyeControls3D(position=[-4.0, 7.5, 1.25], look_target=[2.0, 0.0, 0.0],
                                        eye_up=[0.0, 0.0, 1.0])]
-    for roots, eye in [(("",), eyes[0]), (("",), eyes[1]), (("",), None),
-                       (("/uad", "/hover"), eyes[1])]:
+    cases = [(("",), eyes[0]), (("",), eyes[1]), (("",), None), (("/uad", "/hover"), eyes[1])]
+    for roots, eye in cases + cases:  # the second time round from the eyes' cache
         fresh = er._blueprint_log(er.default_blueprint(roots, eye=eye)).chunks()
         cached = er.blueprint_chunks(roots, eye=eye)
         _assert_same_chunks(cached, fresh)

@@ -1381,13 +1381,27 @@ def blueprint_chunks(roots: Sequence[str] = ("",), timeline: str = "trial_time",
         arr = b.as_arrow_array()
         if arr is not None:
             cols.setdefault(b.component_descriptor(), arr)
-    log = ChunkLog(BLUEPRINT_BASE)
-    for k, (_, path, times, _, numbers) in enumerate(built):
-        if path.endswith("/EyeControls3D"):
-            out[k] = log._chunk(k, path, times, [
-                (d, pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a))
-                for d, a in cols.items()], numbers)
+    # the eye's chunks, kept for the next call with the same layout and eye (the replays
+    # of one trial with several planners share the eye)
+    key = (tuple(roots), timeline, tuple((d.component, str(a.type), repr(a.to_pylist()))
+                                         for d, a in cols.items()))
+    eyes = _EYE_CHUNKS.get(key)
+    if eyes is None:
+        log = ChunkLog(BLUEPRINT_BASE)
+        eyes = {k: log._chunk(k, path, times, [
+                    (d, pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a))
+                    for d, a in cols.items()], numbers)
+                for k, (_, path, times, _, numbers) in enumerate(built)
+                if path.endswith("/EyeControls3D")}
+        if len(_EYE_CHUNKS) > 64:
+            _EYE_CHUNKS.clear()
+        _EYE_CHUNKS[key] = eyes
+    for k, chunk in eyes.items():
+        out[k] = chunk
     return out
+
+
+_EYE_CHUNKS: dict[tuple, dict[int, Any]] = {}
 
 
 def _blueprint_storage(blueprint: rrb.Blueprint | Sequence[Any]) -> Any:
