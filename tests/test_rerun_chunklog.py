@@ -485,3 +485,23 @@ def test_style_chunks_are_shared_by_recordings_and_numbered_from_their_content()
     own_b = [c.id for c in cb if not _is_style(c)]
     assert own_a[0].upper().endswith(er._tuid(int(a.t0_ns), 0).hex().upper())
     assert own_b[0].upper().endswith(er._tuid(int(b.t0_ns), 0).hex().upper())
+
+
+@pytest.mark.parametrize("log, planner, system", [("smoke-0000", "hover", "papt-uad"),
+                                                  ("smoke-0001", None, "lu2022")])
+def test_direct_chunks_of_a_hover_and_a_baseline_replay(log: str, planner: str | None,
+                                                        system: str, tmp_path: Path) -> None:
+    """The same on a replay that plans nothing and on the baseline (its tracks,
+    predictions and boxes): every chunk's columns and metadata are the SDK-logged ones,
+    the style rows' chunks with their content ids."""
+    tr = run_replay(SMOKE.with_name(f"{log}.mcap"), planner=planner, keypoints="recorded",
+                    keep_frames=True, system=system)
+    frames = list(tr.frames)
+    direct = er.ChunkLog(int(tr.t0_ns))
+    er.log_trace(direct, tr, iter(frames))
+    got = direct.chunks()
+    _assert_same_chunks(got, _style_ids(got, er.raw_chunks(tr, iter(frames),
+                                                           tmp_path / "s.part")))
+    if system == "lu2022":
+        assert {"/world/baseline/tracks", "/world/camera/image/baseline_boxes"} <= {
+            c.entity_path for c in got}
