@@ -1223,6 +1223,7 @@ def _fixed_rows() -> tuple[_Row, _Row]:
     return (_row_of(rr.ViewCoordinates.RIGHT_HAND_Z_UP, "ViewCoordinates/RIGHT_HAND_Z_UP"),
             _row_of(_skeleton_context(), "AnnotationContext/COCO17"))
 
+
 _INFO = _row_of(rr.TextLog.from_fields(level=rr.TextLogLevel.INFO))
 
 
