@@ -42,8 +42,8 @@ def _rrd_write(ctx: BenchContext) -> dict[str, float]:
     alone (building the content and chunks; the rest is the SDK's encoding, LZ4 and
     footer) and wall time of writing replay.rrd alone from a replayed trace, median and
     minimum over the repeats. Each write goes to a new file, as a replay writes into its
-    new folder (renamed over an existing file, ext4 starts the new file's writeback in
-    the calling thread: ≈ 1.5–2 ms more). ``rrd_sdk_floor_*``: the process CPU of the
+    new folder (renamed over an existing file it costs ≈ 1.5–2 ms more in the calling
+    thread: ext4's writeback at such a rename). ``rrd_sdk_floor_*``: the process CPU of the
     SDK alone writing the same recording's finished chunks and blueprint (no content to
     build, no footer rewrite) — what no change on this side of the SDK goes below."""
     import time
