@@ -129,6 +129,11 @@ class PerceptionConfig:
         0.2, ASSUMED, "3D gate: ~3 sigma of a lifted wrist at 6 m (depth sigma ~6 cm) + wrist size")
     gate_speed_mps: float = param(
         18.0, ASSUMED, "3D gate: 1.5x the fastest wrist of the paper's throws (ball <= 13.3 m/s)")
+    other_hand_ratio: float = param(
+        0.5, ASSUMED, "a wrist point, the other wrist unseen, at less than this fraction of "
+        "its distance from its own predicted place from the other wrist's last point is the "
+        "other hand (a detector's left/right swap): the same half as the two-wrist unswap; "
+        "0 = off")
     spline_smoothing: float = param(
         1.0, ASSUMED, "'empirically selected' (§III-A-2); scaled by N*sigma^2, see papt.py")
     spline_penalty: str = param(
@@ -142,8 +147,9 @@ class PerceptionConfig:
         "the tracking tuning seed 11 (0.03 gave 0.58 m/s velocity RMSE at N = 8, 0.05 0.50)")
     theta_a: float = param(
         30.0, ASSUMED, "release acceleration threshold (m/s^2); wind-up/throw arm "
-        "accelerates >3 g. Checked on tuning seeds (beta 2): 20/30/45 dodged 111/112/94 of "
-        "138 throws")
+        "accelerates >3 g. Tuning seeds only, criterion as alpha: in the re-calibrated world "
+        "20 dodged 105 vs 102 of 138 (alpha 1, 3 / 0, p = 0.25) and 113 vs 111 (alpha 2, "
+        "2 / 0, p = 0.5), no idle at risk: no significant gain, 30 stays")
     candidate_grid_ms: float = param(
         5.0, ASSUMED, "fine grid for t_L inside the spline window (not only frame stamps)",
         minimum=0)
@@ -164,10 +170,11 @@ class ThreatConfig:
     """Ivory uncertainty and risk test (§III-B-1)."""
 
     alpha: float = param(
-        1.0, ASSUMED, "R(t) quadratic term, m/s^2 (not published). Tuning seeds only "
+        2.0, ASSUMED, "R(t) quadratic term, m/s^2 (not published). Tuning seeds only "
         "(ablation30 + robustness3 seed 2: 138 throws; 15 idle, 15 feints), criterion the "
-        "most uad dodges with no idle trial at risk: alpha 0.5/1/2 (gamma 0.1) dodged "
-        "92/100/109 with 0/0/1 idle at risk; alpha 1 with gamma 0.3 dodged 104 -> 1.0")
+        "most uad dodges with no idle trial at risk. Re-checked in the re-calibrated world "
+        "(README): alpha 1/2/3 dodged 102/111/113 with 0/0/1 idle at risk (alpha 2: 10 / 1, "
+        "p = 0.012) -> 2.0 (the previous world had picked 1.0)")
     beta: float = param(
         1.0, ASSUMED, "R(t) linear term, m/s (not published). Calibrated on tuning seeds "
         "only, criterion the most uad dodges with no idle trial put at risk: on the "
@@ -350,15 +357,16 @@ class SynthConfig:
     depth_disparity_steps: int = param(
         32, ASSUMED, "D4xx disparity output resolution 1/32 px: gives the far-range terracing")
     depth_noise_cell_px: int = param(
-        24, ASSUMED, "stereo noise is correlated over the matching window + spatial filter; "
-        "set on the tracking tuning seed 11 with depth_noise_static_frac (README: 16 px gave "
-        "0.38 m/s newest-instant velocity RMSE, 32 px a position RMSE of 0.046 m)")
+        32, ASSUMED, "stereo noise is correlated over the matching window + spatial filter; "
+        "set with depth_noise_static_frac on the tracking tuning seeds 11-18 (README: the "
+        "lowest pooled newest-instant velocity RMSE with the mean position RMSE within "
+        "+-15 % of the paper's; 24 px gave +17 %)")
     depth_noise_static_frac: float = param(
-        0.9, ASSUMED, "share of the stereo noise variance frozen in image coordinates for a "
+        0.95, ASSUMED, "share of the stereo noise variance frozen in image coordinates for a "
         "recording (the projector's dots are rigid with the imagers, so a surface at the same "
         "pixel and depth repeats its matching error; Intel reports spatial and temporal noise "
-        "apart); in [0, 1]. Set on the tracking tuning seed 11 towards the paper's 0.154 m/s "
-        "wrist velocity RMSE (README: 0 gave 0.74 m/s)")
+        "apart); in [0, 1], at most 0.95 (a D455 has temporal noise). Set with the cell size "
+        "on the tracking tuning seeds 11-18 (README: 0.9 gave 0.313 m/s pooled, 0.95 0.279)")
     depth_min_m: float = param(0.52, ASSUMED, "D455 min-Z (~0.52 m, datasheet)")
     depth_max_m: float = param(10.0, ASSUMED, "beyond ~10 m the D455 returns no depth")
     camera_transport_ms: float = param(
