@@ -29,6 +29,40 @@ def _table(chunks: list) -> list[tuple[str, str, pa.RecordBatch]]:
     return [(c.id, c.entity_path, c.to_record_batch()) for c in chunks]
 
 
+def _is_style(chunk) -> bool:  # type: ignore[no-untyped-def]
+    return chunk.id[6:22].upper() == f"{er.STYLE_BASE:016X}"
+
+
+def _style_ids(direct: list, reference: list) -> list:
+    """``reference`` (the SDK-logged chunks, renumbered) with the ids the direct chunks'
+    style rows carry: a static one-row chunk of a style row is built once per process,
+    its ids from its content, ``(STYLE_BASE, n)`` and row ``(STYLE_BASE, 2^40 + n)``
+    with n = style_number(path, key). Everything else of such a chunk (path, columns,
+    metadata) is compared by :func:`_assert_same_chunks` afterwards; the ids are checked
+    here: fixed base, chunk and row id of one number, unique."""
+    from rerun.chunk import Chunk
+
+    assert len(direct) == len(reference)
+    out, seen = [], set()
+    for d, r in zip(direct, reference, strict=True):
+        if not _is_style(d):
+            out.append(r)
+            continue
+        assert d.is_static and r.is_static and len(d) == len(r) == 1, d.entity_path
+        n = int(d.id[-16:], 16)
+        assert n < 2**40 and n not in seen
+        seen.add(n)
+        row = d.to_record_batch().column(0).cast(pa.binary()).to_pylist()
+        assert row == [(er.STYLE_BASE << 64 | (2**40 + n)).to_bytes(16, "big")]
+        rb = r.to_record_batch()
+        md = dict(rb.schema.metadata)
+        md[b"rerun:id"] = d.to_record_batch().schema.metadata[b"rerun:id"]
+        out += Chunk.from_record_batch(pa.RecordBatch.from_arrays(
+            [er._tuids(er.STYLE_BASE, np.array([2**40 + n], np.uint64)), *rb.columns[1:]],
+            schema=pa.schema(list(rb.schema), metadata=md)))
+    return out
+
+
 def _assert_same_chunks(direct: list, reference: list) -> None:
     a, b = _table(direct), _table(reference)
     assert [(i, p) for i, p, _ in a] == [(i, p) for i, p, _ in b]
@@ -48,6 +82,8 @@ def test_direct_chunks_are_the_sdk_logged_ones_on_a_smoke_trial(smoke_trace, tmp
     direct = log.chunks()
     reference = er.raw_chunks(smoke_trace, iter(smoke_trace.frames), tmp_path / "scratch.part")
     assert len(direct) > 40 and not list(tmp_path.iterdir())
+    reference = _style_ids(direct, reference)
+    assert sum(map(_is_style, direct)) >= 20
     _assert_same_chunks(direct, reference)
     # and the written files: byte for byte, whichever path built the chunks
     bp = er.default_blueprint(eye=er.side_eye(smoke_trace))
@@ -58,7 +94,8 @@ def test_direct_chunks_are_the_sdk_logged_ones_on_a_smoke_trial(smoke_trace, tmp
     assert a.read_bytes() == b.read_bytes() == c.read_bytes()
     # decoded from the file: every entity's component and timeline columns, row ids and
     # chunk ids are the SDK-logged ones
-    _assert_same_chunks(sorted(RrdReader(c).stream(), key=lambda ch: ch.id), reference)
+    _assert_same_chunks(sorted(RrdReader(c).stream(), key=lambda ch: ch.id),
+                        sorted(reference, key=lambda ch: ch.id))
 
 
 def test_direct_chunks_of_a_hand_built_trace_and_arms(tmp_path: Path) -> None:
@@ -68,7 +105,9 @@ def test_direct_chunks_of_a_hand_built_trace_and_arms(tmp_path: Path) -> None:
     frames = make_frames(8)
     log = er.ChunkLog(int(tr.t0_ns))
     er.log_trace(log, tr, iter(frames))
-    _assert_same_chunks(log.chunks(), er.raw_chunks(tr, iter(frames), tmp_path / "s.part"))
+    direct = log.chunks()
+    _assert_same_chunks(direct, _style_ids(direct, er.raw_chunks(tr, iter(frames),
+                                                                 tmp_path / "s.part")))
     arm = er.ChunkLog(int(tr.t0_ns), prefix="/hover")
     er.log_trace(arm, tr, None, sim_color=(1, 2, 3), arm="hover", properties=False)
     ref = [c for c in er.raw_chunks(tr, None, tmp_path / "s.part", sim_color=(1, 2, 3),
@@ -115,8 +154,12 @@ def test_row_and_chunk_ids_count_in_logging_order() -> None:
 def test_rrd_file_reads_back_with_deterministic_ids(tmp_path: Path) -> None:
     tr = make_trace(5)
     p = er.write_rrd(tr, iter(make_frames(5)), tmp_path / "r.rrd", recording_id="rid")
-    ids = [c.id for c in RrdReader(p).stream()]
+    chunks = list(RrdReader(p).stream())
+    ids = [c.id for c in chunks if not _is_style(c)]  # the trial's own chunks, in file order
     assert ids == sorted(ids) and ids[0] == "chunk_" + er._tuid(int(tr.t0_ns), 0).hex().upper()
+    styles = [c for c in chunks if _is_style(c)]  # the style rows' chunks: static, one row
+    assert len(styles) >= 10 and all(c.is_static and len(c) == 1 for c in styles)
+    assert len({c.id for c in chunks}) == len(chunks)
 
 
 def test_batched_samples_and_margins_equal_the_per_candidate_ones(smoke_trace) -> None:  # type: ignore[no-untyped-def]
@@ -216,15 +259,16 @@ def test_rows_logged_out_of_time_order_keep_their_ids_as_the_sdk_logs_them(tmp_p
 
 
 def test_cached_blueprint_chunks_are_the_blueprint_built_anew() -> None:
-    """The layout built once per process, with only the eye's rows rebuilt per call, gives
-    the chunks (ids, columns, metadata) of the whole blueprint built from scratch, for two
-    different eyes in turn, without an eye, and for arms side by side."""
+    """The layout built once per process, with only the eye's rows rebuilt per call (or
+    taken from the last calls with the same eye), gives the chunks (ids, columns,
+    metadata) of the whole blueprint built from scratch, for two different eyes in turn,
+    without an eye, and for arms side by side, each twice."""
     eyes = [rr.blueprint.EyeControls3D(position=[1.0, 2.0, 3.0], look_target=[0.0, 0.5, 1.0],
                                        eye_up=[0.0, 0.0, 1.0]),
             rr.blueprint.EyeControls3D(position=[-4.0, 7.5, 1.25], look_target=[2.0, 0.0, 0.0],
                                        eye_up=[0.0, 0.0, 1.0])]
-    for roots, eye in [(("",), eyes[0]), (("",), eyes[1]), (("",), None),
-                       (("/uad", "/hover"), eyes[1])]:
+    cases = [(("",), eyes[0]), (("",), eyes[1]), (("",), None), (("/uad", "/hover"), eyes[1])]
+    for roots, eye in cases + cases:  # the second time round from the eyes' cache
         fresh = er._blueprint_log(er.default_blueprint(roots, eye=eye)).chunks()
         cached = er.blueprint_chunks(roots, eye=eye)
         _assert_same_chunks(cached, fresh)
@@ -409,3 +453,55 @@ def test_finite_candidates_at_once_are_is_finite_candidate() -> None:
     cands[5].p0 = np.zeros(4)  # malformed: every candidate is then tested on its own
     want = [is_finite_candidate(c) for c in cands]
     assert finite_candidates(cands) == want and not want[5]
+
+
+def test_style_chunks_are_shared_by_recordings_and_numbered_from_their_content() -> None:
+    """A style row's chunk is one object for every recording of the process (two trials
+    with different t0), numbered by the first 5 bytes of the SHA-256 of its path and key
+    (computed here with hashlib directly); the trials' own chunks keep their own ids."""
+    import dataclasses
+    import hashlib
+
+    a = make_trace(6)
+    b = dataclasses.replace(a, t0_ns=int(a.t0_ns) + 123_456_789)
+    logs = []
+    for tr in (a, b):
+        log = er.ChunkLog(int(tr.t0_ns))
+        er.log_trace(log, tr, iter(make_frames(6)))
+        logs.append((log, log.chunks()))
+    (la, ca), (lb, cb) = logs
+    sa = {c.entity_path: c for c in ca if _is_style(c)}
+    sb = {c.entity_path: c for c in cb if _is_style(c)}
+    assert len(sa) >= 10 and sa.keys() == sb.keys()
+    assert all(sa[p] is sb[p] for p in sa)  # built once, the same chunk
+    keys = {(path, la._keys[first]) for first, path, times, _, numbers in la._built()
+            if first in la._keys and not times and len(numbers) == 1}
+    assert {p for p, _ in keys} == set(sa)
+    for path, key in keys:
+        n = int.from_bytes(hashlib.sha256(f"{path}\n{key}".encode()).digest()[:5], "big")
+        assert er.style_number(path, key) == n
+        assert sa[path].id[6:].upper() == f"{er.STYLE_BASE:016X}{n:016X}"
+    own_a = [c.id for c in ca if not _is_style(c)]
+    own_b = [c.id for c in cb if not _is_style(c)]
+    assert own_a[0].upper().endswith(er._tuid(int(a.t0_ns), 0).hex().upper())
+    assert own_b[0].upper().endswith(er._tuid(int(b.t0_ns), 0).hex().upper())
+
+
+@pytest.mark.parametrize("log, planner, system", [("smoke-0000", "hover", "papt-uad"),
+                                                  ("smoke-0001", None, "lu2022")])
+def test_direct_chunks_of_a_hover_and_a_baseline_replay(log: str, planner: str | None,
+                                                        system: str, tmp_path: Path) -> None:
+    """The same on a replay that plans nothing and on the baseline (its tracks,
+    predictions and boxes): every chunk's columns and metadata are the SDK-logged ones,
+    the style rows' chunks with their content ids."""
+    tr = run_replay(SMOKE.with_name(f"{log}.mcap"), planner=planner, keypoints="recorded",
+                    keep_frames=True, system=system)
+    frames = list(tr.frames)
+    direct = er.ChunkLog(int(tr.t0_ns))
+    er.log_trace(direct, tr, iter(frames))
+    got = direct.chunks()
+    _assert_same_chunks(got, _style_ids(got, er.raw_chunks(tr, iter(frames),
+                                                           tmp_path / "s.part")))
+    if system == "lu2022":
+        assert {"/world/baseline/tracks", "/world/camera/image/baseline_boxes"} <= {
+            c.entity_path for c in got}

@@ -45,8 +45,10 @@ columns by a :class:`ChunkLog` (no scratch recording; the SDK's own logging path
 (:func:`recording_name`), its start time is the trial's t0 and the default timeline is
 ``trial_time``. The bulk columns are built with pyarrow (:func:`_column`; each checked in
 the tests against the archetype classes' own), the static style rows converted once per
-process (:func:`_style`), and the default blueprint's chunks built once per process
-with only the 3D eye's rows per recording (:func:`blueprint_chunks`). With a
+process (:func:`_style`) and each one's chunk too (:func:`_style_chunk`: the same in every
+recording, so its ids come from its content, :func:`style_number` from
+:data:`STYLE_BASE`, not from the trial), and the default blueprint's chunks built once per
+process with only the 3D eye's rows per recording (:func:`blueprint_chunks`). With a
 ``recording_id`` the file is reproducible byte for byte: every
 message of the stream is (:func:`write_rrd`), and the footer, which the SDK lays out in
 hash-map order, is rewritten in a canonical order (:func:`canonical_footer`). The
@@ -57,6 +59,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import mmap
 import os
 import re
 import struct
@@ -72,6 +75,8 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from numba import njit
+from rerun.chunk import Chunk as _Chunk
+from rerun_bindings import ChunkInternal as _ChunkInternal
 
 from dodgelab.export.outputs_mcap import SPHERE_STEP_S, gravity_of
 from dodgelab.export.view import (  # noqa: F401 - DEPTH_* are this module's too
@@ -307,13 +312,18 @@ def _vectors(x: np.ndarray, descriptor: Any) -> pa.Array:
 _TUID_TYPE = pa.binary(16)
 
 
-def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
-    """The 16-byte TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers``, as one Arrow array."""
+def _tuid_words(base: int, numbers: np.ndarray) -> np.ndarray:
+    """The TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers`` as big-endian words (n, 2)."""
     words = np.empty((len(numbers), 2), ">u8")
     words[:, 0] = int(base) & (2**64 - 1)
     words[:, 1] = np.asarray(numbers, np.uint64)
+    return words
+
+
+def _tuids(base: int, numbers: np.ndarray) -> pa.Array:
+    """The 16-byte TUIDs ``(base, n)`` (:func:`_tuid`) of ``numbers``, as one Arrow array."""
     return pa.FixedSizeBinaryArray.from_buffers(_TUID_TYPE, len(numbers),
-                                                [None, pa.py_buffer(words)])
+                                                [None, pa.py_buffer(_tuid_words(base, numbers))])
 
 
 #: Field metadata of a chunk's row-id column (what ``Chunk.to_record_batch`` gives).
@@ -374,6 +384,7 @@ def _component_field(d: Any, typ: pa.DataType) -> pa.Field:
     return f
 
 
+_OFF1 = pa.array([0, 1], pa.int32())  # the offsets of one row of one value
 _ROW_ID_FIELD = pa.field("rerun.controls.RowId", pa.binary(16), False, metadata=_ROW_ID_MD)
 
 
@@ -385,7 +396,9 @@ class ChunkLog:
     ``send_columns``, without the SDK's batcher, scratch file or wall clock, plus
     :meth:`columns`, ``send_columns`` taking ready Arrow arrays. Ids are deterministic: the
     n-th row logged gets the TUID ``(base, 2**40 + n)``, and the chunks, numbered by their
-    first row, ``(base, k)`` — the numbering the renumbered SDK stream had. Every
+    first row, ``(base, k)`` — the numbering the renumbered SDK stream had — except a
+    static style row alone in its chunk, whose chunk is built once per process with ids
+    from its content (:func:`_style_chunk`; its row still counts in n and k). Every
     ``send_columns`` call is one chunk; ``log`` rows of one entity with the same
     components and timelines share one (as the batcher cut them). ``prefix`` goes before
     every entity path (arms side by side). Each chunk is assembled as the Arrow record
@@ -396,6 +409,7 @@ class ChunkLog:
     def __init__(self, base: int, prefix: str = "") -> None:
         self.base, self.prefix = int(base), prefix
         self._rows = 0
+        self._keys: dict[int, str] = {}  # row number -> style key (static style rows)
         self._time: dict[str, tuple[pa.DataType, int]] = {}
         self._groups: dict[tuple, list] = {}
         # (first row, path, [(timeline, type, int64 ns)], [(descriptor, list array)], rows)
@@ -425,6 +439,8 @@ class ChunkLog:
             arr = b.as_arrow_array()
             if arr is not None:
                 cols.setdefault(b.component_descriptor(), arr)  # the first wins, as in rr.log
+        if static and isinstance(entity, _Row) and entity.key is not None:
+            self._keys[self._rows] = entity.key
         self.row(path, cols, static)
 
     def row(self, path: str, cols: dict[Any, pa.Array], static: bool = False) -> None:
@@ -447,9 +463,9 @@ class ChunkLog:
         ``comps`` (descriptor, list array with one entry per row, or a plain array of one
         component per row). As ``Chunk.from_columns`` does, the rows are sorted (stably)
         by the alphabetically first timeline; no rows, no chunk."""
-        tl = [(n, a.type, _time_values(a)) for n, a in times]
+        tl = [(n, a.type, _time_values(a), a) for n, a in times]
         cl = [(d, _unit_lists(a)) for d, a in comps]
-        lens = {len(v) for _, _, v in tl} | {len(a) for _, a in cl}
+        lens = {len(v) for _, _, v, _ in tl} | {len(a) for _, a in cl}
         if len(lens) > 1:
             raise ValueError(f"{path}: columns of different lengths {sorted(lens)}")
         n = lens.pop() if lens else 0
@@ -459,29 +475,49 @@ class ChunkLog:
             first = min(tl, key=lambda x: x[0])[2]
             if np.any(first[1:] < first[:-1]):
                 perm = np.argsort(first, kind="stable")
-                tl = [(nm, t, v[perm]) for nm, t, v in tl]
+                tl = [(nm, t, v[perm]) for nm, t, v, _ in tl]
                 take = pa.array(perm)
                 cl = [(d, a.take(take)) for d, a in cl]
+            else:  # the arrays as given (no nulls: their int64 values are ``v``)
+                tl = [(nm, t, v, a if a.null_count == 0 and a.offset == 0 else None)
+                      for nm, t, v, a in tl]
         self._chunks.append((self._rows, self.prefix + path, tl, cl,
                              self._rows + np.arange(n, dtype=np.uint64)))
         self._rows += n
 
     def chunks(self) -> list[Any]:
-        """Every chunk, identified and in the order of its first row."""
-        return [self._chunk(k, *b[1:]) for k, b in enumerate(self._built())]
+        """Every chunk, identified and in the order of its first row. A static style row
+        alone in its chunk (:class:`_Row` with a key) gives the chunk built once per
+        process for its entity and key (:func:`_style_chunk`: ids from the content, not
+        from this log's base)."""
+        built = self._built(lazy=True)
+        ids = _tuid_words(self.base, (1 << 40) + np.arange(self._rows, dtype=np.uint64))
+        out = []
+        for k, (first, path, times, cols, numbers) in enumerate(built):
+            key = self._keys.get(first) if not times and len(numbers) == 1 else None
+            out.append(_style_chunk(path, key, cols) if key is not None
+                       else self._chunk(k, path, times, cols, numbers, ids=ids))
+        return out
 
-    def _built(self) -> list[tuple[int, str, list, list, np.ndarray]]:
+    def _built(self, lazy: bool = False) -> list[tuple[int, str, list, list | None,
+                                                          np.ndarray]]:
         """Every chunk's parts (first row, path, timelines, components, row numbers), in
-        the order of the first row: chunk k of :meth:`chunks` is ``_chunk(k, *parts[1:])``."""
+        the order of the first row: chunk k of :meth:`chunks` is ``_chunk(k, *parts[1:])``.
+        ``lazy``: the components of a style row whose chunk is built already are None."""
         built = list(self._chunks)
         for (path, descs, tl), rows in self._groups.items():
+            if (lazy and len(rows) == 1 and not tl and rows[0][0] in self._keys
+                    and (path, self._keys[rows[0][0]]) in _STYLE_CHUNKS):
+                built.append((rows[0][0], path, [], None, np.array([rows[0][0]], np.uint64)))
+                continue
             times = [(n, t, np.array([r[1][k] for r in rows], np.int64))
                      for k, (n, t) in enumerate(tl)]
             cols = []
             for k, d in enumerate(descs):
                 parts = [r[2][k] for r in rows]
                 if len(parts) == 1:
-                    off = pa.array([0, len(parts[0])], pa.int32())
+                    off = _OFF1 if len(parts[0]) == 1 else pa.array([0, len(parts[0])],
+                                                                    pa.int32())
                 else:
                     off = pa.array(np.concatenate([[0], np.cumsum([len(p) for p in parts])]),
                                    pa.int32())
@@ -493,18 +529,23 @@ class ChunkLog:
         built.sort(key=lambda x: x[0])
         return built
 
-    def _chunk(self, k: int, path: str, times: list, cols: list, numbers: np.ndarray) -> Any:
+    def _chunk(self, k: int, path: str, times: list, cols: list, numbers: np.ndarray,
+               ids: np.ndarray | None = None) -> Any:
         """The k-th chunk as the SDK's record batch: row ids, timelines (by name), then the
-        components (by name), each with the ``rerun:`` field metadata."""
-        from rerun.chunk import Chunk
-        from rerun_bindings import ChunkInternal
-
+        components (by name), each with the ``rerun:`` field metadata. ``ids`` (optional)
+        are the TUID words (:func:`_tuid_words`) of every row of the log, by row number."""
         fields = [_ROW_ID_FIELD]
-        arrays = [_tuids(self.base, (1 << 40) + numbers)]
-        for name, typ, v in sorted(times, key=lambda x: x[0]):
-            fields.append(_index_field(name, typ, len(v) < 2 or not bool(np.any(v[1:] < v[:-1]))))
-            arrays.append(_time_array(v, typ))
-        for d, arr in sorted(cols, key=lambda x: x[0].component):
+        words = (_tuid_words(self.base, (1 << 40) + numbers) if ids is None
+                 else ids[numbers[0]:numbers[-1] + 1] if _consecutive(numbers)
+                 else ids[numbers])
+        arrays = [pa.FixedSizeBinaryArray.from_buffers(_TUID_TYPE, len(words),
+                                                       [None, pa.py_buffer(words)])]
+        for tm in (sorted(times, key=_first) if len(times) > 1 else times):
+            name, typ, v = tm[:3]  # (timeline, type, int64 ns[, the same as an Arrow array])
+            fields.append(_index_field(name, typ, len(v) < 2 or not (v[1:] < v[:-1]).any()))
+            arrays.append(tm[3] if len(tm) > 3 and tm[3] is not None
+                          else _time_array(v, typ))
+        for d, arr in (sorted(cols, key=_component_name) if len(cols) > 1 else cols):
             fields.append(_component_field(d, arr.type))
             arrays.append(arr)
         schema = pa.schema(fields, metadata={
@@ -513,16 +554,62 @@ class ChunkLog:
         rb = pa.RecordBatch.from_arrays(arrays, schema=schema)
         # what Chunk.from_record_batch(rb) does for one identified chunk, without its
         # reader wrapping
-        return Chunk(ChunkInternal.from_record_batch(rb, "auto", [], None)[0])
+        return _Chunk(_ChunkInternal.from_record_batch(rb, "auto", [], None)[0])
+
+
+#: The TUID base of the style chunks' ids (:func:`_style_chunk`): like the blueprint's,
+#: a fixed base, so a style row's chunk is the same in every recording.
+STYLE_BASE = 0x0D0D57E1E0000000
+_STYLE_CHUNKS: dict[tuple[str, str], Any] = {}
+
+
+def style_number(path: str, key: str) -> int:
+    """The 40-bit number of the style row ``key`` at ``path``: its chunk id is
+    ``(STYLE_BASE, n)`` and its row id ``(STYLE_BASE, 2**40 + n)`` (the first 5 bytes of
+    the SHA-256 of path and key)."""
+    return int.from_bytes(hashlib.sha256(f"{path}\n{key}".encode()).digest()[:5], "big")
+
+
+def _style_chunk(path: str, key: str, cols: list | None) -> Any:
+    """The static chunk of the style row ``key`` at ``path`` (components ``cols``), built
+    once per process: a style row is the same in every recording, so its chunk and ids
+    are (:func:`style_number`)."""
+    chunk = _STYLE_CHUNKS.get((path, key))
+    if chunk is None:
+        assert cols is not None
+        n = style_number(path, key)
+        chunk = ChunkLog(STYLE_BASE)._chunk(n, path, [], cols, np.array([n], np.uint64))
+        if len(_STYLE_CHUNKS) > 4096:
+            _STYLE_CHUNKS.clear()
+        _STYLE_CHUNKS[(path, key)] = chunk
+    return chunk
+
+
+def _first(x: tuple) -> Any:
+    return x[0]
+
+
+def _component_name(x: tuple) -> str:
+    return x[0].component
+
+
+def _consecutive(numbers: np.ndarray) -> bool:
+    """Whether the row numbers (increasing: rows are numbered as logged) are one run
+    n, n + 1, …"""
+    return len(numbers) > 0 and int(numbers[-1]) - int(numbers[0]) == len(numbers) - 1
 
 
 class _Row:
-    """The component batches of one archetype row, converted once (:func:`_style`)."""
+    """The component batches of one archetype row, converted once (:func:`_style`).
 
-    __slots__ = ("batches",)
+    ``key`` names a row whose content is fixed by it (a style row: the same for every
+    recording); logged static, its chunk is built once per process and entity
+    (:func:`_style_chunk`)."""
 
-    def __init__(self, batches: list[_Col]) -> None:
-        self.batches = batches
+    __slots__ = ("batches", "key")
+
+    def __init__(self, batches: list[_Col], key: str | None = None) -> None:
+        self.batches, self.key = batches, key
 
     def as_component_batches(self) -> list[_Col]:
         return self.batches
@@ -538,9 +625,9 @@ def _style(kind: Any, **fields: Any) -> _Row:
     key = f"{kind.__name__}{sorted(fields.items())!r}"
     row = _STYLES.get(key)
     if row is None:
-        arch = kind.from_fields(**fields) if hasattr(kind, "from_fields") else kind(**fields)
-        row = _Row([_Col(b.component_descriptor(), b.as_arrow_array())
-                    for b in arch.as_component_batches() if b.as_arrow_array() is not None])
+        row = _row_of(kind.from_fields(**fields) if hasattr(kind, "from_fields")
+                      else kind(**fields))
+        row.key = key
         if len(_STYLES) > 4096:
             _STYLES.clear()
         _STYLES[key] = row
@@ -967,15 +1054,33 @@ def _log_ball(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> Non
 def _log_pinholes(rec: rr.RecordingStream, K: np.ndarray, width: int, height: int) -> None:
     """Static pinholes of the colour image and of the subsampled depth."""
     K = np.asarray(K, float)
-    rec.log(IMAGE, rr.Pinhole(image_from_camera=K, resolution=[int(width), int(height)],
-                              camera_xyz=rr.ViewCoordinates.RDF), static=True)
+    image, depth = _pinhole_rows(K.tobytes(), int(width), int(height))
+    rec.log(IMAGE, image, static=True)
+    rec.log(DEPTH, depth, static=True)
+
+
+@functools.lru_cache(maxsize=64)
+def _pinhole_rows(K_bytes: bytes, width: int, height: int) -> tuple[_Row, _Row]:
+    """The two pinholes' rows (:func:`_log_pinholes`) of a camera, converted once per
+    process and camera."""
+    K = np.frombuffer(K_bytes, float).reshape(3, 3)
     s = DEPTH_STRIDE
     Kd = K.copy()
     Kd[:2] /= s
-    rec.log(DEPTH, rr.Pinhole(image_from_camera=Kd, resolution=[-(-int(width) // s),
-                                                                -(-int(height) // s)],
-                              camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3),
-            static=True)
+    cam = f"{K_bytes.hex()}/{width}x{height}"
+    return (_row_of(rr.Pinhole(image_from_camera=K, resolution=[width, height],
+                               camera_xyz=rr.ViewCoordinates.RDF), f"Pinhole/image/{cam}"),
+            _row_of(rr.Pinhole(image_from_camera=Kd, resolution=[-(-width // s),
+                                                                 -(-height // s)],
+                               camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3),
+                    f"Pinhole/depth/{s}/{cam}"))
+
+
+def _row_of(arch: Any, key: str | None = None) -> _Row:
+    """An archetype's component batches (the non-empty ones), converted once; ``key``
+    as in :class:`_Row`."""
+    return _Row([_Col(b.component_descriptor(), b.as_arrow_array())
+                 for b in arch.as_component_batches() if b.as_arrow_array() is not None], key)
 
 
 def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
@@ -1024,8 +1129,12 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
 
 def _u16_formats(images: Sequence[np.ndarray]) -> pa.Array:
     """The ImageFormat (width, height, U16) of each image, one conversion per distinct
-    shape."""
-    shapes = [m.shape[:2] for m in images]
+    shape (the column built once per process and sequence of shapes)."""
+    return _u16_formats_of(tuple(m.shape[:2] for m in images))
+
+
+@functools.lru_cache(maxsize=64)
+def _u16_formats_of(shapes: tuple[tuple[int, int], ...]) -> pa.Array:
     uniq = sorted(set(shapes))
     fmt = rr.components.ImageFormatBatch([rr.components.ImageFormat(
         width=w, height=h, channel_datatype="U16") for h, w in uniq]).as_arrow_array()
@@ -1096,9 +1205,26 @@ def _log_closest(rec: rr.RecordingStream, trace: ReplayTrace) -> None:
     if u is None or q is None:
         return
     d = float(np.linalg.norm(u - q))
-    rec.log("/world/closest_approach", rr.LineStrips3D(
-        [np.stack([u, q])], colors=[_C_CLOSEST], radii=[0.01],
-        labels=[f"closest {d:.2f} m at {float(t):.2f} s"], show_labels=True), static=True)
+    # LineStrips3D([[u, q]], colors, radii, labels, show_labels=True), built directly
+    rec.log("/world/closest_approach", _Row([
+        _Col(rr.LineStrips3D.descriptor_strips(), _strips_arrow([np.stack([u, q])])),
+        _Col(rr.LineStrips3D.descriptor_labels(),
+             pa.array([f"closest {d:.2f} m at {float(t):.2f} s"], pa.string())),
+        *_style(rr.LineStrips3D, colors=[_C_CLOSEST], radii=[0.01],
+                show_labels=True).batches]), static=True)
+
+
+_TEXT = rr.TextLog.descriptor_text()
+
+
+@functools.cache
+def _fixed_rows() -> tuple[_Row, _Row]:
+    """The world's axes (Z up) and the skeleton's annotation context, as style rows."""
+    return (_row_of(rr.ViewCoordinates.RIGHT_HAND_Z_UP, "ViewCoordinates/RIGHT_HAND_Z_UP"),
+            _row_of(_skeleton_context(), "AnnotationContext/COCO17"))
+
+
+_INFO = _row_of(rr.TextLog.from_fields(level=rr.TextLogLevel.INFO))
 
 
 def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
@@ -1110,8 +1236,8 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
         # arms side by side: each arm's series in its UAV's colour, named after the arm
         return (f"{arm}: {name}", sim_color or color) if arm else (name, color)
 
-    rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    ctx = _skeleton_context()
+    rec.log("/world", _fixed_rows()[0], static=True)
+    ctx = _fixed_rows()[1]
     rec.log("/world/people", ctx, static=True)
     rec.log(IMAGE + "/keypoints", ctx, static=True)
     pinhole = trace.camera_K is not None and trace.camera_size is not None
@@ -1119,8 +1245,10 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
         w, h = trace.camera_size  # type: ignore[misc]
         _log_pinholes(rec, np.asarray(trace.camera_K), w, h)
     if trace.goal is not None:
-        rec.log("/world/goal", rr.Points3D([np.asarray(trace.goal, float).reshape(3)],
-                                           colors=[_C_PLAN], radii=[0.05]), static=True)
+        d = rr.Points3D.descriptor_positions()  # Points3D([goal], colors, radii), directly
+        rec.log("/world/goal", _Row([
+            _Col(d, _vectors(np.asarray(trace.goal, float).reshape(1, 3), d)),
+            *_style(rr.Points3D, colors=[_C_PLAN], radii=[0.05]).batches]), static=True)
     _track(rec, clock, "/world/uav/sim", trace.sim_t, trace.sim_p, sim_color or _C_SIM, 0.12)
     _track(rec, clock, "/world/uav/recorded", trace.recorded_t, trace.recorded_p, _C_REC, 0.08)
     _track(rec, clock, "/world/projectile", trace.projectile_t, trace.projectile_p, _C_PRO, 0.05)
@@ -1147,7 +1275,9 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     for name, t in sorted(((k, v) for k, v in trace.events.items()
                            if v is not None and np.isfinite(v)), key=lambda kv: (kv[1], kv[0])):
         clock.set(float(t))
-        rec.log("/events", rr.TextLog(f"{name} at {float(t):.3f} s", level=rr.TextLogLevel.INFO))
+        # TextLog(text, level=INFO), built directly
+        rec.log("/events", _Row([_Col(_TEXT, pa.array([f"{name} at {float(t):.3f} s"],
+                                                      pa.string())), _INFO.batches[0]]))
     if frames is not None:
         _log_frames(rec, clock, trace, frames, pinhole)
 
@@ -1252,13 +1382,27 @@ def blueprint_chunks(roots: Sequence[str] = ("",), timeline: str = "trial_time",
         arr = b.as_arrow_array()
         if arr is not None:
             cols.setdefault(b.component_descriptor(), arr)
-    log = ChunkLog(BLUEPRINT_BASE)
-    for k, (_, path, times, _, numbers) in enumerate(built):
-        if path.endswith("/EyeControls3D"):
-            out[k] = log._chunk(k, path, times, [
-                (d, pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a))
-                for d, a in cols.items()], numbers)
+    # the eye's chunks, kept for the next call with the same layout and eye (the replays
+    # of one trial with several planners share the eye)
+    key = (tuple(roots), timeline, tuple((d.component, str(a.type), repr(a.to_pylist()))
+                                         for d, a in cols.items()))
+    eyes = _EYE_CHUNKS.get(key)
+    if eyes is None:
+        log = ChunkLog(BLUEPRINT_BASE)
+        eyes = {k: log._chunk(k, path, times, [
+                    (d, pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a))
+                    for d, a in cols.items()], numbers)
+                for k, (_, path, times, _, numbers) in enumerate(built)
+                if path.endswith("/EyeControls3D")}
+        if len(_EYE_CHUNKS) > 64:
+            _EYE_CHUNKS.clear()
+        _EYE_CHUNKS[key] = eyes
+    for k, chunk in eyes.items():
+        out[k] = chunk
     return out
+
+
+_EYE_CHUNKS: dict[tuple, dict[int, Any]] = {}
 
 
 def _blueprint_storage(blueprint: rrb.Blueprint | Sequence[Any]) -> Any:
@@ -1290,19 +1434,22 @@ def _xxh32_kernel(data: np.ndarray, seed: int) -> int:  # pragma: no cover - com
         v2 = (seed + p2) & m
         v3 = seed & m
         v4 = (seed - p1) & m
-        while i + 16 <= n:
-            w = np.empty(4, np.int64)
-            for k in range(4):
-                j = i + 4 * k
-                w[k] = (np.int64(data[j]) | np.int64(data[j + 1]) << 8
-                        | np.int64(data[j + 2]) << 16 | np.int64(data[j + 3]) << 24)
-            x = (v1 + w[0] * p2) & m
+        while i + 16 <= n:  # four little-endian 32-bit lanes per 16-byte stripe
+            w0 = (np.int64(data[i]) | np.int64(data[i + 1]) << 8
+                  | np.int64(data[i + 2]) << 16 | np.int64(data[i + 3]) << 24)
+            w1 = (np.int64(data[i + 4]) | np.int64(data[i + 5]) << 8
+                  | np.int64(data[i + 6]) << 16 | np.int64(data[i + 7]) << 24)
+            w2 = (np.int64(data[i + 8]) | np.int64(data[i + 9]) << 8
+                  | np.int64(data[i + 10]) << 16 | np.int64(data[i + 11]) << 24)
+            w3 = (np.int64(data[i + 12]) | np.int64(data[i + 13]) << 8
+                  | np.int64(data[i + 14]) << 16 | np.int64(data[i + 15]) << 24)
+            x = (v1 + w0 * p2) & m
             v1 = (((x << 13) | (x >> 19)) & m) * p1 & m
-            x = (v2 + w[1] * p2) & m
+            x = (v2 + w1 * p2) & m
             v2 = (((x << 13) | (x >> 19)) & m) * p1 & m
-            x = (v3 + w[2] * p2) & m
+            x = (v3 + w2 * p2) & m
             v3 = (((x << 13) | (x >> 19)) & m) * p1 & m
-            x = (v4 + w[3] * p2) & m
+            x = (v4 + w3 * p2) & m
             v4 = (((x << 13) | (x >> 19)) & m) * p1 & m
             i += 16
         h = ((((v1 << 1) | (v1 >> 31)) & m) + (((v2 << 7) | (v2 >> 25)) & m)
@@ -1346,38 +1493,42 @@ def _scrub_file(path: Path, blueprint_id: str) -> None:
     fixed = ("rec_" + blueprint_id[:32]).encode()
     with open(path, "r+b") as f:
         size = f.seek(0, os.SEEK_END)
-        off, ids, patches = 12, set(), []  # RRD stream header: FourCC, version, options
-        while off + 16 <= size:
-            f.seek(off)
-            kind, length = struct.unpack("<QQ", f.read(16))
-            p = off + 16
-            if kind == 0:  # end of stream; its payload is the footer
-                break
-            head = f.read(min(length, 96))
-            if kind == 1 and head[:3] == b"\x0a\x12\x09" and head[11] == 0x11:
-                body = bytearray(head + f.read(length - len(head)))
-                body[3:11] = bytes(8)
-                body[12:20] = bytes(8)
-                ids.update(re.findall(rb"rec_[0-9a-f]{32}", bytes(body)))
-                patches.append((p, body))
-            elif any(rid in head for rid in ids) or kind == 3:
-                patches.append((p, bytearray(head + f.read(length - len(head)))))
-            off = p + length
-        for p, body in patches:
-            data = bytes(body)
-            for rid in ids:
-                data = data.replace(rid, fixed)
-            f.seek(p)
-            f.write(data)
-        if off + 16 > size or kind != 0:
+        if size < 28:
             return
-        f.seek(off)
-        tail = f.read()
+        # the headers are walked in a map of the file (no read call per message); every
+        # patch keeps the message's length, so it is written in place
+        with mmap.mmap(f.fileno(), size) as mm:
+            off, ids, kind = 12, set(), -1  # RRD stream header: FourCC, version, options
+            pending: list[int] = []  # messages to scan for the ids (once all are known)
+            while off + 16 <= size:
+                kind, length = struct.unpack_from("<QQ", mm, off)
+                p = off + 16
+                if kind == 0:  # end of stream; its payload is the footer
+                    break
+                head = mm[p:p + min(length, 96)]
+                if kind == 1 and head[:3] == b"\x0a\x12\x09" and head[11] == 0x11:
+                    mm[p + 3:p + 11] = bytes(8)
+                    mm[p + 12:p + 20] = bytes(8)
+                    ids.update(re.findall(rb"rec_[0-9a-f]{32}", mm[p:p + length]))
+                    pending.append(p)
+                elif any(rid in head for rid in ids) or kind == 3:
+                    pending.append(p)
+                off = p + length
+            for p in pending:
+                n = struct.unpack_from("<Q", mm, p - 8)[0]
+                body = mm[p:p + n]
+                new = body
+                for rid in ids:
+                    new = new.replace(rid, fixed)
+                if new != body:
+                    mm[p:p + n] = new
+            if off + 16 > size or kind != 0:
+                return
+            tail = mm[off:]
         for rid in ids:
             tail = tail.replace(rid, fixed)
-        new = _canonical_tail(tail, off)
         f.seek(off)
-        f.write(new)
+        f.write(_canonical_tail(tail, off))
         f.truncate()
 
 
@@ -1432,17 +1583,20 @@ def _pb_encode(fields: Sequence[tuple[int, int, bytes]]) -> bytes:
     return bytes(out)
 
 
+#: The end-of-stream marker of the Arrow IPC stream format (continuation, length 0).
+_IPC_EOS = b"\xff\xff\xff\xff\x00\x00\x00\x00"
+
+
 def _sorted_schema_ipc(ipc: bytes) -> bytes:
-    """An Arrow IPC schema (stream without batches) with its fields sorted by name."""
-    schema = pa.ipc.open_stream(ipc).schema
+    """An Arrow IPC schema (stream without batches) with its fields sorted by name: the
+    schema message, then the end-of-stream marker (what a stream writer gives)."""
+    schema = pa.ipc.read_schema(pa.py_buffer(ipc))
     if len(set(schema.names)) == len(schema.names):  # unique names: they alone order
         fields = sorted(schema, key=lambda f: f.name)
     else:
         fields = sorted(schema, key=lambda f: (f.name, str(f.type),
                                                sorted((f.metadata or {}).items())))
-    sink = pa.BufferOutputStream()
-    pa.ipc.new_stream(sink, pa.schema(fields, metadata=schema.metadata)).close()
-    return sink.getvalue().to_pybytes()
+    return pa.schema(fields, metadata=schema.metadata).serialize().to_pybytes() + _IPC_EOS
 
 
 def canonical_footer(data: bytes) -> bytes:
@@ -1495,9 +1649,11 @@ def _canonical_tail(tail: bytes, at: int) -> bytes:
 def _log_properties(rec: Any, name: str, t0_ns: int) -> None:
     """The recording's name and start time (what ``send_recording_name`` and
     ``send_recording_start_time_nanos`` send), as static rows of ``/__properties``."""
-    rec.log("/__properties", rr.archetypes.RecordingInfo.from_fields(name=name), static=True)
-    rec.log("/__properties", rr.archetypes.RecordingInfo.from_fields(start_time=int(t0_ns)),
+    info = rr.archetypes.RecordingInfo  # its from_fields(name=…), from_fields(start_time=…)
+    rec.log("/__properties", _Row([_Col(info.descriptor_name(), pa.array([name], pa.string()))]),
             static=True)
+    rec.log("/__properties", _Row([_Col(info.descriptor_start_time(),
+                                        pa.array([int(t0_ns)], pa.int64()))]), static=True)
 
 
 def log_trace(log: ChunkLog, trace: ReplayTrace, frames: Iterable[RgbdFrame] | None,
