@@ -160,10 +160,13 @@ class _Track:
         tell; a throwing hand that sweeps past the other one stays near its own prediction."""
         lw, rw = TRACKED_JOINTS
         other = rw if joint == lw else lw
+        if cfg.other_hand_ratio <= 0 or valid[other]:  # the usual frame: both wrists seen
+            return False
         oth = self.last_pt.get(other)
+        if oth is None or t - oth[0] > cfg.track_max_gap_s:
+            return False
         own = self.predict(joint, t, cfg.track_max_gap_s)
-        if cfg.other_hand_ratio <= 0 or valid[other] or own is None or oth is None or \
-                t - oth[0] > cfg.track_max_gap_s:
+        if own is None:
             return False
         d_own = norm3(p - own)
         return d_own > cfg.gate_floor_m and norm3(p - oth[1]) < cfg.other_hand_ratio * d_own
