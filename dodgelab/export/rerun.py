@@ -1499,7 +1499,8 @@ def _scrub_file(path: Path, blueprint_id: str) -> None:
         # patch keeps the message's length, so it is written in place
         with mmap.mmap(f.fileno(), size) as mm:
             off, ids, kind = 12, set(), -1  # RRD stream header: FourCC, version, options
-            pending: list[int] = []  # messages to scan for the ids (once all are known)
+            pending: list[tuple[int, int]] = []  # (payload offset, length) of the messages
+            # to scan for the ids (once all are known)
             while off + 16 <= size:
                 kind, length = struct.unpack_from("<QQ", mm, off)
                 p = off + 16
@@ -1510,12 +1511,11 @@ def _scrub_file(path: Path, blueprint_id: str) -> None:
                     mm[p + 3:p + 11] = bytes(8)
                     mm[p + 12:p + 20] = bytes(8)
                     ids.update(re.findall(rb"rec_[0-9a-f]{32}", mm[p:p + length]))
-                    pending.append(p)
+                    pending.append((p, length))
                 elif any(rid in head for rid in ids) or kind == 3:
-                    pending.append(p)
+                    pending.append((p, length))
                 off = p + length
-            for p in pending:
-                n = struct.unpack_from("<Q", mm, p - 8)[0]
+            for p, n in pending:
                 body = mm[p:p + n]
                 new = body
                 for rid in ids:
