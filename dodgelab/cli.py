@@ -684,7 +684,8 @@ def _perceive(log: Path, keypoints: str, pose_model: Path | None, det_model: Pat
     return rec, data
 
 
-@app.command(epilog="Example: dodgelab metrics sample_logs/tracking.mcap --json metrics.json")
+@app.command(epilog="Example: dodgelab metrics sample_logs/tracking.mcap "
+                    "--json-out metrics.json")
 def metrics(
     log: Annotated[Path, typer.Argument(help="A recording with the wrist mocap marker.")],
     keypoints: Annotated[str, typer.Option(
@@ -822,7 +823,9 @@ def _print_metrics(res: dict) -> None:
 
 
 export_app = typer.Typer(help="Export recordings' estimates for other tools.",
-                         no_args_is_help=True)
+                         no_args_is_help=True,
+                         epilog="Example: dodgelab export tum sample_logs/tracking.mcap "
+                                "--out out/tum")
 app.add_typer(export_app, name="export")
 
 
@@ -864,7 +867,8 @@ def view(
     trial: Annotated[str | None, typer.Option(
         "--trial", help="The trial to show from batch folders.")] = None,
     out_file: Annotated[Path | None, typer.Option(
-        "--out", help="The .rrd to write (default: <trial>-side-by-side.rrd here).")] = None,
+        "--out", help="The .rrd to write (default: TRIAL-side-by-side.rrd here, TRIAL "
+                      "the trial's id).")] = None,
     spawn: Annotated[bool, typer.Option(
         "--spawn", help="Open it in the Rerun viewer afterwards.")] = False,
 ) -> None:

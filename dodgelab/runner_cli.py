@@ -17,8 +17,13 @@ from dodgelab.errors import UsageError
 
 REPORT_ABLATION_EPILOG = ("Example: dodgelab report ablation sample_logs/smoke --planners "
                           "uad,uad-notemporal,uad-nospatial,hover --out reports/smoke")
+REPORT_EPILOG = ("Example: dodgelab report ablation sample_logs/smoke --planners uad,hover "
+                 "--out out/report-smoke")
 SWEEP_EPILOG = ("Example: dodgelab sweep sample_logs/smoke --param uad.alpha=0.5,1,2 "
-                "--planners uad --out out/sweep-alpha --executor dask --jobs 2")
+                "--planners uad --out out/sweep-alpha --jobs 2\n\n"
+                "On Dask (needs the dask extra: pip install 'dodgelab[dask]'): dodgelab sweep "
+                "sample_logs/smoke --param uad.alpha=0.5,1,2 --planners uad --out "
+                "out/sweep-alpha --executor dask --jobs 2")
 
 
 def _command() -> str:
@@ -208,13 +213,14 @@ def register(app: typer.Typer) -> None:
 
     Equivalent to::
 
-        report_app = typer.Typer(help=..., no_args_is_help=True)
+        report_app = typer.Typer(help=..., no_args_is_help=True, epilog=REPORT_EPILOG)
         report_app.command("ablation", epilog=REPORT_ABLATION_EPILOG)(report_ablation)
         app.add_typer(report_app, name="report")
         app.command("sweep", epilog=SWEEP_EPILOG)(sweep)
     """
     report_app = typer.Typer(help="Reports from replay and sweep results (tables, grids, "
-                                  "figures, HTML).", no_args_is_help=True)
+                                  "figures, HTML).", no_args_is_help=True,
+                             epilog=REPORT_EPILOG)
     report_app.command("ablation", epilog=REPORT_ABLATION_EPILOG)(report_ablation)
     app.add_typer(report_app, name="report")
     app.command("sweep", epilog=SWEEP_EPILOG)(sweep)

@@ -67,10 +67,10 @@ def test_every_command_has_help_with_an_example() -> None:
     names = [c.name or c.callback.__name__ for c in app.registered_commands]
     groups = [g.name for g in app.registered_groups]
     assert "replay" in names and "report" in groups
-    for name in names:
+    for name in names + groups:  # a group's own help too (export, report)
         r = run(name, "--help")
         assert r.returncode == 0, (name, r.stderr)
-        assert "Example" in r.stdout, name
+        assert "Example: dodgelab " in r.stdout, name
 
 
 def _imports(path: Path) -> tuple[set[str], set[str]]:

@@ -23,8 +23,8 @@ def test_every_command_has_help_with_example():
 
     group = typer.main.get_command(app)
     for name, cmd in group.commands.items():
-        sub = getattr(cmd, "commands", None)
-        cmds = sub.items() if sub else [(name, cmd)]
+        sub = getattr(cmd, "commands", None)  # a group: itself and its commands
+        cmds = [(name, cmd), *sub.items()] if sub else [(name, cmd)]
         for n, c in cmds:
             assert c.help, f"{n} has no help"
             assert c.epilog and "Example: dodgelab" in c.epilog, f"{n} has no example"
