@@ -22,6 +22,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import shutil
 import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from dodgelab.config import Config, apply_overrides, check_values, parse_assignment
-from dodgelab.errors import ConfigError, UsageError
+from dodgelab.errors import ConfigError, DodgelabError, UsageError
 from dodgelab.runner import EXECUTORS, Pause, TrialTask, group_tasks, iter_groups
 from dodgelab.runner import nest as nest  # re-exported: the runner's, for sweep users
 from dodgelab.runner import run_task as run_task
@@ -166,6 +167,42 @@ def build_tasks(specs: Sequence[Any], grid: dict[str, list[Any]], planners: Sequ
     return tasks
 
 
+#: The one line a sweep on Dask gives when the ``dask`` extra is not installed.
+DASK_MISSING = "--executor dask needs the dask extra: pip install 'dodgelab[dask]'"
+
+
+def dask_installed() -> bool:
+    """Whether the ``dask`` extra (``dask`` and ``distributed``) is installed, found with
+    :func:`importlib.util.find_spec`: nothing is imported."""
+    import importlib.util
+
+    try:
+        return all(importlib.util.find_spec(m) is not None for m in ("dask", "distributed"))
+    except (ImportError, ValueError):  # a broken install counts as absent
+        return False
+
+
+def _first_missing(path: Path) -> Path | None:
+    """The outermost of ``path`` and its parents that does not exist yet (None if
+    ``path`` exists): what ``mkdir(parents=True)`` will create."""
+    if path.exists():
+        return None
+    top = path
+    for parent in path.parents:
+        if parent.exists():
+            break
+        top = parent
+    return top
+
+
+def _has_results(out_dir: Path) -> bool:
+    """Whether ``out_dir/results.jsonl`` holds any byte (a finished task's line)."""
+    try:
+        return (out_dir / "results.jsonl").stat().st_size > 0
+    except OSError:
+        return False
+
+
 def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[str],
               out_dir: Path, executor: str = "local", scheduler: str | None = None,
               jobs: int = 2, progress: Progress | None = None, config: Config | None = None,
@@ -181,12 +218,14 @@ def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[
     caller's background threads while local workers are forked
     (:func:`dodgelab.runner.iter_local`).
     """
-    from dodgelab.sim.batch import atomic_write, collect_trials
+    from dodgelab.sim.batch import collect_trials
 
     if executor not in EXECUTORS:
         raise UsageError(f"--executor {executor!r}: use one of {', '.join(EXECUTORS)}")
     if scheduler and executor != "dask":
         raise UsageError("--scheduler only applies with --executor dask")
+    if executor == "dask" and not dask_installed():  # before anything is written
+        raise UsageError(DASK_MISSING)
     if not planners:
         raise UsageError("--planners: give at least one planner")
     base = config or Config()
@@ -204,6 +243,26 @@ def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[
         raise UsageError("no trials to sweep")
     tasks = build_tasks(specs, grid, list(planners), base, seed)
     out_dir = Path(out_dir)
+    created = _first_missing(out_dir)
+    try:
+        return _sweep_into(out_dir, tasks, specs, grid, aliases, list(planners), base, seed,
+                           executor, scheduler, jobs, progress, command, runner, pause)
+    except DodgelabError:
+        # a user error before any result (e.g. an unreachable Dask scheduler): a folder
+        # this call made is removed again, so it leaves no partial output
+        if created is not None and not _has_results(out_dir):
+            shutil.rmtree(created, ignore_errors=True)
+        raise
+
+
+def _sweep_into(out_dir: Path, tasks: list[TrialTask], specs: Sequence[Any],
+                grid: dict[str, list[Any]], aliases: dict[str, str], planners: list[str],
+                base: Config, seed: int, executor: str, scheduler: str | None, jobs: int,
+                progress: Progress | None, command: str, runner: Runner | None,
+                pause: Pause | None) -> SweepOutcome:
+    """:func:`run_sweep` once its arguments are checked: write ``out_dir``."""
+    from dodgelab.sim.batch import atomic_write
+
     out_dir.mkdir(parents=True, exist_ok=True)
     meta_path = out_dir / "sweep.json"
     meta = {"schema": "dodgelab.sweep/1", "command": command, "params": grid,
