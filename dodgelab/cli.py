@@ -250,6 +250,51 @@ def warn(message: object) -> None:
     """One literal warning line on stderr."""
     say(err, "warning", "yellow", message)
 
+#: Printed once when a command first compiles one of dodgelab's cached numba kernels:
+#: the kernel cache is cold (a fresh install, or a kernel's source changed).
+COMPILE_NOTE = ("compiling numba kernels that are not in the cache yet (up to ~40 s of CPU "
+                "on a first run; later runs load them from the cache)")
+_compile_note_on = False
+
+
+def note_kernel_compiles(prefix: str = "dodgelab.") -> None:
+    """Print :data:`COMPILE_NOTE` once on stderr when this process starts compiling a
+    numba kernel of a module under ``prefix`` that caches its compiled code and was not
+    found in that cache (numba's ``numba:compile`` event fires only on a cache miss, so
+    a warm cache costs nothing and prints nothing). Forked workers stay silent (the note
+    is this process's); a no-op unless numba is already imported (by the planner's
+    stack), and on a second call."""
+    global _compile_note_on
+    if _compile_note_on or "numba" not in sys.modules:
+        return
+    try:
+        from numba.core import event
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return
+    pid = os.getpid()
+
+    class FirstCompile(event.Listener):
+        done = False
+
+        def on_start(self, ev: Any) -> None:
+            if self.done or os.getpid() != pid:
+                return
+            disp = (getattr(ev, "data", None) or {}).get("dispatcher")
+            module = getattr(getattr(disp, "py_func", None), "__module__", None) or ""
+            cache = getattr(disp, "_cache", None)
+            if not module.startswith(prefix) or cache is None \
+                    or type(cache).__name__ == "NullCache":  # njit without cache=True
+                return
+            self.done = True
+            say(err, "note", "yellow", COMPILE_NOTE)
+
+        def on_end(self, ev: Any) -> None:
+            return None
+
+    event.register("numba:compile", FirstCompile())
+    _compile_note_on = True
+
+
 def _version(value: bool) -> None:
     if value:
         from dodgelab import __version__
@@ -535,6 +580,7 @@ def replay(
     for sp in specs:  # a suite's trial ids name output folders: they stay inside --out
         check_trial_id(sp.trial, str(sp.log.parent))
     check_planner(planner, system, cfg)
+    note_kernel_compiles()  # a cold kernel cache: one line before the long first compile
     resume_gc()  # the planner's stack is loaded: what follows is the replay's own
     if len(specs) == 1 and len(logs) == 1 and logs[0].suffix != ".json" and (
             not logs[0].is_dir() or (logs[0] / "metadata.yaml").is_file()):  # one log
@@ -597,6 +643,8 @@ def _print_results(results: list[dict]) -> None:
         note = r.get("error") or (sc.get("reason") or "")
         if sc.get("status") not in (None, "scored", "replay_error"):
             note = f"unscored: {sc['status']}"
+        elif r.get("success") is False and sc.get("failure"):  # why a scored trial failed
+            note = f"{sc['failure']}; {note}" if note else str(sc["failure"])
         t.add_row(r["trial"], r["planner"], "-" if d is None else f"{d:.3f}",
                   {True: "yes", False: "no", None: "n/a"}[r.get("success")],
                   _fmt(ev.get("risk_detected")), _fmt(ev.get("release")), note[:60])

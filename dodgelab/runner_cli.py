@@ -115,6 +115,9 @@ def report_ablation(
         if sy is None or "papt-uad" in sy:
             for p in pl:
                 check_planner(p, "papt-uad", cfg)
+        from dodgelab.cli import note_kernel_compiles
+
+        note_kernel_compiles()  # a cold kernel cache: one line before the first compile
     prog, update = _progress_bar("replay")
     with prog:  # type: ignore[attr-defined]
         path = run_ablation(list(inputs or []), pl, sy, out_dir,
@@ -170,7 +173,7 @@ def sweep(
     skipped, never duplicated. Report on it with `dodgelab report ablation --from-results
     OUT/results.jsonl`.
     """
-    from dodgelab.cli import outputs_final, resume_gc
+    from dodgelab.cli import note_kernel_compiles, outputs_final, resume_gc
     from dodgelab.runner import tune_malloc
     from dodgelab.sweep import run_sweep
     from dodgelab.systems import check_planner
@@ -184,6 +187,7 @@ def sweep(
         from dodgelab.runner import import_replay_stack
 
         import_replay_stack(outputs=False)  # a sweep's tasks write no run folder
+        note_kernel_compiles()  # a cold kernel cache: one line before the first compile
     # the console script held the cyclic GC while the stack was imported; frozen before
     # the workers are forked, those objects are never scanned again (nor copied-on-write)
     resume_gc()
