@@ -46,7 +46,7 @@ def _plain_flag_types() -> None:
         text = shown(self, ctx)
         # a repeatable option shows the type of one value (<str>, not <list[str]>)
         m = re.fullmatch(r"<list\[(.+)\]>", text or "")
-        return f"<{m.group(1)}>" if m else text
+        return f"<{m.group(1).lower()}>" if m else text  # <path>, as a single Path shows
 
     def display_argument(self: TyperArgument, ctx: object) -> str | None:
         return None  # an argument's name already says what it is

@@ -139,6 +139,8 @@ def test_flags_show_no_value_metavar() -> None:
     assert "<int>" in r.stdout  # an option that takes a value keeps its type
     assert "<list[" not in r.stdout  # a repeatable one shows one value's type
     assert re.search(r"--topic +<str>", r.stdout)
+    r = run("report", "ablation", "--help")  # a repeatable Path shows as a single one does
+    assert re.search(r"--from-results +<path>", r.stdout) and "<Path>" not in r.stdout
 
 
 @pytest.mark.parametrize("cmd", [
