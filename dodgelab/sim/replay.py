@@ -1,6 +1,6 @@
 """Closed-loop, deterministic replay of one recording with one planner (§IV-C, §IV-D).
 
-Semantics ("Replay semantics" in ``shared/design/architecture.md``):
+Semantics (the README's "What a replay is"):
 
 1. **Perception, open loop.** Frames are processed in stamp order with the recorded
    camera pose of each frame (the images were taken there). The output for a frame

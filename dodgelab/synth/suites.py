@@ -33,8 +33,8 @@ from dodgelab.synth.scenario import Scenario
 PACKAGE = Path(__file__).resolve().parents[1]  # suites and schemas are package data
 SUITE_DIR = PACKAGE / "suites"
 SCHEMA_DIR = PACKAGE / "schemas"
-SUITE_NAMES = ("smoke", "ablation30", "grid", "robustness", "tracking", "gridtune", "obstacles",
-               "robustness3")
+#: The built-in suites: every ``dodgelab/suites/*.json`` file, by name.
+SUITE_NAMES = tuple(sorted(f.stem for f in SUITE_DIR.glob("*.json")))
 
 
 def _schema(name: str) -> dict[str, Any]:
