@@ -58,6 +58,10 @@ class LogConfig:
         minimum=0)
     mocap_offset_ms: float = param(
         0.0, ASSUMED, "added to mocap stamps; no correction unless measured (info prints a hint)")
+    mocap_up_axis: str = param(
+        "z", ASSUMED, "the mocap world's up axis: 'z' (Vicon, Nokov, OptiTrack streaming Z up; "
+        "dodgelab's world) or 'y' (OptiTrack Motive's default, right-handed Y up), turned to "
+        "Z up on read: (x, y, z) -> (x, -z, y), a +90 deg turn about x")
     typestore: str = param(
         "ros2_humble", ASSUMED, "fallback for types a bag does not embed; Humble = Jazzy here")
     topics: dict = param(
@@ -746,7 +750,7 @@ _MAXIMA: dict[str, float] = {
 }
 _CHOICES: dict[str, tuple[str, ...]] = {
     "sim.latency": ("model", "measured"), "synth.png_deflate": ("isal", "zlib"),
-    "baseline.prediction": ("as_coded", "idealised"),
+    "baseline.prediction": ("as_coded", "idealised"), "log.mocap_up_axis": ("z", "y"),
 }
 
 

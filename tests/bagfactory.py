@@ -66,14 +66,17 @@ def depth_m(i: int) -> np.ndarray:
 def messages(n_frames: int = 10, rgb_encoding: str = "rgb8", depth_encoding: str = "16UC1",
              compressed: str | None = None, prefix: str = "/camera/camera",
              ts=None, mocap_lag_ns: int = 0, tf_split_ns: int | None = None,
-             tf_static: bool = True, mocap_topic: str = "/vrpn_mocap/{}/pose"):
+             tf_static: bool = True, mocap_topic: str = "/vrpn_mocap/{}/pose",
+             y_up: bool = False):
     """Yield (topic, msgtype, log_ns, msg) in log-time order.
 
     ``tf_static=False``: no /tf_static (the mount must come from the config).
     ``mocap_topic``: the mocap topic pattern, ``{}`` = the body name.
-    ``mocap_lag_ns``: the mocap clock runs behind the camera's by this much (a pose taken
-    at true time t is stamped t - lag). ``tf_split_ns``: the mount comes as two
-    tf_static messages, as a real rig publishes it — the camera driver's
+    ``y_up``: the mocap world is right-handed Y up (OptiTrack Motive's default): every
+    pose is the same motion written in that world, via scipy (the reader's turn back is
+    its own closed form). ``mocap_lag_ns``: the mocap clock runs behind the camera's by
+    this much (a pose taken at true time t is stamped t - lag). ``tf_split_ns``: the
+    mount comes as two tf_static messages, as a real rig publishes it — the camera driver's
     camera_link -> optical frame (rotation only) at the start and the UAV's
     uav -> camera_link (translation only) this much later, composing to the same mount.
     """
@@ -91,17 +94,25 @@ def messages(n_frames: int = 10, rgb_encoding: str = "rgb8", depth_encoding: str
         t1 = T0 + tf_split_ns
         out.append(("/tf_static", TF_MESSAGE, t1, f.tf_message([f.transform_stamped(
             t1, "uav", "camera_link", P_UAV_CAM, np.array([0, 0, 0, 1.0]))])))
+    def world(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not y_up:
+            return p, q
+        from scipy.spatial.transform import Rotation
+        # Z-up world -> Y-up world: the inverse of a +90 deg turn about x
+        turn = Rotation.from_euler("x", 90, degrees=True).inv()
+        return turn.apply(p), (turn * Rotation.from_quat(q)).as_quat()
+
     for k in range(0, n_frames * 4 + 8):  # mocap at 120 Hz
         t = T0 + k * 8_333_333
         out.append((mocap_topic.format("uav", "uav"), POSE_STAMPED, t,
-                    f.pose_stamped(t - mocap_lag_ns, "world", uav_pos(t),
-                                   np.array([0, 0, 0, 1.0]))))
+                    f.pose_stamped(t - mocap_lag_ns, "world",
+                                   *world(uav_pos(t), np.array([0, 0, 0, 1.0])))))
         out.append((mocap_topic.format("wrist", "wrist"), POSE_STAMPED, t,
-                    f.pose_stamped(t, "world", np.array([4.0, 0.3, 1.4]),
-                                   np.array([0, 0, 0, 1.0]))))
+                    f.pose_stamped(t, "world", *world(np.array([4.0, 0.3, 1.4]),
+                                                      np.array([0, 0, 0, 1.0])))))
         out.append((mocap_topic.format("ball", "ball"), POSE_STAMPED, t,
-                    f.pose_stamped(t, "world", np.array([4.0, 0.3, 1.5]),
-                                   np.array([0, 0, 0, 1.0]))))
+                    f.pose_stamped(t, "world", *world(np.array([4.0, 0.3, 1.5]),
+                                                      np.array([0, 0, 0, 1.0])))))
     for i in range(n_frames):
         t = T0 + 10_000_000 + i * 33_333_333
         rgb = color_frame(i)

@@ -230,3 +230,29 @@ def test_vicon_bag_reads_its_bodies(tmp_path):
     assert rec.roles["uav"] == "/vicon/uav/uav" and rec.roles["projectile"] == "/vicon/ball/ball"
     d = rec.read()
     assert len(d.tracks["uav"]) > 10
+
+
+# -- a Y-up mocap world (OptiTrack Motive's default) ---------------------------------------
+
+def test_y_up_mocap_reads_as_its_z_up_twin(tmp_path):
+    """The same motion recorded in a Y-up world (written there by scipy) reads, with
+    log.mocap_up_axis = "y", as the Z-up recording: every track and every frame's camera
+    pose agree; read as Z up it does not (the option is what turns it)."""
+    z = open_recording(bf.write_mcap(tmp_path / "z.mcap")).read()
+    yp = bf.write_mcap(tmp_path / "y.mcap", y_up=True)
+    y = open_recording(yp, config=load_config(sets=["log.mocap_up_axis=y"]).log).read()
+    for role in ("uav", "wrist", "projectile"):
+        a, b = z.tracks[role], y.tracks[role]
+        assert np.array_equal(a.t_ns, b.t_ns)
+        assert np.allclose(a.p, b.p, atol=1e-12)
+        assert np.allclose(np.abs(np.sum(a.q * b.q, axis=1)), 1.0, atol=1e-12)  # q ~ -q
+    assert len(z.frames) == len(y.frames) > 0
+    for fz, fy in zip(z.frames, y.frames, strict=True):
+        assert np.allclose(fz.T_world_cam, fy.T_world_cam, atol=1e-9)
+    unturned = open_recording(yp).read()
+    assert not np.allclose(unturned.tracks["uav"].p, z.tracks["uav"].p, atol=1e-3)
+
+
+def test_mocap_up_axis_is_checked():
+    with pytest.raises(ConfigError, match="mocap_up_axis"):
+        load_config(sets=["log.mocap_up_axis=x"])

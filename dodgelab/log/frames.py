@@ -18,7 +18,7 @@ import numpy as np
 
 from dodgelab.errors import EncodingError
 from dodgelab.log import decode
-from dodgelab.log.poses import interpolate, make_track, matmul, matrix
+from dodgelab.log.poses import interpolate, make_track, matmul, matrix, y_up_to_z_up
 from dodgelab.log.reader import (
     IMAGE_ROLES,
     POSE_ROLES,
@@ -57,6 +57,7 @@ class FrameAssembler:
         self.tol = int(cfg.pair_tolerance_ms * 1e6)
         self.kp_tol = int(cfg.keypoint_tolerance_ms * 1e6)
         self.offset_ns = int(cfg.mocap_offset_ms * 1e6)
+        self.y_up = cfg.mocap_up_axis == "y"  # turned to Z up in absorb()
         self.roles = rec.roles
         self.roles_of = rec.role_of()
         wanted = set(self.roles_of)
@@ -150,6 +151,8 @@ class FrameAssembler:
             else:
                 t, p, q = decode.pose(msg)
                 samples = [(t + self.offset_ns, p, q)]
+            if self.y_up:
+                samples = [(t, *y_up_to_z_up(p, q)) for t, p, q in samples]
             for t, p, q in samples:
                 if not decode.finite_pose(p, q):  # a lost body: a gap, counted
                     bad = sink.stats.setdefault("nonfinite_poses", {})

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from dodgelab.quaternion import quat_to_matrix, slerp
@@ -22,6 +24,20 @@ def matrix(p: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
     T[:3, :3] = quat_to_matrix(np.asarray(q_xyzw, float))
     T[:3, 3] = p
     return T
+
+
+def y_up_to_z_up(p: np.ndarray, q_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A pose in a right-handed Y-up mocap world, in dodgelab's Z-up world.
+
+    The world turns +90 deg about x: ``(x, y, z) -> (x, -z, y)``; the orientation is
+    pre-multiplied by that turn, ``q_x(90 deg) * q``, which in closed form is
+    ``sqrt(1/2) (x + w, y - z, z + y, w - x)`` for ``q = (x, y, z, w)``.
+    """
+    p = np.asarray(p, float)
+    x, y, z, w = (float(v) for v in q_xyzw)
+    a = math.sqrt(0.5)
+    return (np.array([p[0], -p[2], p[1]]),
+            np.array([a * (x + w), a * (y - z), a * (z + y), a * (w - x)]))
 
 
 def make_track(name: str, t_ns: list[int] | np.ndarray, p: list | np.ndarray,
