@@ -87,6 +87,9 @@ class RgbdFrame:
     index: int = 0
     #: (media type, bytes) of a JPEG/PNG colour image as the log carries it (views pass it on)
     rgb_encoded: tuple[str, bytes] | None = None
+    #: the recorded 16-bit millimetre PNG of a ``compressedDepth`` depth (header stripped),
+    #: a view of the message's bytes (views pass it on); None for any other depth
+    depth_png: memoryview | None = None
 
 
 @dataclass

@@ -62,21 +62,23 @@ def test_encoded_frames_pass_through_byte_for_byte(tmp_path: Path) -> None:
 
 def test_replay_keeps_the_logs_jpeg_and_does_not_decode_it() -> None:
     rec = open_recording(SMOKE)
-    logged = {}
+    logged, depth = {}, {}
     for m in rec.messages():
-        if m.topic == rec.roles["rgb"]:
-            logged[m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec] = \
-                bytes(m.msg.data)
+        if m.topic in (rec.roles["rgb"], rec.roles["depth"]):
+            stamp = m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
+            (logged if m.topic == rec.roles["rgb"] else depth)[stamp] = bytes(m.msg.data)
     trace = run_replay(SMOKE, planner="hover", keep_frames=True)
     assert len(trace.frames) == len(logged) > 0
     for i, f in enumerate(trace.frames):
         # kept as what the view shows: no pixels (recorded keypoints: nobody needs them),
-        # the log's bytes, the subsampled depth of every DEPTH_EVERY-th frame only
+        # the log's bytes, and on every DEPTH_EVERY-th frame only the recording's depth
+        # PNG (compressedDepth: its bytes after the 12-byte header), no subsampled depth
         assert not hasattr(f, "rgb") and not hasattr(f, "depth_m")
         assert f.rgb_encoded == ("image/jpeg", logged[f.stamp_ns])
-        assert (f.depth_sub is not None) == (i % er.DEPTH_EVERY == 0)
-        if f.depth_sub is not None:
-            assert f.depth_sub.shape == (240, 320) and f.depth_sub.dtype == np.float32
+        assert f.depth_sub is None
+        assert (f.depth_png is not None) == (i % er.DEPTH_EVERY == 0)
+        if f.depth_png is not None:
+            assert type(f.depth_png) is bytes and f.depth_png == depth[f.stamp_ns][12:]
     img = cv2.imdecode(np.frombuffer(trace.frames[0].rgb_encoded[1], np.uint8),
                        cv2.IMREAD_COLOR)
     assert img.shape == (480, 640, 3)

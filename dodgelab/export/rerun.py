@@ -23,8 +23,10 @@ Entities (timelines ``ros_time`` = ``t0_ns + t`` and ``trial_time`` = ``t``):
   JPEG/PNG bytes, passed through; raw colour is encoded as JPEG),
   ``…/image/keypoints/{i}`` (Points2D of class 0, the same annotation context at
   ``…/image/keypoints``): the pipeline's 2D keypoints at their image stamp;
-  ``/world/camera/depth`` (Pinhole at 1/:data:`DEPTH_STRIDE` resolution) and
-  ``…/depth/image`` (DepthImage, uint16 mm, every :data:`DEPTH_EVERY`-th frame).
+  ``/world/camera/depth`` (Pinhole) and ``…/depth/image`` every :data:`DEPTH_EVERY`-th
+  frame: the recording's own 16-bit mm PNGs (``compressedDepth``) as EncodedDepthImage
+  at full resolution, passed through, else DepthImage (uint16 mm) at 1/:data:`DEPTH_STRIDE`
+  resolution (:func:`_view_frames`).
 - ``/metrics/distance`` (UAV–projectile, m, where the projectile is known),
   ``/metrics/surviving`` (surviving candidates at every perception output's
   ``t_visible_s``, from the first frame), ``/metrics/risk_margin`` (:func:`risk_margin`
@@ -1051,20 +1053,22 @@ def _log_ball(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace) -> Non
         .partition([len(r) for r in boxed]))
 
 
-def _log_pinholes(rec: rr.RecordingStream, K: np.ndarray, width: int, height: int) -> None:
-    """Static pinholes of the colour image and of the subsampled depth."""
+def _log_pinholes(rec: rr.RecordingStream, K: np.ndarray, width: int, height: int,
+                  stride: int = DEPTH_STRIDE) -> None:
+    """Static pinholes of the colour image and of the depth, subsampled by ``stride``
+    (1: the recording's PNGs at full resolution; aligned depth has the colour's
+    intrinsics)."""
     K = np.asarray(K, float)
-    image, depth = _pinhole_rows(K.tobytes(), int(width), int(height))
+    image, depth = _pinhole_rows(K.tobytes(), int(width), int(height), int(stride))
     rec.log(IMAGE, image, static=True)
     rec.log(DEPTH, depth, static=True)
 
 
 @functools.lru_cache(maxsize=64)
-def _pinhole_rows(K_bytes: bytes, width: int, height: int) -> tuple[_Row, _Row]:
+def _pinhole_rows(K_bytes: bytes, width: int, height: int, s: int) -> tuple[_Row, _Row]:
     """The two pinholes' rows (:func:`_log_pinholes`) of a camera, converted once per
-    process and camera."""
+    process, camera and depth stride ``s``."""
     K = np.frombuffer(K_bytes, float).reshape(3, 3)
-    s = DEPTH_STRIDE
     Kd = K.copy()
     Kd[:2] /= s
     cam = f"{K_bytes.hex()}/{width}x{height}"
@@ -1083,16 +1087,43 @@ def _row_of(arch: Any, key: str | None = None) -> _Row:
                  for b in arch.as_component_batches() if b.as_arrow_array() is not None], key)
 
 
+def _view_frames(frames: Iterable[RgbdFrame | ViewFrame]) -> tuple[list[ViewFrame], int]:
+    """The frames as :class:`ViewFrame` (each as its :func:`view_frame`, unless it is one
+    already) and the stride of their depth: 1 when every depth frame carries the
+    recording's PNG (logged as it is), else :data:`DEPTH_STRIDE`, the PNGs of a mixed
+    stream then decoded and subsampled as any other depth (:func:`_png_as_sub`): one
+    depth pinhole fits every depth image."""
+    views = [fr if isinstance(fr, ViewFrame) else view_frame(fr, i)
+             for i, fr in enumerate(frames)]
+    png = any(v.depth_png is not None for v in views)
+    if not png or all(v.depth_sub is None for v in views):
+        return views, 1 if png else DEPTH_STRIDE
+    return [_png_as_sub(v) if v.depth_png is not None else v for v in views], DEPTH_STRIDE
+
+
+def _png_as_sub(vf: ViewFrame) -> ViewFrame:
+    """``vf`` with its depth PNG decoded (libpng) to metres as perception's decoder does
+    (mm × 1e-3 in float32) and subsampled by :data:`DEPTH_STRIDE` (a new ViewFrame)."""
+    import dataclasses
+
+    import cv2
+
+    mm = cv2.imdecode(np.frombuffer(vf.depth_png, np.uint8), cv2.IMREAD_UNCHANGED)
+    m = np.multiply(mm, np.float32(1e-3), dtype=np.float32)
+    return dataclasses.replace(vf, depth_png=None,
+                               depth_sub=m[::DEPTH_STRIDE, ::DEPTH_STRIDE].copy())
+
+
 def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
-                frames: Iterable[RgbdFrame | ViewFrame], pinhole_done: bool) -> None:
-    """Camera poses, JPEG colour images and subsampled depth at the frames' stamps,
-    gathered while the frames stream by (each as its :func:`view_frame`, unless it is
-    one already) and sent as one column each."""
+                frames: Sequence[ViewFrame], pinhole_done: bool, stride: int) -> None:
+    """Camera poses, JPEG colour images and depth (the recording's PNGs when ``stride``
+    is 1, else subsampled: :func:`_view_frames`) at the frames' stamps, sent as one
+    column each."""
     pose_t, pose_T, rgb_t, rgb, media, depth_t, depth = [], [], [], [], [], [], []
-    for i, fr in enumerate(frames):
-        vf = fr if isinstance(fr, ViewFrame) else view_frame(fr, i)
+    png_t, png = [], []
+    for vf in frames:
         if not pinhole_done and vf.camera is not None:
-            _log_pinholes(rec, vf.camera.K, vf.camera.width, vf.camera.height)
+            _log_pinholes(rec, vf.camera.K, vf.camera.width, vf.camera.height, stride)
             pinhole_done = True
         if vf.T_world_cam is not None:
             pose_t.append(vf.stamp_ns)
@@ -1104,6 +1135,9 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
         if vf.depth_sub is not None:
             depth_t.append(vf.stamp_ns)
             depth.append(vf.depth_sub)
+        elif vf.depth_png is not None:
+            png_t.append(vf.stamp_ns)
+            png.append(vf.depth_png)
     if pose_t:
         T = np.stack(pose_T)
         tr, mat = rr.Transform3D.descriptor_translation(), rr.Transform3D.descriptor_mat3x3()
@@ -1125,6 +1159,11 @@ def _log_frames(rec: rr.RecordingStream, clock: _Clock, trace: ReplayTrace,
         rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(depth_t), columns=[
             _column(rr.DepthImage.descriptor_buffer(), _depth_mm(depth)),
             _column(rr.DepthImage.descriptor_format(), _u16_formats(depth))])
+    if png_t:  # the recording's bytes: uint16 mm (meter 1000), no decode, no re-encode
+        rec.log(DEPTH + "/image", _style(rr.EncodedDepthImage, media_type="image/png",
+                                         meter=1000.0, colormap="turbo"), static=True)
+        rec.send_columns(DEPTH + "/image", indexes=clock.columns_ns(png_t), columns=[
+            _column(rr.EncodedDepthImage.descriptor_blob(), _blobs(png))])
 
 
 def _u16_formats(images: Sequence[np.ndarray]) -> pa.Array:
@@ -1240,10 +1279,11 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
     ctx = _fixed_rows()[1]
     rec.log("/world/people", ctx, static=True)
     rec.log(IMAGE + "/keypoints", ctx, static=True)
+    views, stride = _view_frames(frames) if frames is not None else (None, DEPTH_STRIDE)
     pinhole = trace.camera_K is not None and trace.camera_size is not None
     if pinhole:
         w, h = trace.camera_size  # type: ignore[misc]
-        _log_pinholes(rec, np.asarray(trace.camera_K), w, h)
+        _log_pinholes(rec, np.asarray(trace.camera_K), w, h, stride)
     if trace.goal is not None:
         d = rr.Points3D.descriptor_positions()  # Points3D([goal], colors, radii), directly
         rec.log("/world/goal", _Row([
@@ -1278,8 +1318,8 @@ def _log_trace(rec: rr.RecordingStream, trace: ReplayTrace,
         # TextLog(text, level=INFO), built directly
         rec.log("/events", _Row([_Col(_TEXT, pa.array([f"{name} at {float(t):.3f} s"],
                                                       pa.string())), _INFO.batches[0]]))
-    if frames is not None:
-        _log_frames(rec, clock, trace, frames, pinhole)
+    if views is not None:
+        _log_frames(rec, clock, trace, views, pinhole, stride)
 
 
 #: Chunks are cut only by size/row limits far above a replay's and by explicit flushes,

@@ -26,13 +26,15 @@ from typing import Any
 import numpy as np
 
 from dodgelab.errors import InputNotFoundError, UsageError
+from dodgelab.log.png import png16_size
 from dodgelab.sim.trace import PerceptionRecord, PlanRecord, ReplayTrace
 from dodgelab.types import ReleaseCandidate
 
-#: Depth is logged for every N-th frame (10 Hz at 30 fps), subsampled by
-#: :data:`DEPTH_STRIDE` in both axes (nearest: no mixing across edges) under its own
-#: pinhole: raw uint16 depth is the bulk of the file (614 KB a 640x480 frame, and
-#: sensor noise defeats LZ4), and the views only need it as context.
+#: Depth is logged for every N-th frame (10 Hz at 30 fps). A recording's own 16-bit mm
+#: PNG (``compressedDepth``) goes in as it is, at full resolution; any other depth is
+#: subsampled by :data:`DEPTH_STRIDE` in both axes (nearest: no mixing across edges)
+#: under its own pinhole: raw uint16 depth is the bulk of the file (614 KB a 640x480
+#: frame, and sensor noise defeats LZ4), and the views only need it as context.
 DEPTH_EVERY = 3
 DEPTH_STRIDE = 2
 JPEG_QUALITY = 85
@@ -47,21 +49,27 @@ ARM_COLORS = ((0, 170, 255), (255, 120, 200), (120, 230, 120), (250, 200, 60),
 class ViewFrame:
     """What ``replay.rrd`` shows of a camera frame (:func:`view_frame`): its stamp,
     camera, pose, colour as JPEG/PNG bytes and, on every :data:`DEPTH_EVERY`-th frame,
-    the depth subsampled by :data:`DEPTH_STRIDE` (float32 m, a copy)."""
+    the depth: the recording's 16-bit mm PNG (``depth_png``, a copy of its bytes) or,
+    for any other depth, the depth subsampled by :data:`DEPTH_STRIDE` (``depth_sub``,
+    float32 m, a copy); at most one of the two."""
 
     stamp_ns: int
     camera: Any
     T_world_cam: np.ndarray | None
     rgb_encoded: tuple[str, bytes] | None
     depth_sub: np.ndarray | None
+    depth_png: bytes | None = None
 
 
 def view_frame(frame: Any, index: int) -> ViewFrame:
     """The :class:`ViewFrame` of ``frame``, the ``index``-th of its replay: the log's own
-    JPEG/PNG bytes as they are (raw colour encoded as JPEG at :data:`JPEG_QUALITY`), the
-    subsampled depth on the :data:`DEPTH_EVERY` grid. A replay that writes ``replay.rrd``
-    keeps these instead of the decoded frames (a 640x480 float depth is 1.2 MB; the view
-    keeps 1/12 of them)."""
+    JPEG/PNG bytes as they are (raw colour encoded as JPEG at :data:`JPEG_QUALITY`) and,
+    on the :data:`DEPTH_EVERY` grid, the recording's depth PNG as it is (when the frame
+    carries one, ``frame.depth_png``, whose header says 16-bit grey of the decoded
+    depth's size: :func:`~dodgelab.log.png.png16_size`), else the subsampled depth. A
+    replay that writes ``replay.rrd`` keeps these instead of the decoded frames (a
+    640x480 float depth is 1.2 MB; the view keeps 1/12 of it, or the ~26 KB PNG, on a
+    third of the frames)."""
     enc = frame.rgb_encoded
     if enc is None and frame.rgb is not None:
         import cv2
@@ -69,10 +77,15 @@ def view_frame(frame: Any, index: int) -> ViewFrame:
         ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR),
                                [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY])
         enc = ("image/jpeg", buf.tobytes()) if ok else None
-    depth = None
+    depth = png = None
     if frame.depth_m is not None and index % DEPTH_EVERY == 0:
-        depth = np.asarray(frame.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE].copy()
-    return ViewFrame(int(frame.stamp_ns), frame.camera, frame.T_world_cam, enc, depth)
+        rec = getattr(frame, "depth_png", None)
+        h, w = np.shape(frame.depth_m)[:2]
+        if rec is not None and png16_size(rec) == (w, h):
+            png = bytes(rec)  # the PNG alone: the message's other bytes are not kept
+        else:
+            depth = np.asarray(frame.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE].copy()
+    return ViewFrame(int(frame.stamp_ns), frame.camera, frame.T_world_cam, enc, depth, png)
 
 
 def _arrays(trace: ReplayTrace) -> dict[str, np.ndarray]:

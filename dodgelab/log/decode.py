@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from dodgelab.errors import EncodingError
-from dodgelab.log.png import PNG_SIGNATURE
+from dodgelab.log.png import PNG_SIGNATURE, png16_size
 from dodgelab.types import CameraModel, Keypoints2D, Person2D
 
 #: encoding -> (numpy dtype char, channels)
@@ -181,6 +181,22 @@ def _png16(buf: np.ndarray) -> np.ndarray | None:
     import cv2  # only compressed images need it
 
     return cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+
+
+def depth_png(msg: Any) -> memoryview | None:
+    """The PNG of a ``compressedDepth`` message whose pixels are millimetres (encoding
+    ``16UC1``/``mono16``, PNG not RVL), its 12-byte header stripped, as a view of the
+    message's bytes (no copy); None for any other depth (raw ``Image``, 32FC1 inverse
+    depth, RVL, a payload whose PNG header is not 16-bit grey: :func:`png16_size`)."""
+    fmt = getattr(msg, "format", None)
+    if fmt is None or "compresseddepth" not in fmt.lower() or "rvl" in fmt.lower():
+        return None
+    if (fmt.split(";", 1)[0].strip() or "16UC1") not in ("16UC1", "mono16"):
+        return None
+    data = msg.data
+    view = memoryview(data if isinstance(data, (bytes, bytearray, memoryview))
+                      else np.asarray(data, dtype=np.uint8).reshape(-1)).cast("B")[12:]
+    return view if png16_size(view) is not None else None
 
 
 def _compressed_depth(fmt: str, buf: np.ndarray, topic: str) -> np.ndarray:

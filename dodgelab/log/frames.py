@@ -265,7 +265,8 @@ class FrameAssembler:
             if abs(kps[best] - stamp) <= self.kp_tol:
                 kp = self.kp_by_stamp[kps[best]]
         f = RgbdFrame(stamp_ns=stamp, rgb=rgb, depth_m=depth, camera=sink.camera,
-                      T_world_cam=T_wc, keypoints=kp, index=self.index, rgb_encoded=encoded)
+                      T_world_cam=T_wc, keypoints=kp, index=self.index, rgb_encoded=encoded,
+                      depth_png=decode.depth_png(depth_msg) if depth is not None else None)
         self.index += 1
         return f
 

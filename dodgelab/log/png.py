@@ -24,6 +24,22 @@ def chunk_crc(kind: bytes, data: bytes) -> int:
     return isal_zlib.crc32(data, isal_zlib.crc32(kind)) & 0xFFFFFFFF
 
 
+def png16_size(data: bytes | memoryview) -> tuple[int, int] | None:
+    """(width, height) of a PNG whose header says 16-bit grey, not interlaced (the
+    signature, then an IHDR chunk with a matching CRC-32, PNG spec §11.2.2); None for
+    anything else. Only the first 33 bytes are read: the pixels are not checked."""
+    head = bytes(data[:33])
+    if len(head) < 33 or head[:8] != PNG_SIGNATURE or head[8:16] != b"\x00\x00\x00\rIHDR":
+        return None
+    body = head[16:29]
+    if chunk_crc(b"IHDR", body) != struct.unpack_from(">I", head, 29)[0]:
+        return None
+    w, h, depth, colour, comp, filt, interlace = IHDR.unpack(body)
+    if depth != 16 or colour != 0 or comp or filt or interlace or w <= 0 or h <= 0:
+        return None
+    return int(w), int(h)
+
+
 def _chunk(kind: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", chunk_crc(kind, data))
 
