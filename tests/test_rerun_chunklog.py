@@ -359,6 +359,8 @@ def test_hand_built_columns_are_the_archetypes_columns() -> None:
     blobs = er._blobs([b"\xff\xd8one", b"", b"three"])
     _assert_same_columns([er._column(rr.EncodedImage.descriptor_blob(), blobs)],
                          rr.EncodedImage.columns(blob=blobs))
+    _assert_same_columns([er._column(rr.EncodedDepthImage.descriptor_blob(), blobs)],
+                         rr.EncodedDepthImage.columns(blob=blobs))
     depth = [rng.uniform(0, 9, (4, 6)).astype(np.float32),
              rng.uniform(0, 9, (3, 5)).astype(np.float32),
              rng.uniform(0, 9, (4, 6)).astype(np.float32)]
@@ -379,7 +381,9 @@ def test_cached_style_rows_are_the_archetypes_rows() -> None:
              (rr.Ellipsoids3D, dict(colors=[(255, 60, 160, 90)], line_radii=[0.004],
                                     fill_mode=rr.components.FillMode.TransparentFillMajorWireframe)),
              (rr.EncodedImage, dict(media_type="image/jpeg")),
-             (rr.DepthImage, dict(meter=1000.0, colormap="turbo"))]
+             (rr.DepthImage, dict(meter=1000.0, colormap="turbo")),
+             (rr.EncodedDepthImage, dict(media_type="image/png", meter=1000.0,
+                                         colormap="turbo"))]
     for kind, fields in cases + cases:
         want = [(b.component_descriptor(), b.as_arrow_array())
                 for b in kind.from_fields(**fields).as_component_batches()]
