@@ -228,7 +228,37 @@ def test_a_frame_whose_png_does_not_fit_falls_back(tmp_path: Path) -> None:
     b = er.write_rrd(make_trace(4), iter(frames), tmp_path / "b.rrd", recording_id="f")
     assert a.read_bytes() == b.read_bytes()
     # and a PNG that fits passes, on the DEPTH_EVERY grid only
-    mm = np.round(np.nan_to_num(frames[0].depth_m) * 1000).astype(np.uint16)
-    fit = dataclasses.replace(frames[0], depth_png=memoryview(_png(mm)))
+    mm = np.repeat(np.arange(480, dtype=np.uint16)[:, None] * 10 + 500, 640, axis=1)
+    fit = dataclasses.replace(frames[0], depth_m=np.multiply(mm, np.float32(1e-3),
+                                                             dtype=np.float32),
+                              depth_png=memoryview(_png(mm)))
     assert view_frame(fit, 0).depth_png == _png(mm) and view_frame(fit, 0).depth_sub is None
     assert view_frame(fit, 1).depth_png is None and view_frame(fit, 1).depth_sub is None
+
+
+def test_a_png_larger_than_the_subsampled_image_is_not_passed(smoke_trace, tmp_path: Path  # type: ignore[no-untyped-def]
+                                                              ) -> None:
+    """A 16-bit PNG of the right size but more bytes than the 2x-subsampled uint16 image
+    (2 * 320 * 240 = 153,600 here; a noisy sensor's) keeps the subsampled depth; one
+    such frame in a stream of passing PNGs puts every depth frame on the subsampled path,
+    as if none had a PNG (its PNGs decoded to the same pixels)."""
+    rng = np.random.default_rng(4)
+    full = list(open_recording(SMOKE).iter_frames(decode_rgb="raw"))
+    d = full[0].depth_m
+    noisy = rng.integers(1, 60000, d.shape, dtype=np.uint16)
+    big = _png(noisy)
+    assert len(big) > 2 * 320 * 240 and png16_size(big) == (640, 480)
+    exact = _png(np.full(d.shape, 1234, np.uint16))
+    assert len(exact) <= 2 * 320 * 240
+    from dodgelab.export.view import png_passes
+    assert not png_passes(big, 640, 480) and png_passes(exact, 640, 480)
+    assert not png_passes(exact, 320, 240) and not png_passes(exact, 640, 481)
+    noisy_frame = dataclasses.replace(full[0], depth_m=np.multiply(
+        noisy, np.float32(1e-3), dtype=np.float32), depth_png=memoryview(big))
+    vf = view_frame(noisy_frame, 0)
+    assert vf.depth_png is None and np.array_equal(vf.depth_sub, noisy_frame.depth_m[::2, ::2])
+    mixed = [noisy_frame, *full[1:]]
+    no_png = [dataclasses.replace(f, depth_png=None) for f in mixed]
+    a = er.write_rrd(smoke_trace, iter(mixed), tmp_path / "a.rrd", recording_id="b")
+    b = er.write_rrd(smoke_trace, iter(no_png), tmp_path / "b.rrd", recording_id="b")
+    assert a.read_bytes() == b.read_bytes()

@@ -1090,9 +1090,9 @@ def _row_of(arch: Any, key: str | None = None) -> _Row:
 def _view_frames(frames: Iterable[RgbdFrame | ViewFrame]) -> tuple[list[ViewFrame], int]:
     """The frames as :class:`ViewFrame` (each as its :func:`view_frame`, unless it is one
     already) and the stride of their depth: 1 when every depth frame carries the
-    recording's PNG (logged as it is), else :data:`DEPTH_STRIDE`, the PNGs of a mixed
-    stream then decoded and subsampled as any other depth (:func:`_png_as_sub`): one
-    depth pinhole fits every depth image."""
+    recording's PNG (logged as it is: :func:`~dodgelab.export.view.png_passes`), else
+    :data:`DEPTH_STRIDE`, the PNGs of a mixed stream then decoded and subsampled as any
+    other depth (:func:`_png_as_sub`): one depth pinhole fits every depth image."""
     views = [fr if isinstance(fr, ViewFrame) else view_frame(fr, i)
              for i, fr in enumerate(frames)]
     png = any(v.depth_png is not None for v in views)
@@ -1102,13 +1102,19 @@ def _view_frames(frames: Iterable[RgbdFrame | ViewFrame]) -> tuple[list[ViewFram
 
 
 def _png_as_sub(vf: ViewFrame) -> ViewFrame:
-    """``vf`` with its depth PNG decoded (libpng) to metres as perception's decoder does
-    (mm × 1e-3 in float32) and subsampled by :data:`DEPTH_STRIDE` (a new ViewFrame)."""
+    """``vf`` with its depth PNG decoded (as perception decodes it: the 16-bit grey decoder,
+    else libpng) to metres (mm × 1e-3 in float32) and subsampled by :data:`DEPTH_STRIDE`
+    (a new ViewFrame): ≈ 1 ms a 640x480 frame, paid only in a stream where some depth
+    frames pass their PNG and others do not."""
     import dataclasses
 
-    import cv2
+    from dodgelab.log.pngdecode import decode_png16
 
-    mm = cv2.imdecode(np.frombuffer(vf.depth_png, np.uint8), cv2.IMREAD_UNCHANGED)
+    mm = decode_png16(vf.depth_png)
+    if mm is None:
+        import cv2
+
+        mm = cv2.imdecode(np.frombuffer(vf.depth_png, np.uint8), cv2.IMREAD_UNCHANGED)
     m = np.multiply(mm, np.float32(1e-3), dtype=np.float32)
     return dataclasses.replace(vf, depth_png=None,
                                depth_sub=m[::DEPTH_STRIDE, ::DEPTH_STRIDE].copy())

@@ -61,12 +61,23 @@ class ViewFrame:
     depth_png: bytes | None = None
 
 
+def png_passes(png: bytes | memoryview, width: int, height: int) -> bool:
+    """Is ``png`` a recorded depth PNG that ``replay.rrd`` takes as it is: its header says
+    16-bit grey of the depth's ``width`` x ``height``
+    (:func:`~dodgelab.log.png.png16_size`), and it is no larger than the uint16 image
+    subsampled by :data:`DEPTH_STRIDE` that would go in its place (the SDK's cost, LZ4
+    and copies, grows with the bytes it is handed; a noisy sensor's PNG can be 2-3x that
+    size: then the subsampled image costs less)."""
+    s = DEPTH_STRIDE
+    return (len(png) <= 2 * (-(-width // s)) * (-(-height // s))
+            and png16_size(png) == (width, height))
+
+
 def view_frame(frame: Any, index: int) -> ViewFrame:
     """The :class:`ViewFrame` of ``frame``, the ``index``-th of its replay: the log's own
     JPEG/PNG bytes as they are (raw colour encoded as JPEG at :data:`JPEG_QUALITY`) and,
     on the :data:`DEPTH_EVERY` grid, the recording's depth PNG as it is (when the frame
-    carries one, ``frame.depth_png``, whose header says 16-bit grey of the decoded
-    depth's size: :func:`~dodgelab.log.png.png16_size`), else the subsampled depth. A
+    carries one, ``frame.depth_png``, that :func:`png_passes`), else the subsampled depth. A
     replay that writes ``replay.rrd`` keeps these instead of the decoded frames (a
     640x480 float depth is 1.2 MB; the view keeps 1/12 of it, or the ~26 KB PNG, on a
     third of the frames)."""
@@ -81,7 +92,7 @@ def view_frame(frame: Any, index: int) -> ViewFrame:
     if frame.depth_m is not None and index % DEPTH_EVERY == 0:
         rec = getattr(frame, "depth_png", None)
         h, w = np.shape(frame.depth_m)[:2]
-        if rec is not None and png16_size(rec) == (w, h):
+        if rec is not None and png_passes(rec, w, h):
             png = bytes(rec)  # the PNG alone: the message's other bytes are not kept
         else:
             depth = np.asarray(frame.depth_m, np.float32)[::DEPTH_STRIDE, ::DEPTH_STRIDE].copy()
