@@ -483,8 +483,9 @@ def _print_info(res: dict) -> None:
 def synth(
     out_dir: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
     suite: Annotated[str | None, typer.Option(
-        "--suite", help="Suite name (smoke, ablation30, grid, gridtune, robustness, tracking) or a "
-                        "suite JSON file.")] = None,
+        "--suite", help="Suite name (smoke, ablation30, grid, gridtune, robustness, "
+                        "robustness3, tracking, obstacles, baseline35, nothrow-tune) or a suite "
+                        "JSON file.")] = None,
     scenario: Annotated[Path | None, typer.Option(
         "--scenario", help="One scenario TOML file instead of a suite.")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Suite seed.")] = 1,
@@ -1168,6 +1169,25 @@ def _others_finished(timeout_s: float = 1.0) -> bool:
     return threading.active_count() == 1
 
 
+def _unraisable(u: Any) -> None:
+    """``sys.unraisablehook`` of the console script: a Ctrl-C that lands inside a callback
+    from C (numba's LLVM loading its cached kernels calls back into Python) cannot
+    propagate from there, and Python would print it as "Exception ignored ... Traceback"
+    and lose it. It is handed back to the main thread instead, from a timer thread 20 ms
+    later (:func:`_thread.interrupt_main`; called here it would fire inside this hook), so
+    the command stops with its usual one line and exit 130. Anything else goes to the
+    default hook."""
+    if u.exc_type is not None and issubclass(u.exc_type, KeyboardInterrupt):
+        import _thread
+        import threading
+
+        t = threading.Timer(0.02, _thread.interrupt_main)
+        t.daemon = True
+        t.start()
+        return
+    sys.__unraisablehook__(u)
+
+
 def script() -> None:
     """The ``dodgelab`` console script: :func:`main`, then the process ends without the
     interpreter's teardown when that is safe.
@@ -1187,6 +1207,7 @@ def script() -> None:
     the replay stack allocates ~10^6 long-lived objects, and collecting while they pile
     up (~200 collections, one full) cost ~0.06 CPU-s of a smoke replay, for nothing."""
     global _gc_held
+    sys.unraisablehook = _unraisable
     if not _gc_held:
         import gc
 

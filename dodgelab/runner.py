@@ -479,7 +479,7 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
 
 
 def dask_available() -> bool:
-    """True when ``distributed`` can be imported (``pip install -e '.[dask]'``)."""
+    """True when ``distributed`` can be imported (``pip install 'dodgelab[dask]'``)."""
     try:
         import distributed  # noqa: F401
     except ImportError:
@@ -537,7 +537,7 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
     started and stopped here. ``keys`` become the Dask keys (stable names: an item
     resubmitted to the same cluster is not run twice at once)."""
     if not dask_available():
-        raise UsageError("--executor dask needs dask[distributed]: pip install -e '.[dask]'")
+        raise UsageError("--executor dask needs the dask extra: pip install 'dodgelab[dask]'")
     from distributed import Client, as_completed
 
     cluster = None
