@@ -99,6 +99,31 @@ def test_an_unreachable_scheduler_leaves_no_new_folder(tmp_path: Path) -> None:
     assert (out / "keep.txt").read_text() == "x"
 
 
+def test_a_sweep_that_finds_the_folder_busy_leaves_it_to_the_other(tmp_path: Path,
+                                                                  monkeypatch) -> None:
+    """Two sweeps started at once into a new folder both see it missing; the one that
+    loses the lock must not remove what the other (which made the folder) is writing."""
+    import fcntl
+
+    import dodgelab.sweep as sw
+    from dodgelab.sweep.jsonl import SweepBusyError
+
+    out = tmp_path / "race"
+    out.mkdir()
+    (out / "sweep.json").write_text("the other sweep's")
+    lock = open(out / ".results.lock", "w")  # noqa: SIM115 - the other sweep's lock
+    fcntl.flock(lock.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    monkeypatch.setattr(sw, "_first_missing", lambda p: p)  # as if missing at our start
+    try:
+        with pytest.raises(SweepBusyError, match="another sweep is writing there"):
+            sw.run_sweep([SMOKE / "smoke-0000.mcap"], ["threat.alpha=1"], ["hover"], out,
+                         jobs=1, runner=fake_runner)
+    finally:
+        lock.close()
+    assert (out / ".results.lock").exists()
+    assert (out / "sweep.json").read_text() == "the other sweep's"
+
+
 def test_a_finished_result_keeps_the_folder(tmp_path: Path) -> None:
     """The clean-up is only for a run that wrote no result: a sweep that ran keeps it."""
     from dodgelab.sweep import run_sweep

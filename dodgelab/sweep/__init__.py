@@ -34,7 +34,7 @@ from dodgelab.errors import ConfigError, DodgelabError, UsageError
 from dodgelab.runner import EXECUTORS, Pause, TrialTask, group_tasks, iter_groups
 from dodgelab.runner import nest as nest  # re-exported: the runner's, for sweep users
 from dodgelab.runner import run_task as run_task
-from dodgelab.sweep.jsonl import ResultLog
+from dodgelab.sweep.jsonl import ResultLog, SweepBusyError
 
 #: ``ALIAS.KEY`` -> ``SECTION.KEY`` for the first section (in order) that has ``KEY``.
 SECTION_ALIASES: dict[str, tuple[str, ...]] = {"uad": ("threat", "planning")}
@@ -247,10 +247,12 @@ def run_sweep(inputs: Sequence[Path], params: Sequence[str], planners: Sequence[
     try:
         return _sweep_into(out_dir, tasks, specs, grid, aliases, list(planners), base, seed,
                            executor, scheduler, jobs, progress, command, runner, pause)
-    except DodgelabError:
+    except DodgelabError as exc:
         # a user error before any result (e.g. an unreachable Dask scheduler): a folder
-        # this call made is removed again, so it leaves no partial output
-        if created is not None and not _has_results(out_dir):
+        # this call made is removed again, so it leaves no partial output — unless another
+        # sweep holds its lock: that one made it too and is writing there
+        if created is not None and not isinstance(exc, SweepBusyError) \
+                and not _has_results(out_dir):
             shutil.rmtree(created, ignore_errors=True)
         raise
 

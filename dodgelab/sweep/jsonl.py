@@ -104,6 +104,10 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_drop_in_child)
 
 
+class SweepBusyError(UsageError):
+    """Another sweep holds the output folder's lock (it is writing there)."""
+
+
 class ResultLog:
     """Append-only, fsync'd, exclusively locked ``results.jsonl`` with the finished keys
     (a forked child does not inherit the lock or the file: :func:`_drop_in_child`)."""
@@ -116,7 +120,7 @@ class ResultLog:
             fcntl.flock(self._lock.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self._lock.close()
-            raise UsageError(f"{self.path.parent}: another sweep is writing there; wait for "
+            raise SweepBusyError(f"{self.path.parent}: another sweep is writing there; wait for "
                              "it or use another --out") from None
         self.repaired_bytes = repair_tail(self.path)
         self.existing = read_lines(self.path)
