@@ -1102,19 +1102,15 @@ def _view_frames(frames: Iterable[RgbdFrame | ViewFrame]) -> tuple[list[ViewFram
 
 
 def _png_as_sub(vf: ViewFrame) -> ViewFrame:
-    """``vf`` with its depth PNG decoded (as perception decodes it: the 16-bit grey decoder,
-    else libpng) to metres (mm × 1e-3 in float32) and subsampled by :data:`DEPTH_STRIDE`
-    (a new ViewFrame): ≈ 1 ms a 640x480 frame, paid only in a stream where some depth
-    frames pass their PNG and others do not."""
+    """``vf`` with its depth PNG decoded as perception decodes it
+    (:func:`dodgelab.log.decode.png_pixels`) to metres (mm × 1e-3 in float32) and
+    subsampled by :data:`DEPTH_STRIDE` (a new ViewFrame): ≈ 1 ms a 640x480 frame, paid
+    only in a stream where some depth frames pass their PNG and others do not."""
     import dataclasses
 
-    from dodgelab.log.pngdecode import decode_png16
+    from dodgelab.log.decode import png_pixels
 
-    mm = decode_png16(vf.depth_png)
-    if mm is None:
-        import cv2
-
-        mm = cv2.imdecode(np.frombuffer(vf.depth_png, np.uint8), cv2.IMREAD_UNCHANGED)
+    mm = png_pixels(np.frombuffer(vf.depth_png, np.uint8))
     m = np.multiply(mm, np.float32(1e-3), dtype=np.float32)
     return dataclasses.replace(vf, depth_png=None,
                                depth_sub=m[::DEPTH_STRIDE, ::DEPTH_STRIDE].copy())

@@ -148,7 +148,7 @@ def depth_image(msg: Any, topic: str = "") -> np.ndarray:
         if "compresseddepth" in fmt:
             return _compressed_depth(msg.format, buf, topic)
         if "png" in fmt:
-            raw = _png16(buf)
+            raw = png_pixels(buf)
         else:
             raise EncodingError(f"{topic}: depth CompressedImage format {msg.format!r} unknown; "
                                 "supported: '16UC1; compressedDepth png', png")
@@ -170,7 +170,7 @@ def depth_image(msg: Any, topic: str = "") -> np.ndarray:
                         "encoding (16UC1 millimetres or 32FC1 metres)")
 
 
-def _png16(buf: np.ndarray) -> np.ndarray | None:
+def png_pixels(buf: np.ndarray) -> np.ndarray | None:
     """PNG bytes -> pixels: 16-bit grey through :mod:`dodgelab.log.pngdecode` (the same
     pixels, ~2x faster), anything else (or anything it declines) through libpng."""
     from dodgelab.log.pngdecode import decode_png16
@@ -214,7 +214,7 @@ def _compressed_depth(fmt: str, buf: np.ndarray, topic: str) -> np.ndarray:
                             "supported: 16UC1 (mm), 32FC1 (inverse-depth quantised)")
     if len(buf) <= 12:
         raise EncodingError(f"{topic}: compressedDepth message shorter than its header")
-    raw = _png16(buf[12:])  # after the 12-byte header
+    raw = png_pixels(buf[12:])  # after the 12-byte header
     if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
         raise EncodingError(f"{topic}: compressedDepth data does not decode to one 16-bit "
                             "channel")
