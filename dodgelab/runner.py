@@ -478,6 +478,22 @@ def iter_local(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
             ex.shutdown(wait=True)
 
 
+#: The one line a command on Dask gives when the ``dask`` extra is not installed.
+DASK_MISSING = "--executor dask needs the dask extra: pip install 'dodgelab[dask]'"
+
+
+def dask_installed() -> bool:
+    """Whether the ``dask`` extra (``dask`` and ``distributed``) is installed, found with
+    :func:`importlib.util.find_spec`: nothing is imported (the check before a command
+    writes anything; :func:`dask_available` imports, for where Dask is about to run)."""
+    import importlib.util
+
+    try:
+        return all(importlib.util.find_spec(m) is not None for m in ("dask", "distributed"))
+    except (ImportError, ValueError):  # a broken install counts as absent
+        return False
+
+
 def dask_available() -> bool:
     """True when ``distributed`` can be imported (``pip install 'dodgelab[dask]'``)."""
     try:
@@ -537,7 +553,7 @@ def iter_dask(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
     started and stopped here. ``keys`` become the Dask keys (stable names: an item
     resubmitted to the same cluster is not run twice at once)."""
     if not dask_available():
-        raise UsageError("--executor dask needs the dask extra: pip install 'dodgelab[dask]'")
+        raise UsageError(DASK_MISSING)
     from distributed import Client, as_completed
 
     cluster = None

@@ -31,7 +31,9 @@ from typing import Any
 
 from dodgelab.config import Config, apply_overrides, check_values, parse_assignment
 from dodgelab.errors import ConfigError, DodgelabError, UsageError
+from dodgelab.runner import DASK_MISSING as DASK_MISSING  # re-exported: the runner's
 from dodgelab.runner import EXECUTORS, Pause, TrialTask, group_tasks, iter_groups
+from dodgelab.runner import dask_installed as dask_installed  # re-exported: the runner's
 from dodgelab.runner import nest as nest  # re-exported: the runner's, for sweep users
 from dodgelab.runner import run_task as run_task
 from dodgelab.sweep.jsonl import ResultLog, SweepBusyError
@@ -165,21 +167,6 @@ def build_tasks(specs: Sequence[Any], grid: dict[str, list[Any]], planners: Sequ
                                        str(Path(s.log).resolve()), s.trial, planner, params,
                                        dict(s.factors), seed, base_dict, keyed=True))
     return tasks
-
-
-#: The one line a sweep on Dask gives when the ``dask`` extra is not installed.
-DASK_MISSING = "--executor dask needs the dask extra: pip install 'dodgelab[dask]'"
-
-
-def dask_installed() -> bool:
-    """Whether the ``dask`` extra (``dask`` and ``distributed``) is installed, found with
-    :func:`importlib.util.find_spec`: nothing is imported."""
-    import importlib.util
-
-    try:
-        return all(importlib.util.find_spec(m) is not None for m in ("dask", "distributed"))
-    except (ImportError, ValueError):  # a broken install counts as absent
-        return False
 
 
 def _first_missing(path: Path) -> Path | None:
